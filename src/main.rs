@@ -1,0 +1,36 @@
+use clap::{Parser, Subcommand};
+
+/// Neural-Fly for Fault Tolerance: keeps a multirotor flying when a motor fails.
+#[derive(Parser)]
+#[command(name = "nfft", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Time every hot path.
+    Bench {
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Bench { json } => {
+            let report = nfft::bench::run_all();
+            if json {
+                println!("{}", serde_json::Value::Object(report.values));
+            } else {
+                for (k, v) in &report.values {
+                    println!("{k:32} {v}");
+                }
+            }
+            Ok(())
+        }
+    }
+}
