@@ -6,3 +6,4 @@
 pub mod bench;
 pub mod link;
 pub mod model;
+pub mod sitl;

@@ -1,0 +1,9 @@
+//! `nfft sim`'s MAVLink endpoint: the embedded vehicle, answering as ArduPilot SITL does.
+
+pub mod autopilot;
+pub mod endpoint;
+pub mod params;
+
+pub use autopilot::{Autopilot, CopterMode, GuidedTarget, VehicleSnapshot};
+pub use endpoint::{Handled, SitlEndpoint};
+pub use params::ParamTable;
