@@ -1,0 +1,141 @@
+//! The tokio task that puts a simulated vehicle behind a UDP MAVLink port, like SITL.
+//!
+//! Simulated time runs at `speedup` × wall time. Every peer that sends a datagram is
+//! remembered and gets all traffic from then on (SITL behind MAVProxy behaves the same way to
+//! each of its outputs). All vehicle timestamps are simulated time, so a bridge that works on
+//! vehicle timestamps gets the same results at any speedup.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use tokio::net::UdpSocket;
+use tokio::sync::watch;
+
+use super::autopilot::Autopilot;
+use super::endpoint::{Handled, SitlEndpoint};
+
+/// The vehicle the runner drives: an autopilot that can also advance in time, and that may
+/// host scripts which talk over MAVLink.
+pub trait SimVehicle: Autopilot + Send {
+    /// Advances simulated time by `dt_s`.
+    fn step(&mut self, dt_s: f64);
+    fn time_us(&self) -> u64;
+    /// A message the endpoint forwards (TUNNEL frames for the Lua scripts).
+    fn deliver(&mut self, _msg: MavMessage) {}
+    /// Messages and texts the vehicle's scripts produced since the last call.
+    fn drain(&mut self, _messages: &mut Vec<MavMessage>, _texts: &mut Vec<(MavSeverity, String)>) {}
+}
+
+const MAX_STEPS_PER_TICK: usize = 2_000;
+
+#[derive(Clone, Debug)]
+pub struct RunnerConfig {
+    pub speedup: f64,
+    /// Physics step, s.
+    pub step_s: f64,
+    /// At most this many peers; later ones are ignored (and counted).
+    pub max_peers: usize,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        RunnerConfig { speedup: 1.0, step_s: 1.0 / 400.0, max_peers: 8 }
+    }
+}
+
+/// What the runner saw, for the status line and tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunnerStats {
+    pub sim_time_s: f64,
+    pub datagrams_in: u64,
+    pub undecodable_in: u64,
+    pub messages_out: u64,
+    pub peers: usize,
+    pub peers_refused: u64,
+}
+
+/// Serves `vehicle` on `socket` until `stop` turns true. Returns the final stats and the vehicle.
+pub async fn serve<V: SimVehicle>(
+    mut vehicle: V,
+    mut endpoint: SitlEndpoint,
+    socket: UdpSocket,
+    config: RunnerConfig,
+    mut stop: watch::Receiver<bool>,
+    stats_tx: Option<watch::Sender<RunnerStats>>,
+) -> (V, RunnerStats) {
+    let mut stats = RunnerStats::default();
+    let mut peers: Vec<SocketAddr> = Vec::with_capacity(config.max_peers);
+    let mut out: Vec<MavMessage> = Vec::with_capacity(64);
+    let mut texts: Vec<(MavSeverity, String)> = Vec::new();
+    let mut wire: Vec<u8> = Vec::with_capacity(300);
+    let mut rx = vec![0u8; 2048];
+    let mut sequence: u8 = 0;
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let wall_start = tokio::time::Instant::now();
+    let sim_start_us = vehicle.time_us();
+
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            changed = stop.changed() => {
+                if changed.is_err() || *stop.borrow() { break; }
+            }
+            recv = socket.recv_from(&mut rx) => {
+                let Ok((n, from)) = recv else { continue };
+                stats.datagrams_in += 1;
+                if !peers.contains(&from) {
+                    if peers.len() < config.max_peers { peers.push(from); } else { stats.peers_refused += 1; continue; }
+                }
+                // A datagram may hold several frames; the reader skips garbage and bad CRCs.
+                let mut reader = MavlinkReader::new(&rx[..n]);
+                loop {
+                    match reader.read_any_message::<MavMessage>() {
+                        Ok((header, msg)) => {
+                            if let Handled::Forward(m) = endpoint.handle(&header, &msg, &mut vehicle, &mut out) {
+                                vehicle.deliver(m);
+                            }
+                        }
+                        Err(mavlink::error::MessageReadError::Io(_)) => break,
+                        Err(_) => stats.undecodable_in += 1,
+                    }
+                }
+            }
+        }
+        // Catch simulated time up with scaled wall time, one physics step at a time.
+        let target_us = sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
+        let step_us = (config.step_s * 1e6) as u64;
+        // Bounded per tick so a slow machine lags behind real time instead of starving the socket.
+        let mut steps = 0;
+        while vehicle.time_us() + step_us <= target_us && steps < MAX_STEPS_PER_TICK {
+            steps += 1;
+            vehicle.step(config.step_s);
+            endpoint.poll(vehicle.time_us(), &vehicle, &mut out);
+        }
+        vehicle.drain(&mut out, &mut texts);
+        for (severity, text) in texts.drain(..) {
+            endpoint.status_text(severity, text);
+        }
+        for msg in out.drain(..) {
+            wire.clear();
+            let header = MavHeader { sequence, ..endpoint.header(sequence) };
+            sequence = sequence.wrapping_add(1);
+            if mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, &msg).is_err() {
+                continue;
+            }
+            for peer in &peers {
+                // A vanished peer is not an error for a server: UDP has no connection to lose.
+                let _ = socket.send_to(&wire, peer).await;
+            }
+            stats.messages_out += 1;
+        }
+        stats.sim_time_s = (vehicle.time_us() - sim_start_us) as f64 * 1e-6;
+        stats.peers = peers.len();
+        if let Some(tx) = &stats_tx {
+            let _ = tx.send(stats);
+        }
+    }
+    (vehicle, stats)
+}
