@@ -4,4 +4,6 @@
 //! `model` is below all of them; `sim` is the embedded vehicle that stands in for a real one.
 
 pub mod bench;
+pub mod link;
 pub mod model;
+pub mod sitl;
