@@ -4,4 +4,5 @@
 //! `model` is below all of them; `sim` is the embedded vehicle that stands in for a real one.
 
 pub mod model;
+pub mod allocate;
 pub mod bench;
