@@ -102,6 +102,11 @@ fn to_f32(value: f64, motor: usize, axis: Axis) -> Result<f32, FactorError> {
 pub fn normalised_table(a0: &AllocationMatrix) -> Result<FactorTable, FactorError> {
     let m = a0.nrows();
     check_len(m)?;
+    for i in 0..m {
+        for axis in Axis::ALL {
+            to_f32(a0[(i, axis.index())], i, axis)?;
+        }
+    }
     let mut peak = [0.0f64; 4];
     for i in 0..m {
         peak[0] = peak[0].max(a0[(i, 0)].max(0.0));

@@ -15,7 +15,7 @@ pub mod program;
 pub mod reference_frames;
 
 pub use allocator::{Allocator, AllocatorSettings, Decision};
-pub use baselines::{PseudoInverse, Px4Reinvert, SignTranspose};
+pub use baselines::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
 pub use checks::{CheckFailure, CheckReport, CheckSettings};
 pub use envelope::{attainable, Attainable, Envelope};
 pub use factors::{AxisGains, FactorError};
