@@ -1,0 +1,277 @@
+//! Estimator tuning, loaded from a TOML file (params/estimator.toml).
+//!
+//! Every field has a default that works on the shipped octocopter, so a file only lists what
+//! it changes. Errors name the file, the line and the field.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Io { file: PathBuf, source: std::io::Error },
+    #[error("{file}:{line}: {message}")]
+    Parse { file: PathBuf, line: usize, message: String },
+    #[error("{file}:{line}: field `{field}`: {message}")]
+    Invalid { file: PathBuf, line: usize, field: &'static str, message: String },
+}
+
+/// Which solver identifies η̂ (paper §III-A).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EffectivenessMethod {
+    /// Eq. 23 solved exactly on each update (box-constrained active set).
+    L1Exact,
+    /// The recursive law of eq. 13 and 15, integrated in time.
+    Continuous,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ResidualConfig {
+    /// Cut-off of the low-pass stage applied before differentiating the gyro (and, to keep the
+    /// channels aligned, to specific force and the motor commands too), Hz.
+    pub prefilter_hz: f64,
+    /// Cut-off of the second stage, after differentiation, applied to every channel, Hz.
+    pub postfilter_hz: f64,
+    /// An IMU gap longer than this resets the filters, ms.
+    pub imu_max_gap_ms: f64,
+    pub motors_stale_ms: f64,
+    pub attitude_stale_ms: f64,
+    pub velocity_stale_ms: f64,
+    pub rpm_stale_ms: f64,
+}
+
+impl Default for ResidualConfig {
+    fn default() -> Self {
+        ResidualConfig {
+            prefilter_hz: 20.0,
+            postfilter_hz: 20.0,
+            imu_max_gap_ms: 50.0,
+            motors_stale_ms: 100.0,
+            attitude_stale_ms: 100.0,
+            velocity_stale_ms: 250.0,
+            rpm_stale_ms: 250.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EffectivenessConfig {
+    pub method: EffectivenessMethod,
+    /// ω_f of eq. 23, 1/s.
+    pub forgetting_rate_per_s: f64,
+    /// γ of eq. 23, in the units of the time-weighted sums (N²·s).
+    pub l1_weight: f64,
+    /// Weights of the four residual rows [thrust, roll, pitch, yaw] in the least squares.
+    pub row_weights: [f64; 4],
+    /// ζ of eq. 24: at or above, a motor counts as healthy.
+    pub zeta: f64,
+    /// ξ of eq. 24: below, a motor counts as failed.
+    pub xi: f64,
+    /// Relative Tikhonov term that makes the QP strictly convex (see docs/estimator.md).
+    pub ridge: f64,
+    /// ε of the smoothed ℓ1 norm (continuous law only).
+    pub epsilon: f64,
+    /// Initial P_η of the continuous law, times identity.
+    pub p0: f64,
+}
+
+impl Default for EffectivenessConfig {
+    fn default() -> Self {
+        EffectivenessConfig {
+            method: EffectivenessMethod::L1Exact,
+            forgetting_rate_per_s: 5.0,
+            l1_weight: 0.5,
+            row_weights: [1.0, 4.0, 4.0, 40.0],
+            zeta: 0.75,
+            xi: 0.35,
+            ridge: 1e-6,
+            epsilon: 1e-2,
+            p0: 0.05,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RpmConfig {
+    pub enabled: bool,
+    /// ESC rpm at full thrust (u = 1). 0 means calibrate online from healthy flight.
+    pub rpm_at_full_thrust: f64,
+    /// Weight of the rpm evidence relative to the diagonal of the eq. 23 sums.
+    pub relative_weight: f64,
+    /// Below this thrust command a motor's rpm says nothing.
+    pub min_thrust_fraction: f64,
+    /// Time constant of the online rpm calibration, s.
+    pub calibration_time_s: f64,
+}
+
+impl Default for RpmConfig {
+    fn default() -> Self {
+        RpmConfig {
+            enabled: true,
+            rpm_at_full_thrust: 0.0,
+            relative_weight: 50.0,
+            min_thrust_fraction: 0.05,
+            calibration_time_s: 5.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NeuralFlyConfig {
+    /// λ of eq. 26–27, 1/s.
+    pub lambda_per_s: f64,
+    /// R of eq. 26–27, the noise intensity of each force axis, N²·s.
+    pub r: f64,
+    /// Q of eq. 27, times identity, per second.
+    pub q: f64,
+    /// P_a(0), times identity; Theorem 3 needs p0 ≤ q / (2λ).
+    pub p0: f64,
+    /// Trained φ (safetensors, see docs/estimator.md), relative to this file. Empty: the
+    /// analytic drag basis.
+    pub weights_file: String,
+}
+
+impl Default for NeuralFlyConfig {
+    fn default() -> Self {
+        NeuralFlyConfig { lambda_per_s: 0.1, r: 2.0, q: 0.5, p0: 1.0, weights_file: String::new() }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    pub residual: ResidualConfig,
+    pub effectiveness: EffectivenessConfig,
+    pub rpm: RpmConfig,
+    pub neural_fly: NeuralFlyConfig,
+}
+
+impl EstimatorConfig {
+    /// Reads and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { file: path.to_path_buf(), source })?;
+        let mut cfg = Self::parse(&text, path)?;
+        if !cfg.neural_fly.weights_file.is_empty() {
+            let base = path.parent().unwrap_or(Path::new("."));
+            cfg.neural_fly.weights_file = base.join(&cfg.neural_fly.weights_file).to_string_lossy().into_owned();
+        }
+        Ok(cfg)
+    }
+
+    /// Parses and validates TOML `text`; `file` only names the source in errors.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let cfg: EstimatorConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_path_buf(),
+            line: e.span().map(|s| line_of(text, s.start)).unwrap_or(0),
+            message: e.message().to_string(),
+        })?;
+        if let Err((field, message)) = cfg.validate() {
+            let key = field.rsplit('.').next().unwrap_or(field);
+            return Err(ConfigError::Invalid { file: file.to_path_buf(), line: line_of_key(text, key), field, message });
+        }
+        Ok(cfg)
+    }
+
+    /// Checks ranges; the error is (field, what was expected and what came).
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        fn positive(field: &'static str, v: f64) -> Result<(), (&'static str, String)> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((field, format!("expected a finite number > 0, got {v}")))
+            }
+        }
+        fn non_negative(field: &'static str, v: f64) -> Result<(), (&'static str, String)> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err((field, format!("expected a finite number >= 0, got {v}")))
+            }
+        }
+        let r = &self.residual;
+        positive("residual.prefilter_hz", r.prefilter_hz)?;
+        positive("residual.postfilter_hz", r.postfilter_hz)?;
+        positive("residual.imu_max_gap_ms", r.imu_max_gap_ms)?;
+        positive("residual.motors_stale_ms", r.motors_stale_ms)?;
+        positive("residual.attitude_stale_ms", r.attitude_stale_ms)?;
+        positive("residual.velocity_stale_ms", r.velocity_stale_ms)?;
+        positive("residual.rpm_stale_ms", r.rpm_stale_ms)?;
+        let e = &self.effectiveness;
+        positive("effectiveness.forgetting_rate_per_s", e.forgetting_rate_per_s)?;
+        non_negative("effectiveness.l1_weight", e.l1_weight)?;
+        for w in e.row_weights {
+            non_negative("effectiveness.row_weights", w)?;
+        }
+        if !(0.0..=1.0).contains(&e.zeta) || !(0.0..=1.0).contains(&e.xi) || e.zeta <= e.xi {
+            return Err(("effectiveness.zeta", format!("expected 0 <= xi < zeta <= 1, got xi {} and zeta {}", e.xi, e.zeta)));
+        }
+        positive("effectiveness.ridge", e.ridge)?;
+        positive("effectiveness.epsilon", e.epsilon)?;
+        positive("effectiveness.p0", e.p0)?;
+        let p = &self.rpm;
+        non_negative("rpm.rpm_at_full_thrust", p.rpm_at_full_thrust)?;
+        positive("rpm.relative_weight", p.relative_weight)?;
+        non_negative("rpm.min_thrust_fraction", p.min_thrust_fraction)?;
+        positive("rpm.calibration_time_s", p.calibration_time_s)?;
+        let n = &self.neural_fly;
+        positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
+        positive("neural_fly.r", n.r)?;
+        positive("neural_fly.q", n.q)?;
+        positive("neural_fly.p0", n.p0)?;
+        let bound = n.q / (2.0 * n.lambda_per_s);
+        if n.p0 > bound {
+            return Err((
+                "neural_fly.p0",
+                format!("Theorem 3 needs p0 <= q / (2 lambda) = {bound}, got {}", n.p0),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// 1-based line of byte offset `at`.
+fn line_of(text: &str, at: usize) -> usize {
+    text.as_bytes()[..at.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
+}
+
+/// 1-based line where `key = ...` is written, or 0 when the key is absent (a default).
+fn line_of_key(text: &str, key: &str) -> usize {
+    text.lines()
+        .position(|l| {
+            let l = l.trim_start();
+            l.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map(|i| i + 1)
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate() {
+        EstimatorConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn errors_name_file_line_and_field() {
+        let file = Path::new("estimator.toml");
+        let text = "[neural_fly]\nlambda_per_s = 0.1\nq = 0.5\np0 = 9.0\n";
+        let err = EstimatorConfig::parse(text, file).unwrap_err().to_string();
+        assert!(err.starts_with("estimator.toml:4: field `neural_fly.p0`"), "{err}");
+
+        let err = EstimatorConfig::parse("[effectiveness]\nzeta = \"high\"\n", file).unwrap_err().to_string();
+        assert!(err.starts_with("estimator.toml:2:"), "{err}");
+
+        let err = EstimatorConfig::parse("[rpm]\nenabeld = true\n", file).unwrap_err().to_string();
+        assert!(err.contains("estimator.toml:2:") && err.contains("enabeld"), "{err}");
+    }
+}

@@ -1,0 +1,237 @@
+//! Sparse failure identification (paper §III-A): motor effectiveness η̂ from the residual.
+//!
+//! With η̄ = η̂ − 1 and U = diag(u), the fault model is y ≈ B0·U·η̄ (eq. 7). The discrete cost
+//! of eq. 23, with exponential forgetting and row weights W, is
+//!   J(η̄) = η̄ᵀ M η̄ − 2 bᵀ η̄ + γ‖η̄‖₁ (+ const),
+//!   M_k = e^{−ω_f Δt} M_{k−1} + Δt · (B0U)ᵀ W (B0U),   b_k = e^{−ω_f Δt} b_{k−1} + Δt · (B0U)ᵀ W y.
+//! On the box η̄ ∈ [−1, 0] the ℓ1 norm is −1ᵀη̄, so J is a smooth convex QP, solved exactly by
+//! `box_qp` on every update. The solution is then shaped by eq. 24.
+//!
+//! rpm-aided mode adds, per motor with fresh ESC telemetry, the penalty w_i (η̄_i − r_i)²
+//! where r_i = (rpm_i / rpm_expected_i)² − 1: rpm² is proportional to thrust, so a motor that
+//! spins at a fraction of its expected speed is direct evidence of lost effectiveness.
+
+use nalgebra::Vector4;
+use thiserror::Error;
+
+use super::box_qp::{self, BoxQpError, Hessian};
+use super::config::{EffectivenessConfig, EffectivenessMethod, RpmConfig};
+use super::continuous::ContinuousLaw;
+use crate::model::MAX_MOTORS;
+
+#[derive(Debug, Error, Clone, Copy, PartialEq)]
+pub enum EffectivenessError {
+    #[error("effectiveness: {0}")]
+    Solver(#[from] BoxQpError),
+    #[error("effectiveness: the estimate went non-finite")]
+    NonFinite,
+}
+
+/// η̂ after one update.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EtaEstimate {
+    /// The optimiser's η̂ ∈ [0,1] (before eq. 24).
+    pub raw: [f64; MAX_MOTORS],
+    /// After eq. 24: what the allocation uses.
+    pub shaped: [f64; MAX_MOTORS],
+    /// Active-set iterations of the solve (0 for the continuous law).
+    pub iterations: usize,
+}
+
+/// Eq. 24.
+pub fn shape(eta: f64, zeta: f64, xi: f64) -> f64 {
+    if eta >= zeta {
+        1.0
+    } else if eta < xi {
+        0.0
+    } else {
+        (eta - xi) / (zeta - xi)
+    }
+}
+
+/// Per-motor rpm evidence at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RpmEvidence {
+    /// (rpm / expected)² clamped to [0,1], or NaN where there is no evidence.
+    pub eta: [f64; MAX_MOTORS],
+    /// Weight of each piece of evidence relative to the mean diagonal of the eq. 23 sums.
+    pub relative_weight: f64,
+}
+
+/// Compares ESC rpm with the expected rpm of the lagged thrust command. Owns the calibration.
+pub struct RpmModel {
+    cfg: RpmConfig,
+    m: usize,
+    /// rpm at u = 1 per motor; 0 while not calibrated.
+    k_rpm: [f64; MAX_MOTORS],
+}
+
+impl RpmModel {
+    pub fn new(cfg: RpmConfig, m: usize) -> Self {
+        let k = cfg.rpm_at_full_thrust;
+        RpmModel { cfg, m, k_rpm: [k; MAX_MOTORS] }
+    }
+
+    /// Evidence from `rpm` given the rotor's lagged thrust fraction; learns the rpm scale from
+    /// motors that the current estimate holds healthy.
+    pub fn evidence(&mut self, dt_s: f64, rpm: &[f64; MAX_MOTORS], u_lagged: &[f64; MAX_MOTORS], healthy: &[f64; MAX_MOTORS]) -> RpmEvidence {
+        let mut out = RpmEvidence { eta: [f64::NAN; MAX_MOTORS], relative_weight: self.cfg.relative_weight };
+        if !self.cfg.enabled {
+            return out;
+        }
+        let k_cal = 1.0 - (-dt_s / self.cfg.calibration_time_s).exp();
+        for i in 0..self.m {
+            let u = u_lagged[i];
+            if !rpm[i].is_finite() || u < self.cfg.min_thrust_fraction {
+                continue;
+            }
+            let scale = rpm[i] / u.sqrt();
+            if self.k_rpm[i] <= 0.0 {
+                // Uncalibrated: the first healthy-looking sample sets the scale.
+                if healthy[i] >= 1.0 && rpm[i] > 0.0 {
+                    self.k_rpm[i] = scale;
+                }
+                continue;
+            }
+            let ratio = scale / self.k_rpm[i];
+            out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
+            // Calibrate slowly, only from motors that look healthy by both measures.
+            if healthy[i] >= 1.0 && ratio > 0.8 && ratio < 1.25 {
+                self.k_rpm[i] += k_cal * (scale - self.k_rpm[i]);
+            }
+        }
+        out
+    }
+}
+
+/// The exact ℓ1 identification of eq. 23 (or the continuous law, by configuration).
+pub struct EffectivenessEstimator {
+    cfg: EffectivenessConfig,
+    m: usize,
+    /// G0 = B0ᵀ W B0, m × m.
+    g0: Hessian,
+    /// Columns of W·B0 (to form (B0U)ᵀ W y).
+    wb0: [[f64; 4]; MAX_MOTORS],
+    sum_m: Hessian,
+    sum_b: [f64; MAX_MOTORS],
+    eta_bar: [f64; MAX_MOTORS],
+    continuous: ContinuousLaw,
+    hess: Hessian,
+    lin: [f64; MAX_MOTORS],
+}
+
+impl EffectivenessEstimator {
+    pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]]) -> Self {
+        let m = b0_columns.len().min(MAX_MOTORS);
+        let w = cfg.row_weights;
+        let mut g0 = [[0.0; MAX_MOTORS]; MAX_MOTORS];
+        let mut wb0 = [[0.0; 4]; MAX_MOTORS];
+        for i in 0..m {
+            for r in 0..4 {
+                wb0[i][r] = w[r] * b0_columns[i][r];
+            }
+            for j in 0..m {
+                g0[i][j] = (0..4).map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r]).sum();
+            }
+        }
+        let continuous = ContinuousLaw::new(&cfg, m);
+        EffectivenessEstimator {
+            cfg,
+            m,
+            g0,
+            wb0,
+            sum_m: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            sum_b: [0.0; MAX_MOTORS],
+            eta_bar: [0.0; MAX_MOTORS],
+            continuous,
+            hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            lin: [0.0; MAX_MOTORS],
+        }
+    }
+
+    pub fn config(&self) -> &EffectivenessConfig {
+        &self.cfg
+    }
+
+    /// Back to "all motors healthy, no history".
+    pub fn reset(&mut self) {
+        self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
+        self.sum_b = [0.0; MAX_MOTORS];
+        self.eta_bar = [0.0; MAX_MOTORS];
+        self.continuous.reset();
+    }
+
+    /// One update with residual `y` (already net of the aerodynamic model), regressor thrust
+    /// fractions `u` and optional rpm evidence.
+    pub fn update(&mut self, dt_s: f64, y: &Vector4<f64>, u: &[f64; MAX_MOTORS], rpm: Option<&RpmEvidence>) -> Result<EtaEstimate, EffectivenessError> {
+        let m = self.m;
+        let decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
+        for i in 0..m {
+            let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
+            self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
+            for j in 0..m {
+                self.sum_m[i][j] = decay * self.sum_m[i][j] + dt_s * u[i] * u[j] * self.g0[i][j];
+            }
+        }
+        let iterations = match self.cfg.method {
+            EffectivenessMethod::L1Exact => self.solve_exact(rpm)?,
+            EffectivenessMethod::Continuous => {
+                self.continuous.step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                0
+            }
+        };
+        let mut out = EtaEstimate { raw: [1.0; MAX_MOTORS], shaped: [1.0; MAX_MOTORS], iterations };
+        for i in 0..m {
+            let eta = 1.0 + self.eta_bar[i];
+            if !eta.is_finite() {
+                return Err(EffectivenessError::NonFinite);
+            }
+            out.raw[i] = eta.clamp(0.0, 1.0);
+            out.shaped[i] = shape(out.raw[i], self.cfg.zeta, self.cfg.xi);
+        }
+        Ok(out)
+    }
+
+    /// The QP of eq. 23: minimise ½ η̄ᵀ H η̄ + gᵀ η̄ on [−1, 0]^m with H = 2(M + ρI + diag w),
+    /// g = −2b − γ1 − 2 w∘r.
+    fn solve_exact(&mut self, rpm: Option<&RpmEvidence>) -> Result<usize, EffectivenessError> {
+        let m = self.m;
+        let mut g = [0.0; MAX_MOTORS];
+        let trace: f64 = (0..m).map(|i| self.sum_m[i][i]).sum();
+        let ridge = self.cfg.ridge * (trace / m as f64) + 1e-9;
+        for i in 0..m {
+            for j in 0..m {
+                self.hess[i][j] = 2.0 * self.sum_m[i][j];
+            }
+            self.hess[i][i] += 2.0 * ridge;
+            g[i] = -2.0 * self.sum_b[i] - self.cfg.l1_weight;
+        }
+        if let Some(ev) = rpm {
+            let w_scale = trace / m as f64 + 1e-6;
+            let rel = ev.relative_weight;
+            for i in 0..m {
+                if ev.eta[i].is_finite() {
+                    let w = rel * w_scale;
+                    self.hess[i][i] += 2.0 * w;
+                    g[i] -= 2.0 * w * (ev.eta[i] - 1.0);
+                }
+            }
+        }
+        let lo = [-1.0; MAX_MOTORS];
+        let hi = [0.0; MAX_MOTORS];
+        self.lin = g;
+        let report = box_qp::solve(m, &self.hess, &g[..m], &lo[..m], &hi[..m], &mut self.eta_bar[..m])?;
+        Ok(report.iterations)
+    }
+
+    /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a
+    /// reference solver, and its solution η̄.
+    pub fn last_problem(&self) -> (usize, &Hessian, &[f64; MAX_MOTORS], &[f64; MAX_MOTORS]) {
+        (self.m, &self.hess, &self.lin, &self.eta_bar)
+    }
+
+    pub fn sums(&self) -> (&Hessian, &[f64; MAX_MOTORS]) {
+        (&self.sum_m, &self.sum_b)
+    }
+}
+

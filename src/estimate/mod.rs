@@ -1,0 +1,24 @@
+//! The NFFT estimator (paper §III-A and §III-B): residual measurement, ℓ1-sparse motor
+//! effectiveness, Neural-Fly residual-force adaptation, and their combination (eq. 5).
+//!
+//! Everything here is synchronous math with no I/O and no allocation per update; `Estimator`
+//! is the one struct the rest of the program drives (`update(&Sample) -> Estimate`).
+//! docs/estimator.md gives the equations as implemented.
+
+pub mod basis;
+pub mod box_qp;
+pub mod config;
+pub mod continuous;
+pub mod effectiveness;
+pub mod neural_fly;
+pub mod nfft;
+pub mod residual;
+pub mod safetensors;
+pub mod sample;
+pub mod thrust_curve;
+
+pub use config::EstimatorConfig;
+pub use nfft::{Estimate, Estimator, EstimatorError, Status};
+pub use residual::{Skip, VehicleParams};
+pub use sample::{AttitudeSample, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample};
+pub use thrust_curve::{MotThrustCurve, PwmToThrust};

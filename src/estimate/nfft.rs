@@ -1,0 +1,245 @@
+//! The NFFT combination (paper eq. 5): ĝ = B0(Ĥ − I)u + φâ.
+//!
+//! Each update splits the residual between the two models so that neither explains away the
+//! other's part: η̂ is identified on y − φâ (with â from the previous step), then â is adapted
+//! on y − B0(Ĥ − I)u (with the Ĥ just found). φ models forces only; the fault model's force
+//! is its collective-thrust row along −z_body.
+
+use std::path::Path;
+
+use nalgebra::{Vector3, Vector4};
+use thiserror::Error;
+
+use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasis};
+use super::config::EstimatorConfig;
+use super::effectiveness::{EffectivenessError, EffectivenessEstimator, RpmModel};
+use super::neural_fly::{CompositeAdaptation, MAX_H};
+use super::residual::{ResidualMeter, Skip, VehicleError, VehicleParams};
+use super::sample::Sample;
+use crate::model::MAX_MOTORS;
+
+#[derive(Debug, Error)]
+pub enum EstimatorError {
+    #[error(transparent)]
+    Vehicle(#[from] VehicleError),
+    #[error(transparent)]
+    Basis(#[from] BasisError),
+    #[error("estimator config: {field}: {message}")]
+    Config { field: &'static str, message: String },
+    #[error("basis has h = {0}; the filter takes 1..={MAX_H}")]
+    BasisSize(usize),
+}
+
+/// Which part was reset because it went non-finite or its solver failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ResetCause {
+    Effectiveness(EffectivenessError),
+    Adaptation,
+}
+
+/// What happened to the sample just pushed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Status {
+    /// An IMU sample produced a new estimate.
+    Updated,
+    /// A non-IMU sample was stored for the next update.
+    Held,
+    /// The sample was not used; the estimate is the previous one.
+    Skipped(Skip),
+    /// A part of the estimate went bad and was reset to its prior; the estimate shown is the
+    /// reset one (all motors healthy and/or zero residual force), never the bad value.
+    Reset(ResetCause),
+}
+
+/// The estimator's output.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub time_us: u64,
+    pub motor_count: usize,
+    /// η̂ after eq. 24, index i = ArduPilot motor i+1: what the allocation uses (H = diag(η̂)).
+    pub eta: [f64; MAX_MOTORS],
+    /// η̂ from the optimiser, before eq. 24.
+    pub eta_raw: [f64; MAX_MOTORS],
+    /// φâ: predicted residual aerodynamic force, body frame, N.
+    pub residual_force_body_n: Vector3<f64>,
+    /// φâ in NED, N (the position feed-forward).
+    pub residual_force_ned_n: Vector3<f64>,
+    /// The residual wrench y of this update [thrust N, moments N·m].
+    pub residual_wrench: Vector4<f64>,
+    pub status: Status,
+}
+
+impl Estimate {
+    fn healthy(time_us: u64, m: usize) -> Self {
+        Estimate {
+            time_us,
+            motor_count: m,
+            eta: [1.0; MAX_MOTORS],
+            eta_raw: [1.0; MAX_MOTORS],
+            residual_force_body_n: Vector3::zeros(),
+            residual_force_ned_n: Vector3::zeros(),
+            residual_wrench: Vector4::zeros(),
+            status: Status::Held,
+        }
+    }
+
+    /// Motors whose η̂ is below ξ (shaped to 0), as a bit mask (bit i = motor i+1).
+    pub fn failed_mask(&self) -> u16 {
+        (0..self.motor_count).filter(|&i| self.eta[i] <= 0.0).fold(0, |m, i| m | (1 << i))
+    }
+
+    /// Motors at or above ζ (shaped to 1).
+    pub fn healthy_mask(&self) -> u16 {
+        (0..self.motor_count).filter(|&i| self.eta[i] >= 1.0).fold(0, |m, i| m | (1 << i))
+    }
+}
+
+/// Counts of what the estimator did, for telemetry and tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub updates: u64,
+    pub skipped: u64,
+    pub resets: u64,
+}
+
+pub struct Estimator {
+    residual: ResidualMeter,
+    effectiveness: EffectivenessEstimator,
+    rpm: RpmModel,
+    adaptation: CompositeAdaptation,
+    basis: Box<dyn Basis>,
+    phi: [f64; MAX_H],
+    last: Estimate,
+    counters: Counters,
+}
+
+impl Estimator {
+    /// φ from `cfg.neural_fly.weights_file` when set, else the analytic drag basis.
+    pub fn new(vehicle: VehicleParams, cfg: EstimatorConfig) -> Result<Self, EstimatorError> {
+        let basis: Box<dyn Basis> = if cfg.neural_fly.weights_file.is_empty() {
+            Box::new(DragBasis)
+        } else {
+            Box::new(MlpBasis::load(Path::new(&cfg.neural_fly.weights_file), vehicle.motor_count())?)
+        };
+        Self::with_basis(vehicle, cfg, basis)
+    }
+
+    pub fn with_basis(vehicle: VehicleParams, cfg: EstimatorConfig, basis: Box<dyn Basis>) -> Result<Self, EstimatorError> {
+        cfg.validate().map_err(|(field, message)| EstimatorError::Config { field, message })?;
+        let h = basis.h();
+        if h == 0 || h > MAX_H {
+            return Err(EstimatorError::BasisSize(h));
+        }
+        let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
+        let m = residual.motor_count();
+        let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
+        Ok(Estimator {
+            effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols),
+            rpm: RpmModel::new(cfg.rpm.clone(), m),
+            adaptation: CompositeAdaptation::new(&cfg.neural_fly, h),
+            basis,
+            phi: [0.0; MAX_H],
+            last: Estimate::healthy(0, m),
+            counters: Counters::default(),
+            residual,
+        })
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    pub fn last(&self) -> &Estimate {
+        &self.last
+    }
+
+    pub fn effectiveness(&self) -> &EffectivenessEstimator {
+        &self.effectiveness
+    }
+
+    pub fn adaptation(&self) -> &CompositeAdaptation {
+        &self.adaptation
+    }
+
+    /// Takes one sample of any stream. IMU samples run a full update (η̂ + â + φ).
+    pub fn update(&mut self, sample: &Sample) -> Estimate {
+        let z = match self.residual.push(sample) {
+            Ok(Some(z)) => z,
+            Ok(None) => {
+                self.last.status = Status::Held;
+                return self.last;
+            }
+            Err(skip) => {
+                self.counters.skipped += 1;
+                self.last.status = Status::Skipped(skip);
+                return self.last;
+            }
+        };
+        let m = self.residual.motor_count();
+        let mut est = self.last;
+        est.time_us = z.time_us;
+        est.residual_wrench = z.wrench;
+        est.status = Status::Updated;
+
+        // φ(x) and the aerodynamic force it predicts with the current â, in the body frame.
+        let x = BasisInput {
+            velocity_ned_mps: z.velocity_ned_mps,
+            body_to_ned: z.body_to_ned,
+            motor_count: m,
+            thrust_fraction: z.u_lagged,
+            pwm_us: z.pwm_us,
+        };
+        let h = self.adaptation.h();
+        self.basis.eval(&x, &mut self.phi[..h]);
+        let to_body = |v: Vector3<f64>, frame: ForceFrame| match frame {
+            ForceFrame::Body => v,
+            ForceFrame::Ned => z.body_to_ned.inverse_transform_vector(&v),
+        };
+        let frame = self.basis.frame();
+        let aero_body = to_body(self.adaptation.predict(&self.phi[..h]), frame);
+
+        // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
+        let y_eta = z.wrench - Vector4::new(-aero_body.z, 0.0, 0.0, 0.0);
+        let rpm = z.rpm.map(|r| self.rpm.evidence(z.dt_s, &r, &z.u_lagged, &self.last.eta));
+        match self.effectiveness.update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref()) {
+            Ok(eta) => {
+                est.eta = eta.shaped;
+                est.eta_raw = eta.raw;
+            }
+            Err(e) => {
+                self.effectiveness.reset();
+                self.counters.resets += 1;
+                est.eta = [1.0; MAX_MOTORS];
+                est.eta_raw = [1.0; MAX_MOTORS];
+                est.status = Status::Reset(ResetCause::Effectiveness(e));
+            }
+        }
+
+        // â on y − B0(Ĥ − I)u: remove the fault model's thrust deficit from the force residual.
+        let mut fault_thrust = 0.0;
+        for i in 0..m {
+            fault_thrust += self.residual.b0_column(i)[0] * (est.eta[i] - 1.0) * z.u_filtered[i];
+        }
+        let y_a_body = z.force_body_n + Vector3::new(0.0, 0.0, fault_thrust);
+        let s_ned = z.tracking_error_ned.unwrap_or_else(Vector3::zeros);
+        let (y_a, s) = match frame {
+            ForceFrame::Body => (y_a_body, z.body_to_ned.inverse_transform_vector(&s_ned)),
+            ForceFrame::Ned => (z.body_to_ned.transform_vector(&y_a_body), s_ned),
+        };
+        let predicted = self.adaptation.update(z.dt_s, &self.phi[..h], &y_a, &s);
+        if self.adaptation.is_finite() && predicted.iter().all(|v| v.is_finite()) {
+            let body = to_body(predicted, frame);
+            est.residual_force_body_n = body;
+            est.residual_force_ned_n = z.body_to_ned.transform_vector(&body);
+        } else {
+            self.adaptation.reset();
+            self.counters.resets += 1;
+            est.residual_force_body_n = Vector3::zeros();
+            est.residual_force_ned_n = Vector3::zeros();
+            est.status = Status::Reset(ResetCause::Adaptation);
+        }
+        self.counters.updates += 1;
+        self.last = est;
+        est
+    }
+}
