@@ -5,6 +5,7 @@
 
 pub mod allocate;
 pub mod bench;
+pub mod estimate;
 pub mod link;
 pub mod model;
 pub mod sitl;
