@@ -5,3 +5,5 @@
 
 pub mod model;
 pub mod bench;
+pub mod channel;
+pub mod scripting;

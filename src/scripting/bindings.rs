@@ -1,0 +1,324 @@
+//! The singletons and free functions of ArduPilot's Lua API that `lua/` uses, registered as
+//! globals. Methods are called with `:` in Lua, so each receives the singleton table first.
+//! Signatures: libraries/AP_Scripting/docs/docs.lua; ranges: generator/description/bindings.desc.
+
+use super::state::{GcsText, OffsetState, ServoOverride, AP_MAX_MOTORS, MAVLINK_CAP};
+use super::userdata::{MotorFactorTable, ParameterHandle, SerialHandle, Shared, Vector3f, U32};
+use mlua::{AnyUserData, Lua, MultiValue, Table, Value};
+
+fn rt(msg: String) -> mlua::Error {
+    mlua::Error::RuntimeError(msg)
+}
+
+fn range(fname: &str, arg: usize, v: i64, lo: i64, hi: i64) -> mlua::Result<i64> {
+    if v < lo || v > hi {
+        return Err(rt(format!("bad argument #{arg} to '{fname}' (out of range: expected {lo}..{hi}, got {v})")));
+    }
+    Ok(v)
+}
+
+fn singleton(lua: &Lua, name: &str) -> mlua::Result<Table> {
+    let t = lua.create_table()?;
+    lua.globals().set(name, t.clone())?;
+    Ok(t)
+}
+
+pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
+    let g = lua.globals();
+
+    let s = state.clone();
+    g.set("millis", lua.create_function(move |_, ()| Ok(U32(s.borrow().now_ms as u32)))?)?;
+    let s = state.clone();
+    g.set("micros", lua.create_function(move |_, ()| Ok(U32((s.borrow().now_ms * 1000) as u32)))?)?;
+    g.set("Vector3f", lua.create_function(|_, ()| Ok(Vector3f::default()))?)?;
+    g.set("motor_factor_table", lua.create_function(|_, ()| Ok(MotorFactorTable([[0.0; 4]; AP_MAX_MOTORS])))?)?;
+    let s = state.clone();
+    g.set(
+        "Parameter",
+        lua.create_function(move |_, name: Option<String>| {
+            if let Some(n) = &name {
+                if !s.borrow().params.contains_key(n) {
+                    return Err(rt(format!("Parameter: no parameter named {n}")));
+                }
+            }
+            Ok(ParameterHandle { name, state: s.clone() })
+        })?,
+    )?;
+
+    // gcs
+    let gcs = singleton(lua, "gcs")?;
+    let s = state.clone();
+    gcs.set(
+        "send_text",
+        lua.create_function(move |_, (_, sev, text): (Value, i64, String)| {
+            let sev = range("send_text", 1, sev, 0, 7)?;
+            let mut st = s.borrow_mut();
+            let time_ms = st.now_ms;
+            st.gcs.push(GcsText { time_ms, severity: sev as u8, text });
+            Ok(())
+        })?,
+    )?;
+
+    // param
+    let param = singleton(lua, "param")?;
+    let s = state.clone();
+    param.set(
+        "add_table",
+        lua.create_function(move |_, (_, key, prefix, n): (Value, i64, String, i64)| {
+            let key = range("add_table", 1, key, 0, 200)?;
+            let n = range("add_table", 3, n, 1, 63)?;
+            if prefix.len() > 16 {
+                return Err(rt(format!("bad argument #2 to 'add_table' (prefix '{prefix}' longer than 16)")));
+            }
+            let mut st = s.borrow_mut();
+            match st.param_tables.get(&(key as u32)) {
+                Some((p, _)) if *p != prefix => Ok(false),
+                _ => {
+                    st.param_tables.insert(key as u32, (prefix, n as u32));
+                    Ok(true)
+                }
+            }
+        })?,
+    )?;
+    let s = state.clone();
+    param.set(
+        "add_param",
+        lua.create_function(move |_, (_, key, idx, name, default): (Value, i64, i64, String, f64)| {
+            let idx = range("add_param", 2, idx, 1, 63)?;
+            let mut st = s.borrow_mut();
+            let Some((prefix, n)) = st.param_tables.get(&(key as u32)).cloned() else { return Ok(false) };
+            if idx as u32 > n {
+                return Ok(false);
+            }
+            let full = format!("{prefix}{name}");
+            if full.len() > 16 {
+                return Err(rt(format!("bad argument #3 to 'add_param' (name '{full}' longer than 16)")));
+            }
+            // A stored value (here: one loaded from a .parm file) wins over the default.
+            st.params.entry(full).or_insert(default as f32);
+            Ok(true)
+        })?,
+    )?;
+    let s = state.clone();
+    param.set("get", lua.create_function(move |_, (_, name): (Value, String)| Ok(s.borrow().param(&name).map(f64::from)))?)?;
+    for setter in ["set", "set_and_save"] {
+        let s = state.clone();
+        param.set(
+            setter,
+            lua.create_function(move |_, (_, name, v): (Value, String, f64)| {
+                let mut st = s.borrow_mut();
+                match st.params.get_mut(&name) {
+                    Some(p) => {
+                        *p = v as f32;
+                        Ok(true)
+                    }
+                    None => Ok(false),
+                }
+            })?,
+        )?;
+    }
+
+    // arming
+    let arming = singleton(lua, "arming")?;
+    let s = state.clone();
+    arming.set("is_armed", lua.create_function(move |_, _: Value| Ok(s.borrow().armed))?)?;
+
+    // rc
+    let rc = singleton(lua, "rc")?;
+    let s = state.clone();
+    rc.set(
+        "get_aux_cached",
+        lua.create_function(move |_, (_, f): (Value, i64)| {
+            let f = range("get_aux_cached", 1, f, 0, 65535)?;
+            Ok(s.borrow().aux.get(&(f as u16)).map(|&p| p as i64))
+        })?,
+    )?;
+
+    register_motors(lua, state)?;
+    register_outputs(lua, state)?;
+    register_serial(lua, state)?;
+    register_mavlink(lua, state)?;
+    Ok(())
+}
+
+/// `Motors_dynamic` exists only when FRAME_CLASS is 17 (the dynamic scripting matrix), as in
+/// AP_MotorsMatrix_Scripting_Dynamic; otherwise every call raises.
+fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
+    let md = singleton(lua, "Motors_dynamic")?;
+    let dynamic = |s: &Shared| -> mlua::Result<()> {
+        match s.borrow().param("FRAME_CLASS") {
+            Some(c) if c == 17.0 => Ok(()),
+            other => Err(rt(format!("Motors_dynamic: not available (FRAME_CLASS is {other:?}, needs 17)"))),
+        }
+    };
+    let s = state.clone();
+    md.set(
+        "add_motor",
+        lua.create_function(move |_, (_, num, order): (Value, i64, i64)| {
+            dynamic(&s)?;
+            let num = range("add_motor", 1, num, 0, AP_MAX_MOTORS as i64 - 1)?;
+            let order = range("add_motor", 2, order, 1, AP_MAX_MOTORS as i64)?;
+            let mut st = s.borrow_mut();
+            if st.motors.initialized || st.motors.added.iter().any(|(n, _)| *n as i64 == num) {
+                return Ok(());
+            }
+            st.motors.added.push((num as u8, order as u8));
+            Ok(())
+        })?,
+    )?;
+    let s = state.clone();
+    md.set(
+        "init",
+        lua.create_function(move |_, (_, expected): (Value, i64)| {
+            dynamic(&s)?;
+            let expected = range("init", 1, expected, 1, AP_MAX_MOTORS as i64)?;
+            let mut st = s.borrow_mut();
+            if st.motors.initialized {
+                return Ok(false);
+            }
+            let ok = st.motors.added.len() as i64 == expected;
+            st.motors.initialized = ok;
+            Ok(ok)
+        })?,
+    )?;
+    let s = state.clone();
+    md.set(
+        "load_factors",
+        lua.create_function(move |_, (_, table): (Value, AnyUserData)| {
+            dynamic(&s)?;
+            let t = *table.borrow::<MotorFactorTable>()?;
+            let mut st = s.borrow_mut();
+            // Copied as is: no renormalisation on this path.
+            st.motors.factors = t.0;
+            st.motors.record_load();
+            Ok(())
+        })?,
+    )?;
+
+    let pc = singleton(lua, "poscontrol")?;
+    let s = state.clone();
+    pc.set(
+        "set_posvelaccel_offset",
+        lua.create_function(move |_, (_, pos, vel, acc): (Value, AnyUserData, AnyUserData, AnyUserData)| {
+            let (p, v, a) = (pos.borrow::<Vector3f>()?.0, vel.borrow::<Vector3f>()?.0, acc.borrow::<Vector3f>()?.0);
+            let mut st = s.borrow_mut();
+            let set_ms = st.now_ms;
+            st.offset = Some(OffsetState { pos_ned_m: p, vel_ned_ms: v, accel_ned_mss: a, set_ms });
+            Ok(true)
+        })?,
+    )?;
+    let s = state.clone();
+    pc.set(
+        "get_posvelaccel_offset",
+        lua.create_function(move |_, _: Value| {
+            let st = s.borrow();
+            Ok(match st.offset {
+                Some(o) if st.now_ms.saturating_sub(o.set_ms) < super::state::OFFSET_TIMEOUT_MS => {
+                    (Some(Vector3f(o.pos_ned_m)), Some(Vector3f(o.vel_ned_ms)), Some(Vector3f(o.accel_ned_mss)))
+                }
+                _ => (Some(Vector3f::default()), Some(Vector3f::default()), Some(Vector3f::default())),
+            })
+        })?,
+    )?;
+    Ok(())
+}
+
+fn register_outputs(lua: &Lua, state: &Shared) -> mlua::Result<()> {
+    let srv = singleton(lua, "SRV_Channels")?;
+    let s = state.clone();
+    srv.set(
+        "find_channel",
+        lua.create_function(move |_, (_, function): (Value, i64)| {
+            let st = s.borrow();
+            Ok((1..=32).find(|n| st.param(&format!("SERVO{n}_FUNCTION")) == Some(function as f32)).map(|n| n as i64 - 1))
+        })?,
+    )?;
+    let s = state.clone();
+    srv.set(
+        "set_output_pwm_chan_timeout",
+        lua.create_function(move |_, (_, chan, pwm, timeout_ms): (Value, i64, i64, i64)| {
+            let chan = range("set_output_pwm_chan_timeout", 1, chan, 0, 31)?;
+            let pwm = range("set_output_pwm_chan_timeout", 2, pwm, 0, u16::MAX as i64)?;
+            let timeout_ms = range("set_output_pwm_chan_timeout", 3, timeout_ms, 0, u16::MAX as i64)?;
+            let mut st = s.borrow_mut();
+            let until_ms = st.now_ms + timeout_ms as u64;
+            st.overrides.insert(chan as u8, ServoOverride { pwm: pwm as u16, until_ms });
+            Ok(())
+        })?,
+    )?;
+    Ok(())
+}
+
+fn register_serial(lua: &Lua, state: &Shared) -> mlua::Result<()> {
+    let serial = singleton(lua, "serial")?;
+    let s = state.clone();
+    serial.set(
+        "find_serial",
+        lua.create_function(move |lua, (_, instance): (Value, i64)| {
+            let instance = range("find_serial", 1, instance, 0, 9)? as u8;
+            if !s.borrow().serial.contains_key(&instance) {
+                return Ok(Value::Nil);
+            }
+            Ok(Value::UserData(lua.create_userdata(SerialHandle { instance, state: s.clone() })?))
+        })?,
+    )?;
+    Ok(())
+}
+
+fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
+    let mav = singleton(lua, "mavlink")?;
+    let s = state.clone();
+    mav.set(
+        "init",
+        lua.create_function(move |_, (_, ids, queue): (Value, i64, i64)| {
+            let ids = range("init", 1, ids, 0, MAVLINK_CAP as i64)?;
+            let queue = range("init", 2, queue, 0, MAVLINK_CAP as i64)?;
+            let mut st = s.borrow_mut();
+            if st.mavlink.init.is_none() {
+                st.mavlink.init = Some((ids as u32, queue as u32));
+            }
+            Ok(())
+        })?,
+    )?;
+    let s = state.clone();
+    mav.set(
+        "register_rx_msgid",
+        lua.create_function(move |_, (_, id): (Value, i64)| {
+            let id = range("register_rx_msgid", 1, id, 0, (1 << 24) - 1)? as u32;
+            let mut st = s.borrow_mut();
+            let Some((cap, _)) = st.mavlink.init else {
+                return Err(rt("mavlink:register_rx_msgid: mavlink:init has not been called".into()));
+            };
+            if st.mavlink.rx_ids.contains(&id) || st.mavlink.rx_ids.len() as u32 >= cap {
+                return Ok(false);
+            }
+            st.mavlink.rx_ids.push(id);
+            Ok(true)
+        })?,
+    )?;
+    let s = state.clone();
+    mav.set(
+        "receive_chan",
+        lua.create_function(move |lua, _: Value| {
+            let Some((bytes, chan, ts)) = s.borrow_mut().mavlink.queue.pop_front() else {
+                return Ok(MultiValue::new());
+            };
+            let mut out = MultiValue::new();
+            out.push_back(Value::String(lua.create_string(&bytes)?));
+            out.push_back(Value::Integer(chan as i64));
+            out.push_back(Value::UserData(lua.create_userdata(U32(ts))?));
+            Ok(out)
+        })?,
+    )?;
+    let s = state.clone();
+    mav.set(
+        "send_chan",
+        lua.create_function(move |_, (_, chan, msgid, payload): (Value, i64, i64, mlua::LuaString)| {
+            let chan = range("send_chan", 1, chan, 0, 7)? as u8;
+            let msgid = range("send_chan", 2, msgid, 0, (1 << 24) - 1)? as u32;
+            s.borrow_mut().mavlink.sent.push(super::state::MavlinkSent { chan, msgid, payload: payload.as_bytes().to_vec() });
+            Ok(true)
+        })?,
+    )?;
+    Ok(())
+}

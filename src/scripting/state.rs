@@ -1,0 +1,151 @@
+//! What the ArduPilot API stand-in exposes to its owner: plain data, no Lua. The embedded
+//! simulator reads the mixer, offsets and servo overrides from here; tests read the rest.
+
+use crate::model::{FactorTable, MotorFactors};
+use std::collections::{BTreeMap, HashSet, VecDeque};
+
+/// AP_MOTORS_MAX_NUM_MOTORS on current firmware: the length of `motor_factor_table()` arrays.
+pub const AP_MAX_MOTORS: usize = 32;
+/// `mavlink:init` caps both its arguments at 25 (AP_Scripting bindings).
+pub const MAVLINK_CAP: u32 = 25;
+/// `poscontrol:set_posvelaccel_offset` offsets lapse this long after the last call.
+pub const OFFSET_TIMEOUT_MS: u64 = 3000;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct GcsText {
+    pub time_ms: u64,
+    pub severity: u8,
+    pub text: String,
+}
+
+/// `Motors_dynamic` as ArduPilot's AP_MotorsMatrix_Scripting_Dynamic keeps it.
+#[derive(Clone, Debug, Default)]
+pub struct MotorsState {
+    /// (motor number 0-based, testing order) in the order added.
+    pub added: Vec<(u8, u8)>,
+    pub initialized: bool,
+    pub factors: [[f32; 4]; AP_MAX_MOTORS], // throttle, roll, pitch, yaw
+    pub loads: u64,
+    /// When `Some`, every distinct table loaded (as f32 bit patterns of the added motors).
+    pub distinct_loads: Option<HashSet<Vec<u32>>>,
+}
+
+impl MotorsState {
+    /// The loaded factors of motors 1..=n, where n is the number added; `None` before init.
+    pub fn table(&self) -> Option<FactorTable> {
+        if !self.initialized {
+            return None;
+        }
+        let n = self.added.len().min(crate::model::MAX_MOTORS);
+        let mut rows = [MotorFactors::default(); crate::model::MAX_MOTORS];
+        for (i, row) in rows.iter_mut().enumerate().take(n) {
+            let [throttle, roll, pitch, yaw] = self.factors[i];
+            *row = MotorFactors { throttle, roll, pitch, yaw };
+        }
+        FactorTable::new(&rows[..n])
+    }
+
+    pub(crate) fn record_load(&mut self) {
+        self.loads += 1;
+        let n = self.added.len();
+        if let Some(set) = self.distinct_loads.as_mut() {
+            let bits = self.factors[..n].iter().flat_map(|r| r.iter().map(|v| v.to_bits())).collect();
+            set.insert(bits);
+        }
+    }
+}
+
+/// The last `set_posvelaccel_offset` call.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OffsetState {
+    pub pos_ned_m: [f32; 3],
+    pub vel_ned_ms: [f32; 3],
+    pub accel_ned_mss: [f32; 3],
+    pub set_ms: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ServoOverride {
+    pub pwm: u16,
+    pub until_ms: u64,
+}
+
+/// A scripting serial port (SERIALn_PROTOCOL 28) as `serial:find_serial` hands it out.
+#[derive(Clone, Debug)]
+pub struct SerialPort {
+    pub rx: VecDeque<u8>,
+    pub rx_capacity: usize,
+    pub rx_dropped: u64,
+    pub tx: Vec<u8>,
+    pub baud: Option<u32>,
+}
+
+impl SerialPort {
+    pub fn new(rx_capacity: usize) -> SerialPort {
+        SerialPort { rx: VecDeque::with_capacity(rx_capacity), rx_capacity, rx_dropped: 0, tx: Vec::new(), baud: None }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MavlinkSent {
+    pub chan: u8,
+    pub msgid: u32,
+    pub payload: Vec<u8>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct MavlinkState {
+    /// (num_rx_msgid, msg_queue_length) from `mavlink:init`.
+    pub init: Option<(u32, u32)>,
+    pub rx_ids: Vec<u32>,
+    /// (mavlink_message_t bytes, channel, receive time ms).
+    pub queue: VecDeque<(Vec<u8>, u8, u32)>,
+    pub dropped: u64,
+    pub sent: Vec<MavlinkSent>,
+}
+
+/// Everything the stand-in holds. One owner: the [`super::ScriptHost`].
+#[derive(Clone, Debug, Default)]
+pub struct HostState {
+    pub now_ms: u64,
+    /// Parameters, as ArduPilot stores them (float).
+    pub params: BTreeMap<String, f32>,
+    /// Script parameter tables: key → (prefix, size).
+    pub param_tables: BTreeMap<u32, (String, u32)>,
+    pub gcs: Vec<GcsText>,
+    pub armed: bool,
+    pub motors: MotorsState,
+    pub offset: Option<OffsetState>,
+    /// Servo channel (0-based) → forced output.
+    pub overrides: BTreeMap<u8, ServoOverride>,
+    /// `find_serial` instance → port.
+    pub serial: BTreeMap<u8, SerialPort>,
+    pub mavlink: MavlinkState,
+    /// Aux function number → cached switch position (0 low, 1 middle, 2 high).
+    pub aux: BTreeMap<u16, u8>,
+}
+
+impl HostState {
+    pub fn param(&self, name: &str) -> Option<f32> {
+        self.params.get(name).copied()
+    }
+
+    /// The NED acceleration offset the position controller applies now: zero once
+    /// [`OFFSET_TIMEOUT_MS`] passed since the last call, as ArduCopter does.
+    pub fn accel_offset_ned_mss(&self) -> [f32; 3] {
+        match self.offset {
+            Some(o) if self.now_ms.saturating_sub(o.set_ms) < OFFSET_TIMEOUT_MS => o.accel_ned_mss,
+            _ => [0.0; 3],
+        }
+    }
+
+    /// Servo overrides still in force now: channel (0-based) → PWM.
+    pub fn active_overrides(&self) -> impl Iterator<Item = (u8, u16)> + '_ {
+        self.overrides.iter().filter(|(_, o)| o.until_ms > self.now_ms).map(|(c, o)| (*c, o.pwm))
+    }
+
+    /// Texts containing `needle`.
+    pub fn texts_with(&self, needle: &str) -> Vec<&GcsText> {
+        self.gcs.iter().filter(|t| t.text.contains(needle)).collect()
+    }
+}
