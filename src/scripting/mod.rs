@@ -206,7 +206,10 @@ impl ScriptHost {
                 .filter(|(t, _)| *t <= now_ms)
                 .min();
             let Some((t, i)) = due else { break };
-            self.state.borrow_mut().now_ms = t.max(self.state.borrow().now_ms);
+            {
+                let mut st = self.state.borrow_mut();
+                st.now_ms = t.max(st.now_ms);
+            }
             let (f, _) = self.scripts[i].next.take().expect("due script has a callback");
             let result: mlua::Result<(Option<Function>, Option<i64>)> = f.call(());
             match result {
