@@ -5,7 +5,9 @@
 
 pub mod allocate;
 pub mod bench;
+pub mod channel;
 pub mod estimate;
 pub mod link;
 pub mod model;
+pub mod scripting;
 pub mod sitl;
