@@ -5,3 +5,4 @@
 
 pub mod model;
 pub mod bench;
+pub mod link;

@@ -1,0 +1,70 @@
+//! The few messages the bridge itself originates, built in one place so their fields
+//! (types, ids, units) are chosen once.
+
+use mavlink::dialects::ardupilotmega::*;
+
+/// Our heartbeat: an onboard controller, not an autopilot, so ArduPilot and GCSs do not
+/// mistake us for a vehicle (MAV_AUTOPILOT_INVALID is what companion software sends).
+pub fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// MAV_CMD_SET_MESSAGE_INTERVAL for `message_id`, `interval_us` between messages.
+pub fn set_message_interval(
+    target_system: u8,
+    target_component: u8,
+    message_id: u32,
+    interval_us: f32,
+) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: message_id as f32,
+        param2: interval_us,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        // 0: send on the link that asked (ArduPilot's GCS_MAVLINK::set_message_interval).
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        target_system,
+        target_component,
+        confirmation: 0,
+    })
+}
+
+pub fn param_request_read(target_system: u8, target_component: u8, name: &str) -> MavMessage {
+    MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system,
+        target_component,
+        param_id: name.into(),
+    })
+}
+
+/// STATUSTEXT for the GCS; text longer than the 50-byte field is cut (no chunking: our
+/// status lines are short on purpose).
+pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut bytes = [0u8; 50];
+    let n = text.len().min(50);
+    bytes[..n].copy_from_slice(&text.as_bytes()[..n]);
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: bytes.into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}
+
+/// The NUL-padded 16-byte parameter name as text.
+pub fn param_name(id: &mavlink::types::CharArray<16>) -> String {
+    let bytes: &[u8] = &id[..];
+    let end = bytes.iter().position(|b| *b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}

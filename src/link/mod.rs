@@ -1,0 +1,16 @@
+//! MAVLink links: connection strings, transports, framing, the link task (heartbeat out,
+//! heartbeat watchdog, reconnect with backoff), the .tlog writer and the PARAM client.
+//!
+//! The mavlink crate is used for its dialect and frame layout only; everything the rest of the
+//! program sees is our own [`LinkHandle`], so the crate's coming async redesign stays here.
+
+pub mod actor;
+pub mod address;
+pub mod frame;
+pub mod messages;
+pub mod tlog_writer;
+pub mod transport;
+
+pub use actor::{spawn, Inbound, LinkConfig, LinkError, LinkHandle, LinkState, LinkStatus};
+pub use address::{AddressError, LinkAddress};
+pub use frame::{Frame, FrameCounters, FrameDecoder, FrameEncoder};
