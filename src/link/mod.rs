@@ -8,6 +8,7 @@ pub mod actor;
 pub mod address;
 pub mod frame;
 pub mod messages;
+pub mod tlog;
 pub mod tlog_writer;
 pub mod transport;
 
