@@ -7,3 +7,4 @@ pub mod bench;
 pub mod link;
 pub mod model;
 pub mod sitl;
+pub mod telemetry;
