@@ -1,0 +1,371 @@
+//! Pre-flight checks on the vehicle's parameters: refuse to start, saying why, when the flight
+//! controller is not set up the way the bridge needs. Plain synchronous code over a readout.
+
+use super::params::ParamReadout;
+
+/// FRAME_CLASS 17: the dynamic scripting matrix (AP_Motors_Class.h, MOTOR_FRAME_DYNAMIC_SCRIPTING_MATRIX),
+/// the only frame whose mixer a Lua script may replace in flight.
+pub const FRAME_CLASS_DYNAMIC_SCRIPTING: u8 = 17;
+/// Servo outputs whose functions we read (SERVO_OUTPUT_RAW port 0 covers these 16).
+pub const SERVO_CHANNELS: u8 = 16;
+
+/// What the bridge needs of this vehicle (from the vehicle file and the run options).
+#[derive(Debug, Clone)]
+pub struct VehicleRequirements {
+    pub motor_count: usize,
+    /// 1-based servo channel driving each motor (index 0 = ArduPilot motor 1).
+    pub motor_servos: Vec<u8>,
+    /// Parameters our Lua scripts create when they start: their presence shows the scripts run.
+    pub script_params: Vec<String>,
+    /// `--shadow` sends nothing that changes the vehicle, so any frame class is allowed.
+    pub shadow: bool,
+}
+
+impl VehicleRequirements {
+    /// The project convention: motor i on SERVO(i+1) with SERVOn_FUNCTION 33+i.
+    pub fn conventional(motor_count: usize) -> Self {
+        Self {
+            motor_count,
+            motor_servos: (1..=motor_count as u8).collect(),
+            script_params: Vec::new(),
+            shadow: false,
+        }
+    }
+
+    /// Every parameter the checks look at.
+    pub fn param_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = [
+            "FRAME_CLASS",
+            "SCR_ENABLE",
+            "MOT_PWM_MIN",
+            "MOT_PWM_MAX",
+            "MOT_SPIN_MIN",
+            "MOT_SPIN_MAX",
+            "MOT_THST_EXPO",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        names.extend((1..=SERVO_CHANNELS).map(|n| format!("SERVO{n}_FUNCTION")));
+        names.extend(self.script_params.iter().cloned());
+        names
+    }
+}
+
+/// The output chain the model needs (MOT_* is ArduPilot's thrust curve, AP_MotorsMulticopter.cpp).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutputParams {
+    pub frame_class: u8,
+    pub pwm_min_us: f32,
+    pub pwm_max_us: f32,
+    pub spin_min: f32,
+    pub spin_max: f32,
+    pub thrust_expo: f32,
+    /// 1-based servo channel of each motor, as the vehicle reports it.
+    pub motor_servos: Vec<u8>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PreflightError {
+    #[error("parameter {name} did not arrive from the vehicle")]
+    Missing { name: String },
+    #[error("parameter {name} = {value}: expected {expected}")]
+    OutOfRange {
+        name: String,
+        value: f32,
+        expected: &'static str,
+    },
+    #[error("FRAME_CLASS is {got}: expected 17 (dynamic scripting matrix) so the bridge may change the mixer; set FRAME_CLASS 17 or run with --shadow")]
+    FrameClass { got: f32 },
+    #[error("SCR_ENABLE is {got}: expected 1 (Lua scripting on) for the bridge's scripts")]
+    ScriptingOff { got: f32 },
+    #[error("the bridge's Lua scripts are not running: their parameters {missing:?} are absent (are the scripts in APM/scripts/ and did they start?)")]
+    ScriptsNotRunning { missing: Vec<String> },
+    #[error("motor {motor}: the vehicle file puts it on SERVO{expected}, but the vehicle drives it from {found}")]
+    MotorMap {
+        motor: usize,
+        expected: u8,
+        found: String,
+    },
+    #[error("SERVO{servo}_FUNCTION is {function} (motor {motor}), but the vehicle file has {motor_count} motors")]
+    ExtraMotor {
+        servo: u8,
+        function: f32,
+        motor: usize,
+        motor_count: usize,
+    },
+}
+
+/// All problems found, so a user fixes them in one go.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the vehicle is not set up for the bridge:\n  - {}", .problems.iter().map(|p| p.to_string()).collect::<Vec<_>>().join("\n  - "))]
+pub struct PreflightFailure {
+    pub problems: Vec<PreflightError>,
+}
+
+/// ArduPilot motor number (1-based) of a servo function, if it is a motor
+/// (SRV_Channel.h: k_motor1..8 = 33..40, k_motor9..12 = 82..85).
+pub fn motor_of_function(function: f32) -> Option<usize> {
+    if function.fract() != 0.0 {
+        return None;
+    }
+    match function as i32 {
+        f @ 33..=40 => Some((f - 32) as usize),
+        f @ 82..=85 => Some((f - 73) as usize),
+        _ => None,
+    }
+}
+
+pub fn check(
+    readout: &ParamReadout,
+    req: &VehicleRequirements,
+) -> Result<OutputParams, PreflightFailure> {
+    let mut problems = Vec::new();
+    let get = |name: &str, problems: &mut Vec<PreflightError>| -> Option<f32> {
+        match readout.get(name) {
+            None => {
+                problems.push(PreflightError::Missing { name: name.into() });
+                None
+            }
+            Some(v) if !v.is_finite() => {
+                problems.push(PreflightError::OutOfRange {
+                    name: name.into(),
+                    value: v,
+                    expected: "a finite number",
+                });
+                None
+            }
+            Some(v) => Some(v),
+        }
+    };
+    let ranged = |name: &str,
+                      ok: fn(f32) -> bool,
+                      expected: &'static str,
+                      problems: &mut Vec<PreflightError>| {
+        let v = get(name, problems)?;
+        if ok(v) {
+            Some(v)
+        } else {
+            problems.push(PreflightError::OutOfRange {
+                name: name.into(),
+                value: v,
+                expected,
+            });
+            None
+        }
+    };
+
+    let frame_class = readout.get("FRAME_CLASS");
+    if !req.shadow {
+        match frame_class {
+            None => problems.push(PreflightError::Missing {
+                name: "FRAME_CLASS".into(),
+            }),
+            Some(v) if v != f32::from(FRAME_CLASS_DYNAMIC_SCRIPTING) => {
+                problems.push(PreflightError::FrameClass { got: v })
+            }
+            _ => {}
+        }
+        match readout.get("SCR_ENABLE") {
+            None => problems.push(PreflightError::ScriptsNotRunning {
+                missing: vec!["SCR_ENABLE".into()],
+            }),
+            Some(v) if v != 1.0 => problems.push(PreflightError::ScriptingOff { got: v }),
+            _ => {}
+        }
+        let missing: Vec<String> = req
+            .script_params
+            .iter()
+            .filter(|n| readout.get(n).is_none())
+            .cloned()
+            .collect();
+        if !missing.is_empty() {
+            problems.push(PreflightError::ScriptsNotRunning { missing });
+        }
+    }
+
+    let pwm_min = ranged(
+        "MOT_PWM_MIN",
+        |v| (800.0..=2200.0).contains(&v),
+        "800..2200 µs (0, ArduPilot's 'use RC3 range', is not supported)",
+        &mut problems,
+    );
+    let pwm_max = ranged(
+        "MOT_PWM_MAX",
+        |v| (800.0..=2200.0).contains(&v),
+        "800..2200 µs",
+        &mut problems,
+    );
+    if let (Some(lo), Some(hi)) = (pwm_min, pwm_max) {
+        if lo >= hi {
+            problems.push(PreflightError::OutOfRange {
+                name: "MOT_PWM_MAX".into(),
+                value: hi,
+                expected: "more than MOT_PWM_MIN",
+            });
+        }
+    }
+    let spin_min = ranged(
+        "MOT_SPIN_MIN",
+        |v| (0.0..1.0).contains(&v),
+        "0..1",
+        &mut problems,
+    );
+    let spin_max = ranged(
+        "MOT_SPIN_MAX",
+        |v| v > 0.0 && v <= 1.0,
+        "0..1",
+        &mut problems,
+    );
+    if let (Some(lo), Some(hi)) = (spin_min, spin_max) {
+        if lo >= hi {
+            problems.push(PreflightError::OutOfRange {
+                name: "MOT_SPIN_MAX".into(),
+                value: hi,
+                expected: "more than MOT_SPIN_MIN",
+            });
+        }
+    }
+    let expo = ranged(
+        "MOT_THST_EXPO",
+        |v| (-1.0..=1.0).contains(&v),
+        "-1..1",
+        &mut problems,
+    );
+
+    // Which servos drive which motor, as the vehicle has it.
+    let mut servos_of_motor: Vec<Vec<u8>> = vec![Vec::new(); req.motor_count.max(12)];
+    for servo in 1..=SERVO_CHANNELS {
+        let name = format!("SERVO{servo}_FUNCTION");
+        let Some(function) = get(&name, &mut problems) else {
+            continue;
+        };
+        if let Some(motor) = motor_of_function(function) {
+            if motor > req.motor_count {
+                problems.push(PreflightError::ExtraMotor {
+                    servo,
+                    function,
+                    motor,
+                    motor_count: req.motor_count,
+                });
+            } else {
+                servos_of_motor[motor - 1].push(servo);
+            }
+        }
+    }
+    let mut motor_servos = Vec::with_capacity(req.motor_count);
+    for motor in 1..=req.motor_count {
+        let expected = req.motor_servos.get(motor - 1).copied().unwrap_or(motor as u8);
+        let found = &servos_of_motor[motor - 1];
+        if found.as_slice() != [expected] {
+            let found = match found.as_slice() {
+                [] => "no servo output".to_string(),
+                many => many
+                    .iter()
+                    .map(|s| format!("SERVO{s}"))
+                    .collect::<Vec<_>>()
+                    .join(" and "),
+            };
+            problems.push(PreflightError::MotorMap {
+                motor,
+                expected,
+                found,
+            });
+        }
+        motor_servos.push(expected);
+    }
+
+    if !problems.is_empty() {
+        return Err(PreflightFailure { problems });
+    }
+    Ok(OutputParams {
+        frame_class: frame_class.unwrap_or(0.0) as u8,
+        pwm_min_us: pwm_min.unwrap_or_default(),
+        pwm_max_us: pwm_max.unwrap_or_default(),
+        spin_min: spin_min.unwrap_or_default(),
+        spin_max: spin_max.unwrap_or_default(),
+        thrust_expo: expo.unwrap_or_default(),
+        motor_servos,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn octa_scripting() -> ParamReadout {
+        let mut r = ParamReadout::default();
+        for (k, v) in [
+            ("FRAME_CLASS", 17.0),
+            ("SCR_ENABLE", 1.0),
+            ("MOT_PWM_MIN", 1000.0),
+            ("MOT_PWM_MAX", 2000.0),
+            ("MOT_SPIN_MIN", 0.15),
+            ("MOT_SPIN_MAX", 0.95),
+            ("MOT_THST_EXPO", 0.65),
+            ("NFFT_ENABLE", 1.0),
+        ] {
+            r.values.insert(k.into(), v);
+        }
+        for n in 1..=16u8 {
+            let f = if n <= 8 { 32.0 + f32::from(n) } else { 0.0 };
+            r.values.insert(format!("SERVO{n}_FUNCTION"), f);
+        }
+        r
+    }
+
+    fn req() -> VehicleRequirements {
+        VehicleRequirements {
+            script_params: vec!["NFFT_ENABLE".into()],
+            ..VehicleRequirements::conventional(8)
+        }
+    }
+
+    #[test]
+    fn a_vehicle_set_up_right_passes() {
+        let p = check(&octa_scripting(), &req()).unwrap();
+        assert_eq!(p.motor_servos, (1..=8).collect::<Vec<u8>>());
+        assert_eq!(p.thrust_expo, 0.65);
+        assert_eq!(p.frame_class, 17);
+    }
+
+    #[test]
+    fn each_setup_fault_is_named() {
+        let mut r = octa_scripting();
+        r.values.insert("FRAME_CLASS".into(), 3.0);
+        r.values.remove("NFFT_ENABLE");
+        r.values.insert("SERVO3_FUNCTION".into(), 36.0); // motor 4 twice, motor 3 nowhere
+        r.values.insert("SERVO9_FUNCTION".into(), 82.0); // motor 9 on an octa
+        r.values.insert("MOT_SPIN_MIN".into(), f32::NAN);
+        let e = check(&r, &req()).unwrap_err();
+        let text = e.to_string();
+        for needle in [
+            "FRAME_CLASS is 3",
+            "NFFT_ENABLE",
+            "motor 3: the vehicle file puts it on SERVO3, but the vehicle drives it from no servo output",
+            "motor 4: the vehicle file puts it on SERVO4, but the vehicle drives it from SERVO3 and SERVO4",
+            "SERVO9_FUNCTION is 82 (motor 9), but the vehicle file has 8 motors",
+            "MOT_SPIN_MIN = NaN",
+        ] {
+            assert!(text.contains(needle), "missing `{needle}` in:\n{text}");
+        }
+        assert_eq!(e.problems.len(), 6, "{text}");
+    }
+
+    #[test]
+    fn shadow_allows_any_frame_class_but_not_a_wrong_motor_map() {
+        let mut r = octa_scripting();
+        r.values.insert("FRAME_CLASS".into(), 3.0);
+        r.values.remove("SCR_ENABLE");
+        let shadow = VehicleRequirements {
+            shadow: true,
+            ..req()
+        };
+        assert!(check(&r, &shadow).is_ok());
+        r.values.insert("SERVO1_FUNCTION".into(), 0.0);
+        assert!(check(&r, &shadow).is_err());
+        // Without shadow, scripting off is its own complaint.
+        let e = check(&r, &req()).unwrap_err().to_string();
+        assert!(e.contains("SCR_ENABLE"), "{e}");
+    }
+}
