@@ -149,17 +149,20 @@ impl LinkHandle {
     /// Waits until the vehicle's HEARTBEAT has been seen, up to `limit`.
     pub async fn wait_connected(&self, limit: Duration) -> bool {
         let mut status = self.status.clone();
-        timeout(
-            limit,
-            status.wait_for(|s| s.state == LinkState::Connected),
-        )
-        .await
-        .is_ok_and(|r| r.is_ok())
+        timeout(limit, status.wait_for(|s| s.state == LinkState::Connected))
+            .await
+            .is_ok_and(|r| r.is_ok())
     }
 }
 
 /// Starts the link task on the current runtime.
 pub fn spawn(config: LinkConfig) -> Result<(LinkHandle, JoinHandle<()>), LinkError> {
+    let (handle, pending) = prepare(config)?;
+    Ok((handle, pending.start()))
+}
+
+/// Builds the link without starting it, so receivers can subscribe before the first frame.
+pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkError> {
     let tlog = config.tlog.as_deref().map(TlogWriter::create).transpose()?;
     let (out_tx, out_rx) = mpsc::channel(config.outbound_capacity);
     let (in_tx, _) = broadcast::channel(config.inbound_capacity);
@@ -182,7 +185,16 @@ pub fn spawn(config: LinkConfig) -> Result<(LinkHandle, JoinHandle<()>), LinkErr
         status_tx,
         status: LinkStatus::default(),
     };
-    Ok((handle, tokio::spawn(actor.run())))
+    Ok((handle, PendingLink(actor)))
+}
+
+/// A link built by [`prepare`], not yet running.
+pub struct PendingLink(LinkActor);
+
+impl PendingLink {
+    pub fn start(self) -> JoinHandle<()> {
+        tokio::spawn(self.0.run())
+    }
 }
 
 struct LinkActor {
@@ -365,7 +377,10 @@ impl LinkActor {
         }
         self.status.counters = self.decoder.counters();
         if saw_heartbeat && self.status.state != LinkState::Connected {
-            tracing::info!("link: vehicle system {} is talking", self.config.target_system);
+            tracing::info!(
+                "link: vehicle system {} is talking",
+                self.config.target_system
+            );
             self.set_state(LinkState::Connected);
         }
         saw_heartbeat

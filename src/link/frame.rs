@@ -185,7 +185,9 @@ impl FrameDecoder {
             self.scratch.as_mut_slice()[..total].copy_from_slice(&avail[..total]);
             let raw = &*self.scratch;
             let msgid = raw.message_id();
-            if MavMessage::extra_crc(msgid) == 0 && MavMessage::default_message_from_id(msgid).is_none() {
+            if MavMessage::extra_crc(msgid) == 0
+                && MavMessage::default_message_from_id(msgid).is_none()
+            {
                 // Without CRC_EXTRA the frame cannot be checked; trust its length and step over
                 // it, as pymavlink does with messages outside its dialect.
                 self.counters.unknown_messages += 1;

@@ -14,7 +14,9 @@ pub mod tlog;
 pub mod tlog_writer;
 pub mod transport;
 
-pub use actor::{spawn, Inbound, LinkConfig, LinkError, LinkHandle, LinkState, LinkStatus};
+pub use actor::{
+    prepare, spawn, Inbound, LinkConfig, LinkError, LinkHandle, LinkState, LinkStatus, PendingLink,
+};
 pub use address::{AddressError, LinkAddress};
 pub use frame::{Frame, FrameCounters, FrameDecoder, FrameEncoder};
 pub use params::{read_params, ParamReadout, ParamTarget};

@@ -139,9 +139,9 @@ pub fn check(
         }
     };
     let ranged = |name: &str,
-                      ok: fn(f32) -> bool,
-                      expected: &'static str,
-                      problems: &mut Vec<PreflightError>| {
+                  ok: fn(f32) -> bool,
+                  expected: &'static str,
+                  problems: &mut Vec<PreflightError>| {
         let v = get(name, problems)?;
         if ok(v) {
             Some(v)
@@ -255,7 +255,11 @@ pub fn check(
     }
     let mut motor_servos = Vec::with_capacity(req.motor_count);
     for motor in 1..=req.motor_count {
-        let expected = req.motor_servos.get(motor - 1).copied().unwrap_or(motor as u8);
+        let expected = req
+            .motor_servos
+            .get(motor - 1)
+            .copied()
+            .unwrap_or(motor as u8);
         let found = &servos_of_motor[motor - 1];
         if found.as_slice() != [expected] {
             let found = match found.as_slice() {

@@ -70,7 +70,10 @@ mod tests {
         assert_eq!(c.stamp(1_000, MessageTime::BootMs(5)), Some(5_000));
         assert_eq!(c.stamp(1_500, MessageTime::None), Some(5_500));
         let near_wrap = WRAP_US - 10;
-        assert_eq!(c.stamp(2_000, MessageTime::BootUs(near_wrap)), Some(near_wrap));
+        assert_eq!(
+            c.stamp(2_000, MessageTime::BootUs(near_wrap)),
+            Some(near_wrap)
+        );
         assert_eq!(
             c.stamp(2_030, MessageTime::BootUs32(20)),
             Some(WRAP_US + 20)

@@ -130,7 +130,15 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
             )),
         ),
         MavMessage::ATTITUDE_QUATERNION(m) => {
-            if !all_finite(&[m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed]) {
+            if !all_finite(&[
+                m.q1,
+                m.q2,
+                m.q3,
+                m.q4,
+                m.rollspeed,
+                m.pitchspeed,
+                m.yawspeed,
+            ]) {
                 return None;
             }
             let q = Quaternion::new(m.q1.into(), m.q2.into(), m.q3.into(), m.q4.into());
@@ -147,7 +155,14 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
             )
         }
         MavMessage::ATTITUDE(m) => {
-            if !all_finite(&[m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed]) {
+            if !all_finite(&[
+                m.roll,
+                m.pitch,
+                m.yaw,
+                m.rollspeed,
+                m.pitchspeed,
+                m.yawspeed,
+            ]) {
                 return None;
             }
             (
@@ -206,9 +221,9 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
         MavMessage::HEARTBEAT(m) => (
             MessageTime::None,
             SampleData::Heartbeat(HeartbeatSample {
-                armed: m
-                    .base_mode
-                    .contains(mavlink::dialects::ardupilotmega::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+                armed: m.base_mode.contains(
+                    mavlink::dialects::ardupilotmega::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                ),
                 custom_mode: m.custom_mode,
             }),
         ),

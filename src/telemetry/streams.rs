@@ -84,9 +84,13 @@ pub fn interval_us(rate_hz: f64) -> Result<u32, StreamError> {
 pub enum StreamHealth {
     Fresh,
     /// Seen, but not for `age_ms`.
-    Stale { age_ms: f64 },
+    Stale {
+        age_ms: f64,
+    },
     /// Not seen at all since monitoring began, `waited_ms` ago.
-    Missing { waited_ms: f64 },
+    Missing {
+        waited_ms: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,7 +104,11 @@ impl std::fmt::Display for StreamProblem {
         match self.health {
             StreamHealth::Fresh => write!(f, "{}: fresh", self.stream.name()),
             StreamHealth::Stale { age_ms } => {
-                write!(f, "{}: stale, last seen {age_ms:.0} ms ago", self.stream.name())
+                write!(
+                    f,
+                    "{}: stale, last seen {age_ms:.0} ms ago",
+                    self.stream.name()
+                )
             }
             StreamHealth::Missing { waited_ms } => write!(
                 f,

@@ -137,6 +137,9 @@ async fn run(
                 });
             },
             _ = tick.tick() => {
+                if samples.is_closed() {
+                    return;
+                }
                 let problems: Vec<StreamProblem> =
                     ingest.monitor().problems(unix_time_us()).collect();
                 let names = |p: &[StreamProblem]| p.iter().map(|p| p.stream).collect::<Vec<_>>();
