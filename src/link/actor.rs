@@ -60,7 +60,7 @@ impl LinkConfig {
             heartbeat_period: Duration::from_secs(1),
             watchdog_timeout: Duration::from_secs(3),
             backoff_initial: Duration::from_millis(250),
-            backoff_max: Duration::from_secs(4),
+            backoff_max: Duration::from_secs(2),
             open_timeout: Duration::from_secs(5),
             tlog: None,
             inbound_capacity: 2048,
