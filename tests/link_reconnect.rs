@@ -36,7 +36,7 @@ fn imu(time_usec: u64) -> MavMessage {
 /// The vehicle's traffic for one 20 ms tick: IMU always, HEARTBEAT once a second.
 fn vehicle_frames(enc: &mut FrameEncoder, tick: u64, out: &mut Vec<u8>) {
     out.clear();
-    if tick % 50 == 0 {
+    if tick.is_multiple_of(50) {
         out.extend_from_slice(enc.encode(&vehicle_heartbeat()));
     }
     out.extend_from_slice(enc.encode(&imu(tick * 20_000)));

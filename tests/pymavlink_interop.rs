@@ -226,7 +226,7 @@ async fn decode_blast(link_for_us: String, link_for_peer: Option<String>) {
     let mut first_us = None;
     let mut last_us = 0;
     let deadline = tokio::time::Instant::now() + Duration::from_secs(25);
-    while seen.iter().any(|n| *n == 0) {
+    while seen.contains(&0) {
         let frame = match tokio::time::timeout_at(deadline, inbound.recv()).await {
             Err(_) => break,
             Ok(Ok(f)) => f,

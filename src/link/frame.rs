@@ -347,7 +347,11 @@ mod tests {
                 state ^= state << 13;
                 state ^= state >> 17;
                 state ^= state << 5;
-                *b = if state % 11 == 0 { STX_V2 } else { state as u8 };
+                *b = if state.is_multiple_of(11) {
+                    STX_V2
+                } else {
+                    state as u8
+                };
             }
             let mut rest: &[u8] = &chunk;
             while !rest.is_empty() {
