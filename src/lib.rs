@@ -11,3 +11,4 @@ pub mod link;
 pub mod model;
 pub mod scripting;
 pub mod sitl;
+pub mod telemetry;
