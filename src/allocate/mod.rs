@@ -73,8 +73,14 @@ impl std::fmt::Display for Axis {
 pub enum Rejection {
     #[error("actuation matrix has {got} motor columns, expected {expected}")]
     WrongMotorCount { expected: usize, got: usize },
-    #[error("actuation matrix entry (row {row}, motor {motor}) is {value}, expected a finite number")]
-    NonFiniteInput { row: usize, motor: usize, value: f64 },
+    #[error(
+        "actuation matrix entry (row {row}, motor {motor}) is {value}, expected a finite number"
+    )]
+    NonFiniteInput {
+        row: usize,
+        motor: usize,
+        value: f64,
+    },
     #[error("{axis} is not controllable with the remaining motors ({detail})")]
     Uncontrollable { axis: Axis, detail: &'static str },
     #[error("solver stopped without a solution: {0}")]
@@ -101,7 +107,11 @@ pub trait Method {
     fn motors(&self) -> usize;
 
     /// Writes A for `b` into `out` (m × 4). A dropped axis has a zero column.
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection>;
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection>;
 }
 
 /// A checked allocation: the matrix together with what it is good for.
@@ -127,7 +137,10 @@ impl Allocation {
 /// Validates the shape and the entries of B. No allocation.
 pub fn validate_input(b: &ActuationMatrix, motors: usize) -> Result<(), Rejection> {
     if b.ncols() != motors {
-        return Err(Rejection::WrongMotorCount { expected: motors, got: b.ncols() });
+        return Err(Rejection::WrongMotorCount {
+            expected: motors,
+            got: b.ncols(),
+        });
     }
     for motor in 0..b.ncols() {
         for row in 0..4 {

@@ -77,8 +77,12 @@ pub enum ProgramError {
 fn status_error(status: SolverStatus) -> Option<ProgramError> {
     Some(match status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => return None,
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => ProgramError::Infeasible,
-        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => ProgramError::Unbounded,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            ProgramError::Infeasible
+        }
+        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
+            ProgramError::Unbounded
+        }
         SolverStatus::MaxTime => ProgramError::Timeout,
         SolverStatus::MaxIterations => ProgramError::MaxIterations,
         SolverStatus::NumericalError => ProgramError::Numerical,
@@ -134,14 +138,26 @@ impl ColumnProgram {
         ci * self.m + motor
     }
 
-    fn new(b0: &ActuationMatrix, cols: &[usize], target: &AllocationMatrix, s: &ProgramSettings) -> Result<Self, ProgramError> {
+    fn new(
+        b0: &ActuationMatrix,
+        cols: &[usize],
+        target: &AllocationMatrix,
+        s: &ProgramSettings,
+    ) -> Result<Self, ProgramError> {
         let m = b0.ncols();
         let k = cols.len();
         let h = s.hover_throttle;
         let n = 2 * k * m;
         let a_var = |ci: usize, i: usize| ci * m + i;
         let t_var = |ci: usize, i: usize| k * m + ci * m + i;
-        let mut t = Triplets { rows: 0, i: vec![], j: vec![], v: vec![], b_tag: vec![], rhs: vec![] };
+        let mut t = Triplets {
+            rows: 0,
+            i: vec![],
+            j: vec![],
+            v: vec![],
+            b_tag: vec![],
+            rhs: vec![],
+        };
 
         // Equalities: each column acts on its own axis only (B_{others}·Ā_c = 0).
         for (ci, &c) in cols.iter().enumerate() {
@@ -200,14 +216,20 @@ impl ColumnProgram {
             if let Some((r, i)) = *tag {
                 let (row, col) = (ti[idx], tj[idx]);
                 let range = a.colptr[col]..a.colptr[col + 1];
-                let pos = range.clone().find(|&p| a.rowval[p] == row).ok_or(ProgramError::Setup)?;
+                let pos = range
+                    .clone()
+                    .find(|&p| a.rowval[p] == row)
+                    .ok_or(ProgramError::Setup)?;
                 b_slots.push((pos, r, i));
             }
         }
         let a_values = a.nzval.clone();
         let p = CscMatrix::<f64>::zeros((n, n));
         let q = vec![0.0; n];
-        let cones = [SupportedConeT::ZeroConeT(zero_rows), SupportedConeT::NonnegativeConeT(rows - zero_rows)];
+        let cones = [
+            SupportedConeT::ZeroConeT(zero_rows),
+            SupportedConeT::NonnegativeConeT(rows - zero_rows),
+        ];
         let settings = DefaultSettings::<f64> {
             verbose: false,
             presolve_enable: false,
@@ -216,7 +238,8 @@ impl ColumnProgram {
             max_iter: s.max_iterations,
             ..DefaultSettings::default()
         };
-        let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings).map_err(|_| ProgramError::Setup)?;
+        let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings)
+            .map_err(|_| ProgramError::Setup)?;
         let mut cols_arr = [0usize; 4];
         cols_arr[..k].copy_from_slice(cols);
         Ok(ColumnProgram {
@@ -238,18 +261,27 @@ impl ColumnProgram {
         let mut settings = self.solver.settings().clone();
         settings.max_iter = max_iterations;
         settings.time_limit = time_limit_s;
-        self.solver.update_settings(settings).map_err(|_| ProgramError::Settings("iteration or time limit rejected by the solver"))
+        self.solver
+            .update_settings(settings)
+            .map_err(|_| ProgramError::Settings("iteration or time limit rejected by the solver"))
     }
 
     fn set_target(&mut self, target: &AllocationMatrix) -> Result<(), ProgramError> {
         for &(row, ci, i, sign) in &self.target_slots {
             self.rhs[row] = sign * target[(i, self.cols[ci])];
         }
-        self.solver.update_b(&self.rhs).map_err(|_| ProgramError::DataUpdate)
+        self.solver
+            .update_b(&self.rhs)
+            .map_err(|_| ProgramError::DataUpdate)
     }
 
     /// Solves for `b`; on success Ā's kept columns are in `abar` (other columns untouched).
-    fn solve(&mut self, b: &ActuationMatrix, scales: &[f64; 4], abar: &mut AllocationMatrix) -> Result<u32, ProgramError> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        scales: &[f64; 4],
+        abar: &mut AllocationMatrix,
+    ) -> Result<u32, ProgramError> {
         for &(pos, r, i) in &self.b_slots {
             self.a_values[pos] = b[(r, i)];
         }
@@ -263,8 +295,12 @@ impl ColumnProgram {
                 self.q[self.k * m + var] = self.lambda;
             }
         }
-        self.solver.update_A(&self.a_values).map_err(|_| ProgramError::DataUpdate)?;
-        self.solver.update_q(&self.q).map_err(|_| ProgramError::DataUpdate)?;
+        self.solver
+            .update_A(&self.a_values)
+            .map_err(|_| ProgramError::DataUpdate)?;
+        self.solver
+            .update_q(&self.q)
+            .map_err(|_| ProgramError::DataUpdate)?;
         self.solver.solve();
         let sol = &self.solver.solution;
         if let Some(e) = status_error(sol.status) {
@@ -301,19 +337,29 @@ impl MaxAuthority {
     pub fn new(b0: &ActuationMatrix, settings: ProgramSettings) -> Result<Self, Rejection> {
         let m = b0.ncols();
         if m == 0 || m > crate::model::MAX_MOTORS {
-            return Err(Rejection::WrongMotorCount { expected: crate::model::MAX_MOTORS, got: m });
+            return Err(Rejection::WrongMotorCount {
+                expected: crate::model::MAX_MOTORS,
+                got: m,
+            });
         }
         validate_input(b0, m)?;
         let h = settings.hover_throttle;
         if !(h > 0.0 && h < 1.0) {
-            return Err(Rejection::Solver(ProgramError::Settings("hover_throttle must lie strictly between 0 and 1")));
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "hover_throttle must lie strictly between 0 and 1",
+            )));
         }
         if !(settings.deviation_weight > 0.0 && settings.deviation_weight.is_finite()) {
-            return Err(Rejection::Solver(ProgramError::Settings("deviation_weight must be positive")));
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "deviation_weight must be positive",
+            )));
         }
         let scales = row_scales(b0);
         if scales.iter().any(|s| !(*s > 0.0)) {
-            return Err(Rejection::Uncontrollable { axis: Axis::Thrust, detail: "the nominal actuation matrix has an all-zero row" });
+            return Err(Rejection::Uncontrollable {
+                axis: Axis::Thrust,
+                detail: "the nominal actuation matrix has an all-zero row",
+            });
         }
         // First target: the paper's nominal answer, thrust 1 and min(h, 1−h)·sign(B0ᵀ).
         let mut guess = AllocationMatrix::zeros(m);
@@ -323,11 +369,19 @@ impl MaxAuthority {
             for c in 1..4 {
                 let v = b0[(c, i)];
                 let tiny = 1e-9 * scales[c];
-                guess[(i, c)] = if v > tiny { half_range } else if v < -tiny { -half_range } else { 0.0 };
+                guess[(i, c)] = if v > tiny {
+                    half_range
+                } else if v < -tiny {
+                    -half_range
+                } else {
+                    0.0
+                };
             }
         }
-        let full = ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
-        let no_yaw = ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
+        let full =
+            ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
+        let no_yaw =
+            ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
         let mut me = MaxAuthority {
             settings,
             m,
@@ -341,7 +395,9 @@ impl MaxAuthority {
             last_authority: [0.0; 4],
             last_iterations: 0,
         };
-        me.full.solve(b0, &me.scales, &mut me.abar).map_err(Rejection::Solver)?;
+        me.full
+            .solve(b0, &me.scales, &mut me.abar)
+            .map_err(Rejection::Solver)?;
         let target = me.abar.clone();
         me.full.set_target(&target).map_err(Rejection::Solver)?;
         me.no_yaw.set_target(&target).map_err(Rejection::Solver)?;
@@ -349,14 +405,20 @@ impl MaxAuthority {
         let g0 = me.gram(b0, None);
         for c in 0..4 {
             if !(g0[(c, c)] > 0.0) {
-                return Err(Rejection::Uncontrollable { axis: Axis::ALL[c], detail: "the nominal vehicle has no authority on this axis" });
+                return Err(Rejection::Uncontrollable {
+                    axis: Axis::ALL[c],
+                    detail: "the nominal vehicle has no authority on this axis",
+                });
             }
             me.nominal_authority[c] = g0[(c, c)];
         }
         let mut nominal = AllocationMatrix::zeros(m);
         let solved = me.solve(b0, &mut nominal)?;
         if solved.dropped.is_some() {
-            return Err(Rejection::Uncontrollable { axis: Axis::Yaw, detail: "the nominal vehicle cannot control yaw" });
+            return Err(Rejection::Uncontrollable {
+                axis: Axis::Yaw,
+                detail: "the nominal vehicle cannot control yaw",
+            });
         }
         me.nominal = nominal;
         Ok(me)
@@ -392,7 +454,11 @@ impl MaxAuthority {
     }
 
     /// Changes the solver's iteration and time limits (e.g. to fit a control period).
-    pub fn set_limits(&mut self, max_iterations: u32, time_limit_s: f64) -> Result<(), ProgramError> {
+    pub fn set_limits(
+        &mut self,
+        max_iterations: u32,
+        time_limit_s: f64,
+    ) -> Result<(), ProgramError> {
         self.full.set_limits(max_iterations, time_limit_s)?;
         self.no_yaw.set_limits(max_iterations, time_limit_s)?;
         self.settings.max_iterations = max_iterations;
@@ -436,20 +502,37 @@ impl Method for MaxAuthority {
         self.m
     }
 
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
         if out.nrows() != self.m {
-            return Err(Rejection::WrongMotorCount { expected: self.m, got: out.nrows() });
+            return Err(Rejection::WrongMotorCount {
+                expected: self.m,
+                got: out.nrows(),
+            });
         }
         let mut dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         let mut g;
         loop {
             self.abar.fill(0.0);
-            let program = if dropped == Some(Axis::Yaw) { &mut self.no_yaw } else { &mut self.full };
-            self.last_iterations = program.solve(b, &self.scales, &mut self.abar).map_err(Rejection::Solver)?;
+            let program = if dropped == Some(Axis::Yaw) {
+                &mut self.no_yaw
+            } else {
+                &mut self.full
+            };
+            self.last_iterations = program
+                .solve(b, &self.scales, &mut self.abar)
+                .map_err(Rejection::Solver)?;
             g = self.gram(b, dropped);
             for c in 0..4 {
-                self.last_authority[c] = if dropped.map(Axis::index) == Some(c) { 0.0 } else { g[(c, c)] };
+                self.last_authority[c] = if dropped.map(Axis::index) == Some(c) {
+                    0.0
+                } else {
+                    g[(c, c)]
+                };
             }
             let fractions = self.authority_fractions();
             if dropped.is_none() && fractions[3] < self.settings.min_authority_fraction {
@@ -458,14 +541,20 @@ impl Method for MaxAuthority {
             }
             for axis in [Axis::Thrust, Axis::Roll, Axis::Pitch] {
                 if !(fractions[axis.index()] >= self.settings.min_authority_fraction) {
-                    return Err(Rejection::Uncontrollable { axis, detail: "authority below the minimum fraction of nominal" });
+                    return Err(Rejection::Uncontrollable {
+                        axis,
+                        detail: "authority below the minimum fraction of nominal",
+                    });
                 }
             }
             break;
         }
         // Eq. 33: A = Ā·(B·Ā)⁻¹. The full inverse, not only the diagonal, so that the solver's
         // equality round-off does not survive as cross-coupling.
-        let inv = g.try_inverse().ok_or(Rejection::Uncontrollable { axis: Axis::Roll, detail: "B·Ā is singular" })?;
+        let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
+            axis: Axis::Roll,
+            detail: "B·Ā is singular",
+        })?;
         for i in 0..self.m {
             for c in 0..4 {
                 let mut acc = 0.0;
@@ -482,7 +571,11 @@ impl Method for MaxAuthority {
         let envelope = Envelope {
             thrust_max_n,
             hover_thrust_n: self.settings.hover_throttle * thrust_max_n,
-            torque_nm: [self.last_authority[1], self.last_authority[2], self.last_authority[3]],
+            torque_nm: [
+                self.last_authority[1],
+                self.last_authority[2],
+                self.last_authority[3],
+            ],
         };
         Ok(Solved { dropped, envelope })
     }

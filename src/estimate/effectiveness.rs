@@ -69,13 +69,26 @@ pub struct RpmModel {
 impl RpmModel {
     pub fn new(cfg: RpmConfig, m: usize) -> Self {
         let k = cfg.rpm_at_full_thrust;
-        RpmModel { cfg, m, k_rpm: [k; MAX_MOTORS] }
+        RpmModel {
+            cfg,
+            m,
+            k_rpm: [k; MAX_MOTORS],
+        }
     }
 
     /// Evidence from `rpm` given the rotor's lagged thrust fraction; learns the rpm scale from
     /// motors that the current estimate holds healthy.
-    pub fn evidence(&mut self, dt_s: f64, rpm: &[f64; MAX_MOTORS], u_lagged: &[f64; MAX_MOTORS], healthy: &[f64; MAX_MOTORS]) -> RpmEvidence {
-        let mut out = RpmEvidence { eta: [f64::NAN; MAX_MOTORS], relative_weight: self.cfg.relative_weight };
+    pub fn evidence(
+        &mut self,
+        dt_s: f64,
+        rpm: &[f64; MAX_MOTORS],
+        u_lagged: &[f64; MAX_MOTORS],
+        healthy: &[f64; MAX_MOTORS],
+    ) -> RpmEvidence {
+        let mut out = RpmEvidence {
+            eta: [f64::NAN; MAX_MOTORS],
+            relative_weight: self.cfg.relative_weight,
+        };
         if !self.cfg.enabled {
             return out;
         }
@@ -131,7 +144,9 @@ impl EffectivenessEstimator {
                 wb0[i][r] = w[r] * b0_columns[i][r];
             }
             for j in 0..m {
-                g0[i][j] = (0..4).map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r]).sum();
+                g0[i][j] = (0..4)
+                    .map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r])
+                    .sum();
             }
         }
         let continuous = ContinuousLaw::new(&cfg, m);
@@ -163,7 +178,13 @@ impl EffectivenessEstimator {
 
     /// One update with residual `y` (already net of the aerodynamic model), regressor thrust
     /// fractions `u` and optional rpm evidence.
-    pub fn update(&mut self, dt_s: f64, y: &Vector4<f64>, u: &[f64; MAX_MOTORS], rpm: Option<&RpmEvidence>) -> Result<EtaEstimate, EffectivenessError> {
+    pub fn update(
+        &mut self,
+        dt_s: f64,
+        y: &Vector4<f64>,
+        u: &[f64; MAX_MOTORS],
+        rpm: Option<&RpmEvidence>,
+    ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
         let decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
         for i in 0..m {
@@ -176,11 +197,16 @@ impl EffectivenessEstimator {
         let iterations = match self.cfg.method {
             EffectivenessMethod::L1Exact => self.solve_exact(rpm)?,
             EffectivenessMethod::Continuous => {
-                self.continuous.step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                self.continuous
+                    .step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
                 0
             }
         };
-        let mut out = EtaEstimate { raw: [1.0; MAX_MOTORS], shaped: [1.0; MAX_MOTORS], iterations };
+        let mut out = EtaEstimate {
+            raw: [1.0; MAX_MOTORS],
+            shaped: [1.0; MAX_MOTORS],
+            iterations,
+        };
         for i in 0..m {
             let eta = 1.0 + self.eta_bar[i];
             if !eta.is_finite() {
@@ -220,7 +246,14 @@ impl EffectivenessEstimator {
         let lo = [-1.0; MAX_MOTORS];
         let hi = [0.0; MAX_MOTORS];
         self.lin = g;
-        let report = box_qp::solve(m, &self.hess, &g[..m], &lo[..m], &hi[..m], &mut self.eta_bar[..m])?;
+        let report = box_qp::solve(
+            m,
+            &self.hess,
+            &g[..m],
+            &lo[..m],
+            &hi[..m],
+            &mut self.eta_bar[..m],
+        )?;
         Ok(report.iterations)
     }
 
@@ -234,4 +267,3 @@ impl EffectivenessEstimator {
         (&self.sum_m, &self.sum_b)
     }
 }
-

@@ -20,5 +20,7 @@ pub mod thrust_curve;
 pub use config::EstimatorConfig;
 pub use nfft::{Estimate, Estimator, EstimatorError, Status};
 pub use residual::{Skip, VehicleParams};
-pub use sample::{AttitudeSample, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample};
+pub use sample::{
+    AttitudeSample, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample,
+};
 pub use thrust_curve::{MotThrustCurve, PwmToThrust};

@@ -1,6 +1,7 @@
 //! Runs tests/py/*.py under a Python that has pymavlink (from PyPI), for the interop tests.
 //!
-//! The interpreter is $NFFT_PYTHON (.ci/run sets it to its venv), else this checkout's .venv.
+//! The interpreter is $NFFT_PYTHON (.ci/run sets it to its venv), else this checkout's .venv,
+//! else a venv that the tests make under target/ with pymavlink from PyPI.
 //! Without pymavlink the tests FAIL: an interop test that passes without its peer proves
 //! nothing. Set NFFT_SKIP_PYMAVLINK=1 to skip them on purpose (never under CI=true).
 #![allow(dead_code)]
@@ -11,22 +12,56 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
 
+fn has_pymavlink(py: &Path) -> bool {
+    Command::new(py)
+        .args(["-c", "import pymavlink"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// A venv under target/ with pymavlink from PyPI, made once per test process. This keeps
+/// `cargo test --release` working on a fresh machine that has only python3 besides Rust.
+fn bootstrap_venv() -> Result<PathBuf, String> {
+    static VENV: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    VENV.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/pymavlink-venv");
+        let py = dir.join("bin/python");
+        if has_pymavlink(&py) {
+            return Ok(py);
+        }
+        let run = |cmd: &mut Command| -> Result<(), String> {
+            let out = cmd.output().map_err(|e| format!("{cmd:?}: {e}"))?;
+            if out.status.success() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{cmd:?} failed: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                ))
+            }
+        };
+        eprintln!("creating {} with pymavlink from PyPI (once)", dir.display());
+        run(Command::new("python3").args(["-m", "venv"]).arg(&dir))?;
+        run(Command::new(&py).args(["-m", "pip", "install", "--quiet", "pymavlink>=2.4.40"]))?;
+        if has_pymavlink(&py) {
+            Ok(py)
+        } else {
+            Err(format!("{} still cannot import pymavlink", py.display()))
+        }
+    })
+    .clone()
+}
+
 pub fn python() -> Option<PathBuf> {
     let candidates: Vec<PathBuf> = std::env::var_os("NFFT_PYTHON")
         .map(PathBuf::from)
         .into_iter()
         .chain([Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")])
         .collect();
-    for py in &candidates {
-        let ok = Command::new(py)
-            .args(["-c", "import pymavlink"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-        if ok {
-            return Some(py.clone());
-        }
+    if let Some(py) = candidates.iter().find(|py| has_pymavlink(py)) {
+        return Some(py.clone());
     }
     let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
     let skip = std::env::var("NFFT_SKIP_PYMAVLINK").is_ok_and(|v| v == "1");
@@ -34,10 +69,13 @@ pub fn python() -> Option<PathBuf> {
         eprintln!("SKIPPED: pymavlink interop (NFFT_SKIP_PYMAVLINK=1)");
         return None;
     }
-    panic!(
-        "no Python with pymavlink among {candidates:?}: run .ci/run, or \
-         `python3 -m venv .venv && .venv/bin/pip install pymavlink`, or set NFFT_PYTHON"
-    );
+    match bootstrap_venv() {
+        Ok(py) => Some(py),
+        Err(e) => panic!(
+            "no Python with pymavlink among {candidates:?}, and making one failed: {e}. \
+             Run .ci/run, or `python3 -m venv .venv && .venv/bin/pip install pymavlink`, or set NFFT_PYTHON"
+        ),
+    }
 }
 
 pub fn script(name: &str) -> PathBuf {
