@@ -54,9 +54,10 @@ pub struct EndpointStats {
 
 /// Messages the endpoint does not act on itself but that are addressed to the vehicle
 /// (TUNNEL frames for the Lua scripts, for one) go back to the caller to route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Handled {
     Done,
-    Forward(MavMessage),
+    Forward,
 }
 
 pub struct SitlEndpoint {
@@ -209,7 +210,7 @@ impl SitlEndpoint {
             }
             MavMessage::TUNNEL(t) => {
                 if self.addressed_to_us(t.target_system) {
-                    return Handled::Forward(msg.clone());
+                    return Handled::Forward;
                 }
                 self.stats.ignored_other_target += 1;
             }

@@ -98,8 +98,8 @@ pub async fn serve<V: SimVehicle>(
                 loop {
                     match reader.read_any_message::<MavMessage>() {
                         Ok((header, msg)) => {
-                            if let Handled::Forward(m) = endpoint.handle(&header, &msg, &mut vehicle, &mut out) {
-                                vehicle.deliver(m);
+                            if endpoint.handle(&header, &msg, &mut vehicle, &mut out) == Handled::Forward {
+                                vehicle.deliver(msg);
                             }
                         }
                         Err(mavlink::error::MessageReadError::Io(_)) => break,
