@@ -85,6 +85,12 @@ pub trait Autopilot {
     fn takeoff(&mut self, altitude_m: f64) -> Result<(), String>;
     fn guided_target(&mut self, target: GuidedTarget) -> Result<(), String>;
     fn snapshot(&self) -> VehicleSnapshot;
-    /// A parameter the vehicle acts on changed (SIM_ENGINE_*, MOT_*, ...). Unknown names are ignored.
-    fn param_changed(&mut self, name: &str, value: f32);
+    /// The vehicle owns its parameter table (its scripts add to it, as ArduPilot's do); the
+    /// endpoint only serves it. Indices are positions in a stable order.
+    fn param_count(&self) -> usize;
+    fn param_at(&self, index: usize) -> Option<(String, f32)>;
+    fn param_index(&self, name: &str) -> Option<usize>;
+    /// Sets an existing parameter and acts on it (SIM_ENGINE_*, MOT_*, ...). Returns false for
+    /// an unknown name or a value it refuses, as ArduPilot ignores such a PARAM_SET.
+    fn param_set(&mut self, name: &str, value: f32) -> bool;
 }

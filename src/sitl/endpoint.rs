@@ -15,7 +15,6 @@ use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 
 use super::autopilot::{Autopilot, CopterMode, GuidedTarget, VehicleSnapshot};
-use super::params::ParamTable;
 
 /// ArduPilot refuses message intervals below this.
 pub const MIN_INTERVAL_US: u64 = 3_000;
@@ -64,7 +63,6 @@ pub struct SitlEndpoint {
     system_id: u8,
     component_id: u8,
     motor_count: usize,
-    params: ParamTable,
     streams: Vec<Stream>,
     next_heartbeat_us: u64,
     param_stream_next: Option<usize>,
@@ -74,12 +72,11 @@ pub struct SitlEndpoint {
 }
 
 impl SitlEndpoint {
-    pub fn new(system_id: u8, motor_count: usize, params: ParamTable) -> SitlEndpoint {
+    pub fn new(system_id: u8, motor_count: usize) -> SitlEndpoint {
         SitlEndpoint {
             system_id,
             component_id: 1,
             motor_count,
-            params,
             streams: Vec::with_capacity(STREAMABLE.len()),
             next_heartbeat_us: 0,
             param_stream_next: None,
@@ -95,14 +92,6 @@ impl SitlEndpoint {
             component_id: self.component_id,
             sequence,
         }
-    }
-
-    pub fn params(&self) -> &ParamTable {
-        &self.params
-    }
-
-    pub fn params_mut(&mut self) -> &mut ParamTable {
-        &mut self.params
     }
 
     pub fn stats(&self) -> EndpointStats {
@@ -298,17 +287,6 @@ impl SitlEndpoint {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    fn param_value(&self, index: usize) -> Option<MavMessage> {
-        let (name, value) = self.params.at(index)?;
-        Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: value,
-            param_count: self.params.len() as u16,
-            param_index: index as u16,
-            param_id: name.into(),
-            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-        }))
-    }
-
     /// Emits what is due at `now_us`: heartbeat, requested streams, the parameter list, texts.
     pub fn poll(&mut self, now_us: u64, ap: &dyn Autopilot, out: &mut Vec<MavMessage>) {
         if now_us >= self.next_heartbeat_us {
@@ -332,9 +310,10 @@ impl SitlEndpoint {
             telemetry(s.message_id, snap, self.motor_count, out);
         }
         if let Some(start) = self.param_stream_next {
-            let end = (start + PARAMS_PER_POLL).min(self.params.len());
-            out.extend((start..end).filter_map(|i| self.param_value(i)));
-            self.param_stream_next = (end < self.params.len()).then_some(end);
+            let count = ap.param_count();
+            let end = (start + PARAMS_PER_POLL).min(count);
+            out.extend((start..end).filter_map(|i| param_value(ap, i)));
+            self.param_stream_next = (end < count).then_some(end);
         }
         if self.peer_seen {
             while let Some((severity, text)) = self.pending_text.pop_front() {
@@ -368,6 +347,17 @@ impl SitlEndpoint {
             mavlink_version: 3,
         })
     }
+}
+
+fn param_value(ap: &dyn Autopilot, index: usize) -> Option<MavMessage> {
+    let (name, value) = ap.param_at(index)?;
+    Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+        param_value: value,
+        param_count: ap.param_count().min(usize::from(u16::MAX)) as u16,
+        param_index: index as u16,
+        param_id: name.as_str().into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }))
 }
 
 pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {

@@ -2,9 +2,7 @@
 
 pub mod autopilot;
 pub mod endpoint;
-pub mod params;
 pub mod runner;
 
 pub use autopilot::{Autopilot, CopterMode, GuidedTarget, VehicleSnapshot};
 pub use endpoint::{Handled, SitlEndpoint};
-pub use params::ParamTable;

@@ -17,8 +17,9 @@ use super::autopilot::Autopilot;
 use super::endpoint::{Handled, SitlEndpoint};
 
 /// The vehicle the runner drives: an autopilot that can also advance in time, and that may
-/// host scripts which talk over MAVLink.
-pub trait SimVehicle: Autopilot + Send {
+/// host scripts which talk over MAVLink. It need not be `Send` (the Lua VM is not): run `serve`
+/// on a current-thread runtime or a `LocalSet`.
+pub trait SimVehicle: Autopilot {
     /// Advances simulated time by `dt_s`.
     fn step(&mut self, dt_s: f64);
     fn time_us(&self) -> u64;
