@@ -6,4 +6,5 @@
 pub mod bench;
 pub mod link;
 pub mod model;
+pub mod sim;
 pub mod sitl;

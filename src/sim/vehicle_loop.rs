@@ -1,0 +1,208 @@
+//! `SimVehicle`: the embedded default vehicle, physics and flight controller in closed loop.
+//! The MAVLink endpoint (`nfft sim`), the bridge's tests and the demo all drive this one type.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::failure::FailureEvent;
+use super::fc::{FcInput, FcParams, FlightController, GuidedCommand};
+use super::physics::{Sim, SimConfig, SimTruth};
+use super::rigid_body::BodyState;
+use super::trajectory::Trajectory;
+use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
+
+#[derive(Clone, Debug)]
+pub struct SimVehicleConfig {
+    pub sim: SimConfig,
+    /// Flight-controller parameters; `None` gives `FcParams::for_vehicle`.
+    pub fc: Option<FcParams>,
+    /// Where the vehicle starts, flying level at hover, NED.
+    pub start_position_ned_m: Vector3<f64>,
+    pub start_yaw_rad: f64,
+    /// Battery voltage the flight controller compensates for (MOT_BAT_VOLT_*); `None`: none.
+    pub battery_v: Option<f64>,
+}
+
+impl Default for SimVehicleConfig {
+    fn default() -> Self {
+        SimVehicleConfig {
+            sim: SimConfig::default(),
+            fc: None,
+            start_position_ned_m: Vector3::new(0.0, 0.0, -10.0),
+            start_yaw_rad: 0.0,
+            battery_v: None,
+        }
+    }
+}
+
+/// Telemetry-like outputs: what the flight controller would report over MAVLink.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Telemetry {
+    pub time_us: u64,
+    pub specific_force_body_mps2: Vector3<f64>,
+    pub gyro_body_radps: Vector3<f64>,
+    pub attitude: UnitQuaternion<f64>,
+    pub velocity_ned_mps: Vector3<f64>,
+    pub position_ned_m: Vector3<f64>,
+    /// SERVOn PWM, index i = motor i+1; entries past `motor_count` are 0.
+    pub pwm_us: [f64; MAX_MOTORS],
+    pub rpm: Option<[f64; MAX_MOTORS]>,
+    pub motor_count: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct SimVehicle {
+    vehicle: Vehicle,
+    sim: Sim,
+    fc: FlightController,
+    fc_every: u64,
+    steps: u64,
+    battery_v: Option<f64>,
+    trajectory: Option<(Trajectory, f64)>,
+}
+
+impl SimVehicle {
+    /// A vehicle flying level at hover at the start position, holding it in GUIDED.
+    pub fn new(vehicle: Vehicle, cfg: SimVehicleConfig) -> SimVehicle {
+        let initial = BodyState::at_rest(cfg.start_position_ned_m, cfg.start_yaw_rad);
+        let sim = Sim::new(&vehicle, cfg.sim, initial);
+        let p = cfg.fc.unwrap_or_else(|| FcParams::for_vehicle(&vehicle));
+        let mut fc = FlightController::new(&vehicle, p);
+        let ratio = (1.0 / sim.dt_s() / (1.0 / fc.dt_s())).round().max(1.0) as u64;
+        fc.set_guided(GuidedCommand {
+            position_ned_m: Some(cfg.start_position_ned_m),
+            yaw_rad: Some(cfg.start_yaw_rad),
+            ..Default::default()
+        });
+        SimVehicle {
+            vehicle,
+            sim,
+            fc,
+            fc_every: ratio,
+            steps: 0,
+            battery_v: cfg.battery_v,
+            trajectory: None,
+        }
+    }
+
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    pub fn fc(&self) -> &FlightController {
+        &self.fc
+    }
+
+    pub fn fc_mut(&mut self) -> &mut FlightController {
+        &mut self.fc
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.sim.time_s()
+    }
+
+    pub fn time_us(&self) -> u64 {
+        self.sim.time_us()
+    }
+
+    /// Physics step, s.
+    pub fn dt_s(&self) -> f64 {
+        self.sim.dt_s()
+    }
+
+    /// One physics step; the flight controller runs on every `fc_every`-th.
+    pub fn step(&mut self) {
+        if self.steps.is_multiple_of(self.fc_every) {
+            if let Some((tr, t0)) = self.trajectory {
+                self.fc.set_guided(tr.command(self.sim.time_s() - t0));
+            }
+            let s = self.sim.sensors();
+            let truth = self.sim.truth();
+            let input = FcInput {
+                attitude: truth.state.attitude,
+                gyro_body_radps: s.gyro_body_radps,
+                specific_force_body_mps2: s.specific_force_body_mps2,
+                position_ned_m: truth.state.position_ned_m,
+                velocity_ned_mps: truth.state.velocity_ned_mps,
+                battery_v: self.battery_v,
+            };
+            self.fc.step(&input);
+        }
+        let pwm = self.fc.pwm_us();
+        let mut buf = [0.0; MAX_MOTORS];
+        buf[..pwm.len()].copy_from_slice(pwm);
+        self.sim.step(&buf[..pwm.len()]);
+        self.steps += 1;
+    }
+
+    /// Steps until `seconds` more of simulated time have passed.
+    pub fn run_for(&mut self, seconds: f64) {
+        let n = (seconds / self.sim.dt_s()).round().max(0.0) as u64;
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    pub fn telemetry(&self) -> Telemetry {
+        let s = self.sim.sensors();
+        let st = self.sim.state();
+        let mut pwm_us = [0.0; MAX_MOTORS];
+        let p = self.fc.pwm_us();
+        pwm_us[..p.len()].copy_from_slice(p);
+        Telemetry {
+            time_us: s.time_us,
+            specific_force_body_mps2: s.specific_force_body_mps2,
+            gyro_body_radps: s.gyro_body_radps,
+            attitude: st.attitude,
+            velocity_ned_mps: st.velocity_ned_mps,
+            position_ned_m: st.position_ned_m,
+            pwm_us,
+            rpm: s.rpm,
+            motor_count: self.vehicle.motor_count(),
+        }
+    }
+
+    /// Ground truth: η, rotor thrusts, the residual aerodynamic force, wind, the true state.
+    pub fn truth(&self) -> &SimTruth {
+        self.sim.truth()
+    }
+
+    /// `Motors_dynamic:load_factors`; false when the table does not fit (old one kept).
+    pub fn set_factor_table(&mut self, table: FactorTable) -> bool {
+        self.fc.load_factors(table)
+    }
+
+    /// `poscontrol:set_posvelaccel_offset` with only the acceleration part (NED, m/s²).
+    pub fn set_accel_offset_ned(&mut self, accel: Vector3<f64>) {
+        let (p, v, _) = self.fc.position.offsets();
+        self.fc.set_posvelaccel_offset(p, v, accel);
+    }
+
+    pub fn set_posvelaccel_offset(
+        &mut self,
+        pos: Vector3<f64>,
+        vel: Vector3<f64>,
+        accel: Vector3<f64>,
+    ) {
+        self.fc.set_posvelaccel_offset(pos, vel, accel);
+    }
+
+    /// Adds a failure to the script (times are simulated seconds).
+    pub fn inject_failure(&mut self, e: FailureEvent) {
+        self.sim.failures_mut().push(e);
+    }
+
+    /// A guided set-point; cancels any trajectory.
+    pub fn set_guided(&mut self, cmd: GuidedCommand) {
+        self.trajectory = None;
+        self.fc.set_guided(cmd);
+    }
+
+    /// Follows `tr` from now on.
+    pub fn set_trajectory(&mut self, tr: Trajectory) {
+        self.trajectory = Some((tr, self.sim.time_s()));
+    }
+}
