@@ -17,5 +17,6 @@ pub mod estimate;
 pub mod link;
 pub mod model;
 pub mod scripting;
+pub mod sim;
 pub mod sitl;
 pub mod telemetry;
