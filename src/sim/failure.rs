@@ -79,6 +79,15 @@ impl FailureScript {
         &self.events
     }
 
+    /// Ends, at `t_s`, every event still open then whose kind `which` selects.
+    pub fn end_active(&mut self, t_s: f64, which: impl Fn(&FailureKind) -> bool) {
+        for e in &mut self.events {
+            if e.active(t_s) && which(&e.kind) {
+                e.end_s = Some(t_s);
+            }
+        }
+    }
+
     /// Thrust scale per motor at `t_s` from the thrust-scaling kinds (1 where none is active).
     pub fn thrust_scale(&self, t_s: f64, out: &mut [f64; MAX_MOTORS]) {
         *out = [1.0; MAX_MOTORS];

@@ -58,6 +58,8 @@ pub struct SimVehicle {
     steps: u64,
     battery_v: Option<f64>,
     trajectory: Option<(Trajectory, f64)>,
+    /// Forced outputs, as `SRV_Channels:set_output_pwm_chan_timeout` sets them; NaN = none.
+    pwm_override_us: [f64; MAX_MOTORS],
 }
 
 impl SimVehicle {
@@ -81,6 +83,7 @@ impl SimVehicle {
             steps: 0,
             battery_v: cfg.battery_v,
             trajectory: None,
+            pwm_override_us: [f64::NAN; MAX_MOTORS],
         }
     }
 
@@ -134,6 +137,7 @@ impl SimVehicle {
         let pwm = self.fc.pwm_us();
         let mut buf = [0.0; MAX_MOTORS];
         buf[..pwm.len()].copy_from_slice(pwm);
+        self.apply_overrides(&mut buf);
         self.sim.step(&buf[..pwm.len()]);
         self.steps += 1;
     }
@@ -152,6 +156,7 @@ impl SimVehicle {
         let mut pwm_us = [0.0; MAX_MOTORS];
         let p = self.fc.pwm_us();
         pwm_us[..p.len()].copy_from_slice(p);
+        self.apply_overrides(&mut pwm_us);
         Telemetry {
             time_us: s.time_us,
             specific_force_body_mps2: s.specific_force_body_mps2,
@@ -204,5 +209,27 @@ impl SimVehicle {
     /// Follows `tr` from now on.
     pub fn set_trajectory(&mut self, tr: Trajectory) {
         self.trajectory = Some((tr, self.sim.time_s()));
+    }
+
+    /// Forces motor `index`'s output (0-based) to `pwm_us`, or releases it with `None`. The
+    /// override replaces what the mixer commands, both at the motor and in SERVO_OUTPUT_RAW,
+    /// as ArduPilot's servo override does.
+    pub fn set_pwm_override(&mut self, index: usize, pwm_us: Option<f64>) {
+        if let Some(slot) = self.pwm_override_us.get_mut(index) {
+            *slot = pwm_us.filter(|p| p.is_finite()).unwrap_or(f64::NAN);
+        }
+    }
+
+    fn apply_overrides(&self, pwm: &mut [f64; MAX_MOTORS]) {
+        for (p, o) in pwm.iter_mut().zip(self.pwm_override_us) {
+            if o.is_finite() {
+                *p = o;
+            }
+        }
+    }
+
+    /// The failure script, to end or add events while flying (SIM_ENGINE_* changes).
+    pub fn failures_mut(&mut self) -> &mut super::failure::FailureScript {
+        self.sim.failures_mut()
     }
 }

@@ -1,6 +1,7 @@
 //! `nfft sim`'s MAVLink endpoint: the embedded vehicle, answering as ArduPilot SITL does.
 
 pub mod autopilot;
+pub mod embedded;
 pub mod endpoint;
 pub mod runner;
 

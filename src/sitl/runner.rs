@@ -19,12 +19,14 @@ use super::endpoint::{Handled, SitlEndpoint};
 /// The vehicle the runner drives: an autopilot that can also advance in time, and that may
 /// host scripts which talk over MAVLink. It need not be `Send` (the Lua VM is not): run `serve`
 /// on a current-thread runtime or a `LocalSet`.
-pub trait SimVehicle: Autopilot {
-    /// Advances simulated time by `dt_s`.
-    fn step(&mut self, dt_s: f64);
+pub trait SimulatedAutopilot: Autopilot {
+    /// The physics step, s.
+    fn dt_s(&self) -> f64;
+    /// Advances simulated time by one physics step.
+    fn step(&mut self);
     fn time_us(&self) -> u64;
     /// A message the endpoint forwards (TUNNEL frames for the Lua scripts).
-    fn deliver(&mut self, _msg: MavMessage) {}
+    fn deliver(&mut self, _header: MavHeader, _msg: MavMessage) {}
     /// Messages and texts the vehicle's scripts produced since the last call.
     fn drain(&mut self, _messages: &mut Vec<MavMessage>, _texts: &mut Vec<(MavSeverity, String)>) {}
 }
@@ -34,8 +36,6 @@ const MAX_STEPS_PER_TICK: usize = 2_000;
 #[derive(Clone, Debug)]
 pub struct RunnerConfig {
     pub speedup: f64,
-    /// Physics step, s.
-    pub step_s: f64,
     /// At most this many peers; later ones are ignored (and counted).
     pub max_peers: usize,
 }
@@ -44,7 +44,6 @@ impl Default for RunnerConfig {
     fn default() -> Self {
         RunnerConfig {
             speedup: 1.0,
-            step_s: 1.0 / 400.0,
             max_peers: 8,
         }
     }
@@ -62,7 +61,7 @@ pub struct RunnerStats {
 }
 
 /// Serves `vehicle` on `socket` until `stop` turns true. Returns the final stats and the vehicle.
-pub async fn serve<V: SimVehicle>(
+pub async fn serve<V: SimulatedAutopilot>(
     mut vehicle: V,
     mut endpoint: SitlEndpoint,
     socket: UdpSocket,
@@ -100,7 +99,7 @@ pub async fn serve<V: SimVehicle>(
                     match reader.read_any_message::<MavMessage>() {
                         Ok((header, msg)) => {
                             if endpoint.handle(&header, &msg, &mut vehicle, &mut out) == Handled::Forward {
-                                vehicle.deliver(msg);
+                                vehicle.deliver(header, msg);
                             }
                         }
                         Err(mavlink::error::MessageReadError::Io(_)) => break,
@@ -112,12 +111,12 @@ pub async fn serve<V: SimVehicle>(
         // Catch simulated time up with scaled wall time, one physics step at a time.
         let target_us =
             sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
-        let step_us = (config.step_s * 1e6) as u64;
+        let step_us = (vehicle.dt_s() * 1e6).round().max(1.0) as u64;
         // Bounded per tick so a slow machine lags behind real time instead of starving the socket.
         let mut steps = 0;
         while vehicle.time_us() + step_us <= target_us && steps < MAX_STEPS_PER_TICK {
             steps += 1;
-            vehicle.step(config.step_s);
+            vehicle.step();
             endpoint.poll(vehicle.time_us(), &vehicle, &mut out);
         }
         vehicle.drain(&mut out, &mut texts);
