@@ -13,6 +13,7 @@
 pub mod allocate;
 pub mod bench;
 pub mod channel;
+pub mod cli;
 pub mod estimate;
 pub mod link;
 pub mod model;

@@ -10,6 +10,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the embedded simulated vehicle over MAVLink, as ArduPilot SITL does.
+    Sim(nfft::cli::sim::SimArgs),
     /// Time every hot path.
     Bench {
         /// Print one JSON object instead of a table.
@@ -21,6 +23,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sim(args) => nfft::cli::sim::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();
             if json {

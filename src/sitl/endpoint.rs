@@ -266,12 +266,14 @@ impl SitlEndpoint {
         if message_id == ESC_TELEMETRY_5_TO_8_DATA::ID || !STREAMABLE.contains(&message_id) {
             return MavResult::MAV_RESULT_DENIED;
         }
+        if !interval_us.is_finite() || (interval_us > 0.0 && (interval_us as u64) < MIN_INTERVAL_US)
+        {
+            // A refused request leaves the stream as it was.
+            return MavResult::MAV_RESULT_DENIED;
+        }
         self.streams.retain(|s| s.message_id != message_id);
         if interval_us <= 0.0 {
             return MavResult::MAV_RESULT_ACCEPTED;
-        }
-        if !interval_us.is_finite() || (interval_us as u64) < MIN_INTERVAL_US {
-            return MavResult::MAV_RESULT_DENIED;
         }
         self.streams.push(Stream {
             message_id,

@@ -68,6 +68,7 @@ pub async fn serve<V: SimulatedAutopilot>(
     config: RunnerConfig,
     mut stop: watch::Receiver<bool>,
     stats_tx: Option<watch::Sender<RunnerStats>>,
+    duration_s: Option<f64>,
 ) -> (V, RunnerStats) {
     let mut stats = RunnerStats::default();
     let mut peers: Vec<SocketAddr> = Vec::with_capacity(config.max_peers);
@@ -143,6 +144,9 @@ pub async fn serve<V: SimulatedAutopilot>(
         stats.peers = peers.len();
         if let Some(tx) = &stats_tx {
             let _ = tx.send(stats);
+        }
+        if duration_s.is_some_and(|d| stats.sim_time_s >= d) {
+            break;
         }
     }
     (vehicle, stats)

@@ -1,0 +1,4 @@
+//! The subcommands: each parses its arguments and calls into the library.
+
+pub mod assets;
+pub mod sim;
