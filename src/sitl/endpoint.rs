@@ -142,15 +142,11 @@ impl SitlEndpoint {
             // Superseded by MAV_CMD_DO_SET_MODE, but MAVProxy and pymavlink still send it and
             // ArduCopter still obeys it.
             #[allow(deprecated)]
-            MavMessage::SET_MODE(m) => {
-                if self.addressed_to_us(m.target_system) {
-                    self.set_mode(m.custom_mode, ap);
-                }
+            MavMessage::SET_MODE(m) if self.addressed_to_us(m.target_system) => {
+                self.set_mode(m.custom_mode, ap);
             }
-            MavMessage::PARAM_REQUEST_LIST(r) => {
-                if self.addressed_to_us(r.target_system) {
-                    self.param_stream_next = Some(0);
-                }
+            MavMessage::PARAM_REQUEST_LIST(r) if self.addressed_to_us(r.target_system) => {
+                self.param_stream_next = Some(0);
             }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 if !self.addressed_to_us(r.target_system) {
