@@ -17,6 +17,7 @@ pub mod cli;
 pub mod estimate;
 pub mod link;
 pub mod model;
+pub mod run;
 pub mod scripting;
 pub mod sim;
 pub mod sitl;

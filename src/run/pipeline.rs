@@ -1,0 +1,327 @@
+//! The bridge's math in one synchronous struct: telemetry samples in, estimates and checked
+//! mixer tables out. The tokio tasks of `nfft run`, `nfft replay` and the tests drive this
+//! same struct, so what runs in flight is what was tested on logs.
+//!
+//! Data flows one way: telemetry → estimator (η̂, φâ) → allocation (B = B0·diag(η̂), eq. 4;
+//! eq. 32–33) → factor table for `Motors_dynamic:load_factors` plus the NED acceleration
+//! feed-forward φâ/m.
+
+use nalgebra::Vector3;
+
+use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
+use crate::allocate::{
+    ActuationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority, ProgramSettings,
+};
+use crate::estimate::config::EstimatorConfig;
+use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
+use crate::estimate::residual::VehicleParams;
+use crate::estimate::sample as es;
+use crate::estimate::thrust_curve::PwmToThrust;
+use crate::model::{FactorTable, OutputChain, Vehicle, MAX_MOTORS};
+use crate::telemetry::{Sample, SampleData};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Estimator(#[from] EstimatorError),
+    #[error("allocation setup: {0}")]
+    Allocation(String),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PipelineConfig {
+    /// Allocation runs when the estimate changes, at most this often (issue: default 50 Hz).
+    pub allocation_rate_hz: f64,
+    /// A change of any shaped η̂ smaller than this is not a change.
+    pub eta_change: f64,
+    /// Keep the failed motor's row at its nominal value (paper §IV-A, persistent excitation).
+    pub keep_failed_rows_nominal: bool,
+    /// Send φâ/m as the position controller's acceleration offset (eq. 6's −φâ term).
+    pub feedforward: bool,
+    /// Largest feed-forward magnitude sent, m/s² (the Lua side bounds it again).
+    pub feedforward_max_mps2: f64,
+    /// Estimation runs only while armed and at least this high above the take-off point:
+    /// on the ground the ground's reaction is a residual no motor model explains.
+    pub min_altitude_m: f64,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            allocation_rate_hz: 50.0,
+            eta_change: 0.02,
+            keep_failed_rows_nominal: true,
+            feedforward: true,
+            feedforward_max_mps2: 3.0,
+            min_altitude_m: 1.0,
+        }
+    }
+}
+
+/// A new mixer for the flight controller, already checked.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MixerCommand {
+    pub time_us: u64,
+    pub table: FactorTable,
+    pub decision: Decision,
+    /// The shaped η̂ the table was built for.
+    pub eta: [f64; MAX_MOTORS],
+    /// True when every motor is healthy and this is the vehicle's own nominal table.
+    pub nominal: bool,
+}
+
+/// The thrust curve the estimator reads PWM through: the vehicle model's own output chain.
+struct ChainCurve(OutputChain);
+
+impl PwmToThrust for ChainCurve {
+    fn thrust_fraction(&self, pwm_us: f64) -> f64 {
+        self.0.pwm_to_thrust_fraction(pwm_us)
+    }
+}
+
+pub struct Pipeline {
+    estimator: Estimator,
+    /// What a fresh estimator is built from at each take-off.
+    make_estimator: Box<dyn Fn() -> Result<Estimator, EstimatorError> + Send>,
+    altitude_m: f64,
+    flying: bool,
+    allocator: Allocator<MaxAuthority>,
+    gains: AxisGains,
+    b0: ActuationMatrix,
+    b: ActuationMatrix,
+    nominal: FactorTable,
+    motor_count: usize,
+    mass_kg: f64,
+    cfg: PipelineConfig,
+    rpm: [f64; MAX_MOTORS],
+    armed: bool,
+    last_alloc_us: Option<u64>,
+    allocated_eta: [f64; MAX_MOTORS],
+    latest: Option<Estimate>,
+}
+
+impl Pipeline {
+    pub fn new(
+        vehicle: &Vehicle,
+        est: EstimatorConfig,
+        cfg: PipelineConfig,
+    ) -> Result<Pipeline, PipelineError> {
+        let b0 = vehicle.b0();
+        let m = vehicle.motor_count();
+        let tau = vehicle
+            .rotors()
+            .iter()
+            .map(|r| r.time_constant_s)
+            .fold(0.0, f64::max)
+            .max(1e-3);
+        let (b0c, mass, inertia, chain) = (
+            b0.clone(),
+            vehicle.mass_kg(),
+            vehicle.inertia(),
+            *vehicle.output_chain(),
+        );
+        let make_estimator = Box::new(move || {
+            let params = VehicleParams {
+                b0: b0c.clone(),
+                mass_kg: mass,
+                inertia_kgm2: inertia,
+                motor_time_constant_s: tau,
+                thrust_curve: Box::new(ChainCurve(chain)),
+            };
+            Estimator::new(params, est.clone())
+        });
+        let estimator = make_estimator()?;
+        let program = MaxAuthority::new(
+            &b0,
+            ProgramSettings {
+                hover_throttle: vehicle.hover_thrust_fraction(),
+                ..ProgramSettings::default()
+            },
+        )
+        .map_err(|e| PipelineError::Allocation(e.to_string()))?;
+        let nominal_a = program.nominal().clone();
+        let allocator = Allocator::new(program, Some(nominal_a), AllocatorSettings::default());
+        let nominal = vehicle.nominal_factors();
+        let gains =
+            AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
+        Ok(Pipeline {
+            estimator,
+            make_estimator,
+            altitude_m: 0.0,
+            flying: false,
+            allocator,
+            gains,
+            b: b0.clone(),
+            b0,
+            nominal,
+            motor_count: m,
+            mass_kg: vehicle.mass_kg(),
+            cfg,
+            rpm: [f64::NAN; MAX_MOTORS],
+            armed: false,
+            last_alloc_us: None,
+            allocated_eta: [1.0; MAX_MOTORS],
+            latest: None,
+        })
+    }
+
+    pub fn nominal_table(&self) -> &FactorTable {
+        &self.nominal
+    }
+
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    pub fn latest(&self) -> Option<&Estimate> {
+        self.latest.as_ref()
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Armed and above `min_altitude_m`: the estimate means something.
+    pub fn flying(&self) -> bool {
+        self.flying
+    }
+
+    fn update_flying(&mut self) {
+        let flying = self.armed && self.altitude_m >= self.cfg.min_altitude_m;
+        if flying && !self.flying {
+            // A take-off: start from the prior (all motors healthy, no residual force) rather
+            // than from whatever the ground taught the last estimator.
+            if let Ok(e) = (self.make_estimator)() {
+                self.estimator = e;
+            }
+            self.allocated_eta = [1.0; MAX_MOTORS];
+        }
+        self.flying = flying;
+    }
+
+    /// Feeds one telemetry sample; returns the estimate when it produced a new one.
+    pub fn push(&mut self, s: &Sample) -> Option<Estimate> {
+        let t = s.time_boot_us;
+        let sample = match s.data {
+            SampleData::Imu(i) => es::Sample::Imu(es::ImuSample {
+                time_us: t,
+                specific_force_mps2: i.specific_force_body_mps2,
+                gyro_rps: i.gyro_body_radps,
+            }),
+            SampleData::Attitude(a) => es::Sample::Attitude(es::AttitudeSample {
+                time_us: t,
+                body_to_ned: a.attitude,
+            }),
+            SampleData::Position(p) => {
+                self.altitude_m = -p.position_ned_m.z;
+                self.update_flying();
+                es::Sample::Velocity(es::VelocitySample {
+                    time_us: t,
+                    velocity_ned_mps: p.velocity_ned_mps,
+                })
+            }
+            SampleData::Servo(sv) if sv.port == 0 => {
+                let mut pwm = [0u16; MAX_MOTORS];
+                pwm.copy_from_slice(&sv.pwm_us[..MAX_MOTORS]);
+                es::Sample::Motors(es::MotorSample {
+                    time_us: t,
+                    outputs: es::MotorOutputs::PwmUs(pwm),
+                })
+            }
+            SampleData::Servo(_) => return None,
+            SampleData::Esc(e) => {
+                let first = usize::from(e.first_motor);
+                for (k, &r) in e.rpm.iter().enumerate() {
+                    if let Some(slot) = self.rpm.get_mut(first + k) {
+                        *slot = r;
+                    }
+                }
+                es::Sample::Rpm(es::RpmSample {
+                    time_us: t,
+                    rpm: self.rpm,
+                })
+            }
+            SampleData::Heartbeat(h) => {
+                self.armed = h.armed;
+                self.update_flying();
+                return None;
+            }
+        };
+        if !self.flying && matches!(sample, es::Sample::Imu(_)) {
+            return None;
+        }
+        let est = self.estimator.update(&sample);
+        if matches!(est.status, Status::Updated | Status::Reset(_)) {
+            self.latest = Some(est);
+            Some(est)
+        } else {
+            None
+        }
+    }
+
+    /// The NED acceleration offset for the position controller: φâ/m, bounded.
+    pub fn feedforward_ned_mps2(&self, est: &Estimate) -> Option<Vector3<f64>> {
+        if !self.cfg.feedforward {
+            return None;
+        }
+        let a = est.residual_force_ned_n / self.mass_kg;
+        if !a.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let n = a.norm();
+        Some(if n > self.cfg.feedforward_max_mps2 {
+            a * (self.cfg.feedforward_max_mps2 / n)
+        } else {
+            a
+        })
+    }
+
+    /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
+    pub fn allocate(&mut self, est: &Estimate) -> Option<MixerCommand> {
+        let m = self.motor_count;
+        let changed =
+            (0..m).any(|i| (est.eta[i] - self.allocated_eta[i]).abs() > self.cfg.eta_change);
+        if !changed {
+            return None;
+        }
+        let period_us = (1e6 / self.cfg.allocation_rate_hz.max(0.1)) as u64;
+        if self
+            .last_alloc_us
+            .is_some_and(|t| est.time_us < t + period_us)
+        {
+            return None;
+        }
+        self.last_alloc_us = Some(est.time_us);
+        self.allocated_eta = est.eta;
+        let healthy = (0..m).all(|i| est.eta[i] >= 1.0);
+        if healthy {
+            return Some(MixerCommand {
+                time_us: est.time_us,
+                table: self.nominal,
+                decision: Decision::Applied,
+                eta: est.eta,
+                nominal: true,
+            });
+        }
+        for i in 0..m {
+            for r in 0..4 {
+                self.b[(r, i)] = self.b0[(r, i)] * est.eta[i].clamp(0.0, 1.0);
+            }
+        }
+        let decision = self.allocator.step(&self.b);
+        let current = self.allocator.current()?;
+        let mut table = table_for(&current.a, &self.gains).ok()?;
+        if self.cfg.keep_failed_rows_nominal
+            && keep_failed_rows_nominal(&mut table, &self.nominal, est.failed_mask()).is_err()
+        {
+            return None;
+        }
+        Some(MixerCommand {
+            time_us: est.time_us,
+            table,
+            decision,
+            eta: est.eta,
+            nominal: false,
+        })
+    }
+}
