@@ -12,6 +12,8 @@ struct Cli {
 enum Command {
     /// Serve the embedded simulated vehicle over MAVLink, as ArduPilot SITL does.
     Sim(nfft::cli::sim::SimArgs),
+    /// Re-run the estimator offline on a recorded .tlog and report what it identified.
+    Replay(nfft::cli::replay::ReplayArgs),
     /// Time every hot path.
     Bench {
         /// Print one JSON object instead of a table.
@@ -24,6 +26,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Sim(args) => nfft::cli::sim::main(args),
+        Command::Replay(args) => nfft::cli::replay::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();
             if json {

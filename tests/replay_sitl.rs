@@ -139,3 +139,33 @@ fn nominal_flights_identify_nothing() {
         }
     }
 }
+
+#[test]
+fn replay_cli_prints_the_events_as_json_on_the_vehicle_clock() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
+        .args([
+            "replay",
+            "--tlog",
+            "tests/data/sitl/hover-m1-dead.tlog",
+            "--vehicle",
+            "params/sitl-octa.toml",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let events = v["events"].as_array().unwrap();
+    let first = &events[0];
+    assert_eq!(first["motor"], 1);
+    assert_eq!(first["kind"], "identified");
+    assert!(first["time_boot_ms"].as_u64().unwrap() >= 62_476);
+    assert!(first["effectiveness"].as_f64().unwrap() < 0.35);
+    assert!(events
+        .iter()
+        .any(|e| e["motor"] == 1 && e["kind"] == "cleared"));
+}
