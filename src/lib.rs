@@ -14,6 +14,7 @@ pub mod allocate;
 pub mod bench;
 pub mod channel;
 pub mod cli;
+pub mod demo;
 pub mod estimate;
 pub mod link;
 pub mod model;

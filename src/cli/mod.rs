@@ -1,5 +1,6 @@
 //! The subcommands: each parses its arguments and calls into the library.
 
 pub mod assets;
+pub mod demo;
 pub mod replay;
 pub mod sim;

@@ -99,6 +99,11 @@ impl EmbeddedVehicle {
         &self.sim
     }
 
+    /// Follows `tr` in GUIDED from now on, as a stream of position and velocity targets would.
+    pub fn fly_trajectory(&mut self, tr: crate::sim::Trajectory) {
+        self.sim.set_trajectory(tr);
+    }
+
     pub fn host(&self) -> &ScriptHost {
         &self.host
     }

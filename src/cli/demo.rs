@@ -1,0 +1,227 @@
+//! `nfft demo`: flies the paper's scenario on the embedded octocopter twice — with the bridge
+//! (`nfft run`'s tasks, over loopback MAVLink, through the real Lua scripts) and without it
+//! (ArduCopter's own behaviour) — and reports both.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use tokio::sync::watch;
+
+use super::assets::resolve;
+use super::sim::{build_vehicle, SimArgs};
+use crate::demo::metrics::{flight_metrics, FlightMetrics};
+use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
+use crate::estimate::config::EstimatorConfig;
+use crate::link::{LinkAddress, LinkConfig};
+use crate::model::Vehicle;
+use crate::run::bridge::{run_bridge, BridgeConfig, BridgeReport};
+use crate::run::PipelineConfig;
+use crate::sitl::runner::{serve, RunnerConfig, RunnerStats};
+use crate::sitl::SitlEndpoint;
+use crate::telemetry::TelemetryConfig;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct DemoArgs {
+    /// Where the plots and CSV files go.
+    #[arg(long, default_value = "nfft-demo")]
+    pub out: PathBuf,
+    /// Print one JSON object instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 4.0)]
+    pub speedup: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long, default_value = "params/octocopter.toml")]
+    pub vehicle: PathBuf,
+    /// Estimator tuning (TOML); built-in defaults when absent.
+    #[arg(long)]
+    pub estimator: Option<PathBuf>,
+    /// Fly only the flight with the bridge.
+    #[arg(long)]
+    pub no_baseline: bool,
+}
+
+struct Flight {
+    truth: Vec<TruthRow>,
+    onset_us: Option<u64>,
+    cleared_us: Option<u64>,
+    report: Option<BridgeReport>,
+    stats: RunnerStats,
+}
+
+fn sim_args(args: &DemoArgs) -> SimArgs {
+    SimArgs {
+        vehicle: args.vehicle.clone(),
+        parm_files: vec![PathBuf::from("params/sitl-octa.parm")],
+        scripts: PathBuf::from("lua"),
+        listen: "127.0.0.1:0".parse().expect("literal address"),
+        speedup: args.speedup,
+        seed: args.seed,
+        wind: None,
+        gusts: 0.0,
+        duration: None,
+        sysid: 1,
+    }
+}
+
+fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::Result<Flight> {
+    let scenario_cfg = ScenarioConfig::default();
+    let total_s = 13.0 + scenario_cfg.lap_s() + 1.0;
+    let std_socket = std::net::UdpSocket::bind("127.0.0.1:0").context("binding a loopback UDP port")?;
+    std_socket.set_nonblocking(true)?;
+    let port = std_socket.local_addr()?.port();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (stats_tx, stats_rx) = watch::channel(RunnerStats::default());
+    let sargs = sim_args(args);
+    let speedup = args.speedup;
+    // The Lua VM is not Send: the simulated vehicle lives on a thread of its own.
+    let sim_thread = std::thread::spawn(move || -> anyhow::Result<(Vec<TruthRow>, Option<u64>, Option<u64>, RunnerStats)> {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        rt.block_on(async move {
+            let vehicle = build_vehicle(&sargs)?;
+            let motors = vehicle.sim().vehicle().motor_count();
+            let scenario = Scenario::new(vehicle, scenario_cfg);
+            let socket = tokio::net::UdpSocket::from_std(std_socket)?;
+            let cfg = RunnerConfig { speedup, ..RunnerConfig::default() };
+            let (s, st) = serve(scenario, SitlEndpoint::new(1, motors), socket, cfg, stop_rx, Some(stats_tx), Some(total_s)).await;
+            Ok((s.truth, s.onset_us, s.cleared_us, st))
+        })
+    });
+
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let vehicle = Vehicle::load(resolve(&args.vehicle))?;
+    let est = match &args.estimator {
+        Some(p) => EstimatorConfig::load(&resolve(p))?,
+        None => EstimatorConfig::default(),
+    };
+    let (report_tx, report_rx) = watch::channel(BridgeReport::default());
+    let report = rt.block_on(async {
+        let (bridge_stop_tx, bridge_stop_rx) = watch::channel(false);
+        let bridge = with_bridge.then(|| {
+            let address: LinkAddress = format!("udpout:127.0.0.1:{port}").parse().expect("well-formed address");
+            let cfg = BridgeConfig {
+                link: LinkConfig::new(address),
+                telemetry: TelemetryConfig::default(),
+                vehicle,
+                estimator: est,
+                pipeline: PipelineConfig::default(),
+                uplink: Default::default(),
+                shadow: false,
+            };
+            tokio::spawn(run_bridge(cfg, bridge_stop_rx, report_tx))
+        });
+        let wall = Instant::now();
+        let mut last_line = Instant::now();
+        loop {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let st = *stats_rx.borrow();
+            if !quiet && last_line.elapsed() >= Duration::from_millis(500) {
+                last_line = Instant::now();
+                let r = report_rx.borrow();
+                let eta = r.latest.map(|e| crate::run::bridge::eta_text(&e.eta_raw, e.motor_count)).unwrap_or_else(|| "-".into());
+                eprint!("\r{label:>9}: {:5.1} / {total_s:.0} s simulated  η̂ [{eta}]   ", st.sim_time_s);
+                let _ = std::io::stderr().flush();
+            }
+            if st.sim_time_s >= total_s || sim_thread.is_finished() || wall.elapsed() > Duration::from_secs_f64(total_s / speedup * 3.0 + 30.0) {
+                break;
+            }
+        }
+        let _ = bridge_stop_tx.send(true);
+        match bridge {
+            Some(b) => b.await.ok().and_then(|r| r.ok()),
+            None => None,
+        }
+    });
+    let _ = stop_tx.send(true);
+    let (truth, onset_us, cleared_us, stats) = sim_thread.join().map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
+    if !quiet {
+        eprintln!();
+    }
+    Ok(Flight { truth, onset_us, cleared_us, report, stats })
+}
+
+fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
+    writeln!(f, "time_s,rectangle,failure,roll_err_deg,pitch_err_deg,yaw_err_deg,pos_err_m,n_m,e_m,d_m,eta_6,aero_n_n,aero_e_n,aero_d_n")?;
+    for r in truth {
+        let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+        let p = r.position_ned_m;
+        writeln!(
+            f,
+            "{:.3},{},{},{:.3},{:.3},{:.3},{:.3},{:.2},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3}",
+            r.time_us as f64 * 1e-6,
+            u8::from(r.phase_rectangle),
+            u8::from(r.failure_active),
+            er.to_degrees(),
+            ep.to_degrees(),
+            ey.to_degrees(),
+            (r.position_ned_m - r.position_target_ned_m).norm(),
+            p.x,
+            p.y,
+            p.z,
+            r.eta[5],
+            r.aero_force_ned_n.x,
+            r.aero_force_ned_n.y,
+            r.aero_force_ned_n.z
+        )?;
+    }
+    Ok(())
+}
+
+pub fn main(args: DemoArgs) -> anyhow::Result<()> {
+    let cfg = ScenarioConfig::default();
+    let window_s = cfg.failure_duration_s + 2.0;
+    let wall = Instant::now();
+    let with = fly(&args, true, "nfft", args.json)?;
+    let base = if args.no_baseline { None } else { Some(fly(&args, false, "baseline", args.json)?) };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    write_truth_csv(&args.out.join("nfft_truth.csv"), &with.truth)?;
+    if let Some(b) = &base {
+        write_truth_csv(&args.out.join("baseline_truth.csv"), &b.truth)?;
+    }
+    let m_nfft: FlightMetrics = flight_metrics(&with.truth, with.onset_us, window_s);
+    let m_base: Option<FlightMetrics> = base.as_ref().map(|b| flight_metrics(&b.truth, b.onset_us, window_s));
+    let onset_ms = with.onset_us.map(|t| t / 1000);
+    let report = with.report.clone().unwrap_or_default();
+    let identified = onset_ms.and_then(|t0| {
+        report.events.iter().find(|e| e.kind == crate::run::replay::EventKind::Identified && e.time_boot_ms + 50 >= t0).map(|e| e.motor)
+    });
+    let isolation_s = onset_ms.and_then(|t0| {
+        report.isolations.iter().find(|i| i.motor == cfg.failed_motor && i.time_boot_ms >= t0).map(|i| (i.time_boot_ms - t0) as f64 / 1000.0)
+    });
+    let realloc_s = onset_ms.and_then(|t0| {
+        report.applied.iter().find(|a| !a.nominal && a.time_boot_ms >= t0).map(|a| (a.time_boot_ms - t0) as f64 / 1000.0)
+    });
+    let out = serde_json::json!({
+        "failed_motor": cfg.failed_motor,
+        "identified_motor": identified,
+        "isolation_s": isolation_s,
+        "realloc_applied_s": realloc_s,
+        "nfft": m_nfft,
+        "baseline": m_base,
+        "wall_s": wall.elapsed().as_secs_f64(),
+        "speedup": args.speedup,
+        "out": args.out.display().to_string(),
+    });
+    if args.json {
+        println!("{out}");
+    } else {
+        println!("NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s", cfg.failed_motor, cfg.failure_duration_s, cfg.speed_mps);
+        println!("  identified motor: {:?}, isolation {:?} s, new mixer acked by Lua {:?} s after onset", identified, isolation_s, realloc_s);
+        println!("  {:<10} {:>10} {:>10} {:>10} {:>14}", "", "roll °", "pitch °", "yaw °", "mean pos err m");
+        let row = |name: &str, m: &FlightMetrics| {
+            println!("  {:<10} {:>10.2} {:>10.2} {:>10.2} {:>14.2}", name, m.peak_error_deg.roll, m.peak_error_deg.pitch, m.peak_error_deg.yaw, m.mean_position_error_m)
+        };
+        row("nfft", &m_nfft);
+        if let Some(b) = &m_base {
+            row("baseline", b);
+        }
+        println!("  uplink: {} frames, {} applied, {} rejected; wall time {:.1} s; files in {}", report.uplink.frames_sent, report.uplink.acks_applied, report.uplink.acks_rejected, wall.elapsed().as_secs_f64(), args.out.display());
+    }
+    let _ = (with.cleared_us, with.stats);
+    Ok(())
+}

@@ -1,0 +1,35 @@
+//! What the demo reports of a flight: peak attitude errors during the failure, mean position
+//! error over the rectangle, from the recorded ground truth.
+
+use super::scenario::TruthRow;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PeakErrorDeg {
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FlightMetrics {
+    pub peak_error_deg: PeakErrorDeg,
+    pub mean_position_error_m: f64,
+}
+
+/// Peak |roll|, |pitch|, |yaw| of the attitude error (target⁻¹·actual, as Euler angles) from
+/// the onset to `window_s` after it; mean ‖p − p_d‖ over the rectangle.
+pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) -> FlightMetrics {
+    let mut peak = PeakErrorDeg::default();
+    if let Some(t0) = onset_us {
+        let t1 = t0 + (window_s * 1e6) as u64;
+        for r in truth.iter().filter(|r| r.time_us >= t0 && r.time_us <= t1) {
+            let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+            peak.roll = peak.roll.max(er.abs().to_degrees());
+            peak.pitch = peak.pitch.max(ep.abs().to_degrees());
+            peak.yaw = peak.yaw.max(ey.abs().to_degrees());
+        }
+    }
+    let rect: Vec<f64> = truth.iter().filter(|r| r.phase_rectangle).map(|r| (r.position_ned_m - r.position_target_ned_m).norm()).collect();
+    let mean = if rect.is_empty() { f64::NAN } else { rect.iter().sum::<f64>() / rect.len() as f64 };
+    FlightMetrics { peak_error_deg: peak, mean_position_error_m: mean }
+}
