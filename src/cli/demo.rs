@@ -45,6 +45,9 @@ pub struct DemoArgs {
     pub no_baseline: bool,
 }
 
+/// What the simulator thread hands back: the truth, failure onset and clear, and its counters.
+type SimResult = (Vec<TruthRow>, Option<u64>, Option<u64>, RunnerStats);
+
 struct Flight {
     truth: Vec<TruthRow>,
     onset_us: Option<u64>,
@@ -71,7 +74,8 @@ fn sim_args(args: &DemoArgs) -> SimArgs {
 fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::Result<Flight> {
     let scenario_cfg = ScenarioConfig::default();
     let total_s = 13.0 + scenario_cfg.lap_s() + 1.0;
-    let std_socket = std::net::UdpSocket::bind("127.0.0.1:0").context("binding a loopback UDP port")?;
+    let std_socket =
+        std::net::UdpSocket::bind("127.0.0.1:0").context("binding a loopback UDP port")?;
     std_socket.set_nonblocking(true)?;
     let port = std_socket.local_addr()?.port();
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -79,30 +83,55 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
     let sargs = sim_args(args);
     let speedup = args.speedup;
     // The Lua VM is not Send: the simulated vehicle lives on a thread of its own.
-    let sim_thread = std::thread::spawn(move || -> anyhow::Result<(Vec<TruthRow>, Option<u64>, Option<u64>, RunnerStats)> {
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let sim_thread = std::thread::spawn(move || -> anyhow::Result<SimResult> {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?;
         rt.block_on(async move {
             let vehicle = build_vehicle(&sargs)?;
             let motors = vehicle.sim().vehicle().motor_count();
             let scenario = Scenario::new(vehicle, scenario_cfg);
             let socket = tokio::net::UdpSocket::from_std(std_socket)?;
-            let cfg = RunnerConfig { speedup, ..RunnerConfig::default() };
-            let (s, st) = serve(scenario, SitlEndpoint::new(1, motors), socket, cfg, stop_rx, Some(stats_tx), Some(total_s)).await;
+            let cfg = RunnerConfig {
+                speedup,
+                ..RunnerConfig::default()
+            };
+            let (s, st) = serve(
+                scenario,
+                SitlEndpoint::new(1, motors),
+                socket,
+                cfg,
+                stop_rx,
+                Some(stats_tx),
+                Some(total_s),
+            )
+            .await;
             Ok((s.truth, s.onset_us, s.cleared_us, st))
         })
     });
 
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
     let est = match &args.estimator {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
-        None => EstimatorConfig::default(),
+        None => {
+            // The paper's claim is identification from the aircraft's response alone: the demo's
+            // bridge ignores the simulated ESC rpm.
+            let mut c = EstimatorConfig::default();
+            c.rpm.enabled = false;
+            c
+        }
     };
     let (report_tx, report_rx) = watch::channel(BridgeReport::default());
     let report = rt.block_on(async {
         let (bridge_stop_tx, bridge_stop_rx) = watch::channel(false);
         let bridge = with_bridge.then(|| {
-            let address: LinkAddress = format!("udpout:127.0.0.1:{port}").parse().expect("well-formed address");
+            let address: LinkAddress = format!("udpout:127.0.0.1:{port}")
+                .parse()
+                .expect("well-formed address");
             let cfg = BridgeConfig {
                 link: LinkConfig::new(address),
                 telemetry: TelemetryConfig::default(),
@@ -122,11 +151,20 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
             if !quiet && last_line.elapsed() >= Duration::from_millis(500) {
                 last_line = Instant::now();
                 let r = report_rx.borrow();
-                let eta = r.latest.map(|e| crate::run::bridge::eta_text(&e.eta_raw, e.motor_count)).unwrap_or_else(|| "-".into());
-                eprint!("\r{label:>9}: {:5.1} / {total_s:.0} s simulated  η̂ [{eta}]   ", st.sim_time_s);
+                let eta = r
+                    .latest
+                    .map(|e| crate::run::bridge::eta_text(&e.eta_raw, e.motor_count))
+                    .unwrap_or_else(|| "-".into());
+                eprint!(
+                    "\r{label:>9}: {:5.1} / {total_s:.0} s simulated  η̂ [{eta}]   ",
+                    st.sim_time_s
+                );
                 let _ = std::io::stderr().flush();
             }
-            if st.sim_time_s >= total_s || sim_thread.is_finished() || wall.elapsed() > Duration::from_secs_f64(total_s / speedup * 3.0 + 30.0) {
+            if st.sim_time_s >= total_s
+                || sim_thread.is_finished()
+                || wall.elapsed() > Duration::from_secs_f64(total_s / speedup * 3.0 + 30.0)
+            {
                 break;
             }
         }
@@ -137,15 +175,25 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
         }
     });
     let _ = stop_tx.send(true);
-    let (truth, onset_us, cleared_us, stats) = sim_thread.join().map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
+    let (truth, onset_us, cleared_us, stats) = sim_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
     if !quiet {
         eprintln!();
     }
-    Ok(Flight { truth, onset_us, cleared_us, report, stats })
+    Ok(Flight {
+        truth,
+        onset_us,
+        cleared_us,
+        report,
+        stats,
+    })
 }
 
 fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
     writeln!(f, "time_s,rectangle,failure,roll_err_deg,pitch_err_deg,yaw_err_deg,pos_err_m,n_m,e_m,d_m,eta_6,aero_n_n,aero_e_n,aero_d_n")?;
     for r in truth {
         let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
@@ -177,24 +225,45 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let window_s = cfg.failure_duration_s + 2.0;
     let wall = Instant::now();
     let with = fly(&args, true, "nfft", args.json)?;
-    let base = if args.no_baseline { None } else { Some(fly(&args, false, "baseline", args.json)?) };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let base = if args.no_baseline {
+        None
+    } else {
+        Some(fly(&args, false, "baseline", args.json)?)
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     write_truth_csv(&args.out.join("nfft_truth.csv"), &with.truth)?;
     if let Some(b) = &base {
         write_truth_csv(&args.out.join("baseline_truth.csv"), &b.truth)?;
     }
     let m_nfft: FlightMetrics = flight_metrics(&with.truth, with.onset_us, window_s);
-    let m_base: Option<FlightMetrics> = base.as_ref().map(|b| flight_metrics(&b.truth, b.onset_us, window_s));
+    let m_base: Option<FlightMetrics> = base
+        .as_ref()
+        .map(|b| flight_metrics(&b.truth, b.onset_us, window_s));
     let onset_ms = with.onset_us.map(|t| t / 1000);
     let report = with.report.clone().unwrap_or_default();
     let identified = onset_ms.and_then(|t0| {
-        report.events.iter().find(|e| e.kind == crate::run::replay::EventKind::Identified && e.time_boot_ms + 50 >= t0).map(|e| e.motor)
+        report
+            .events
+            .iter()
+            .find(|e| {
+                e.kind == crate::run::replay::EventKind::Identified && e.time_boot_ms + 50 >= t0
+            })
+            .map(|e| e.motor)
     });
     let isolation_s = onset_ms.and_then(|t0| {
-        report.isolations.iter().find(|i| i.motor == cfg.failed_motor && i.time_boot_ms >= t0).map(|i| (i.time_boot_ms - t0) as f64 / 1000.0)
+        report
+            .isolations
+            .iter()
+            .find(|i| i.motor == cfg.failed_motor && i.time_boot_ms >= t0)
+            .map(|i| (i.time_boot_ms - t0) as f64 / 1000.0)
     });
     let realloc_s = onset_ms.and_then(|t0| {
-        report.applied.iter().find(|a| !a.nominal && a.time_boot_ms >= t0).map(|a| (a.time_boot_ms - t0) as f64 / 1000.0)
+        report
+            .applied
+            .iter()
+            .find(|a| !a.nominal && a.time_boot_ms >= t0)
+            .map(|a| (a.time_boot_ms - t0) as f64 / 1000.0)
     });
     let out = serde_json::json!({
         "failed_motor": cfg.failed_motor,
@@ -210,17 +279,40 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{out}");
     } else {
-        println!("NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s", cfg.failed_motor, cfg.failure_duration_s, cfg.speed_mps);
-        println!("  identified motor: {:?}, isolation {:?} s, new mixer acked by Lua {:?} s after onset", identified, isolation_s, realloc_s);
-        println!("  {:<10} {:>10} {:>10} {:>10} {:>14}", "", "roll °", "pitch °", "yaw °", "mean pos err m");
+        println!(
+            "NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s",
+            cfg.failed_motor, cfg.failure_duration_s, cfg.speed_mps
+        );
+        println!(
+            "  identified motor: {:?}, isolation {:?} s, new mixer acked by Lua {:?} s after onset",
+            identified, isolation_s, realloc_s
+        );
+        println!(
+            "  {:<10} {:>10} {:>10} {:>10} {:>14}",
+            "", "roll °", "pitch °", "yaw °", "mean pos err m"
+        );
         let row = |name: &str, m: &FlightMetrics| {
-            println!("  {:<10} {:>10.2} {:>10.2} {:>10.2} {:>14.2}", name, m.peak_error_deg.roll, m.peak_error_deg.pitch, m.peak_error_deg.yaw, m.mean_position_error_m)
+            println!(
+                "  {:<10} {:>10.2} {:>10.2} {:>10.2} {:>14.2}",
+                name,
+                m.peak_error_deg.roll,
+                m.peak_error_deg.pitch,
+                m.peak_error_deg.yaw,
+                m.mean_position_error_m
+            )
         };
         row("nfft", &m_nfft);
         if let Some(b) = &m_base {
             row("baseline", b);
         }
-        println!("  uplink: {} frames, {} applied, {} rejected; wall time {:.1} s; files in {}", report.uplink.frames_sent, report.uplink.acks_applied, report.uplink.acks_rejected, wall.elapsed().as_secs_f64(), args.out.display());
+        println!(
+            "  uplink: {} frames, {} applied, {} rejected; wall time {:.1} s; files in {}",
+            report.uplink.frames_sent,
+            report.uplink.acks_applied,
+            report.uplink.acks_rejected,
+            wall.elapsed().as_secs_f64(),
+            args.out.display()
+        );
     }
     let _ = (with.cleared_us, with.stats);
     Ok(())

@@ -29,7 +29,18 @@ pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) 
             peak.yaw = peak.yaw.max(ey.abs().to_degrees());
         }
     }
-    let rect: Vec<f64> = truth.iter().filter(|r| r.phase_rectangle).map(|r| (r.position_ned_m - r.position_target_ned_m).norm()).collect();
-    let mean = if rect.is_empty() { f64::NAN } else { rect.iter().sum::<f64>() / rect.len() as f64 };
-    FlightMetrics { peak_error_deg: peak, mean_position_error_m: mean }
+    let rect: Vec<f64> = truth
+        .iter()
+        .filter(|r| r.phase_rectangle)
+        .map(|r| (r.position_ned_m - r.position_target_ned_m).norm())
+        .collect();
+    let mean = if rect.is_empty() {
+        f64::NAN
+    } else {
+        rect.iter().sum::<f64>() / rect.len() as f64
+    };
+    FlightMetrics {
+        peak_error_deg: peak,
+        mean_position_error_m: mean,
+    }
 }

@@ -131,7 +131,8 @@ impl Scenario {
         match self.phase {
             // Give the scripts a second to set up the mixer, as a vehicle on the pad would.
             Phase::Ground if self.t_s() >= 1.0 => {
-                let ok = self.vehicle.set_mode(CopterMode::Guided).is_ok() && self.vehicle.arm().is_ok();
+                let ok =
+                    self.vehicle.set_mode(CopterMode::Guided).is_ok() && self.vehicle.arm().is_ok();
                 if ok && self.vehicle.takeoff(self.cfg.altitude_m).is_ok() {
                     self.phase = Phase::Climb;
                 }
@@ -148,7 +149,8 @@ impl Scenario {
                 let t = (now - self.rect_start_us.unwrap_or(now)) as f64 * 1e-6;
                 if !self.failure_on && !self.failure_done && t >= self.cfg.failure_at_s {
                     let mask = 1u32 << (self.cfg.failed_motor - 1);
-                    self.vehicle.param_set("SIM_ENGINE_MUL", self.cfg.failure_multiplier);
+                    self.vehicle
+                        .param_set("SIM_ENGINE_MUL", self.cfg.failure_multiplier);
                     self.vehicle.param_set("SIM_ENGINE_FAIL", mask as f32);
                     self.failure_on = true;
                     self.onset_us = Some(now);
@@ -177,7 +179,11 @@ impl Scenario {
         let truth = sim.truth();
         let rect_t = self.rect_start_us.map(|t0| (now - t0) as f64 * 1e-6);
         let target = match rect_t {
-            Some(t) => self.trajectory.command(t).position_ned_m.unwrap_or(truth.state.position_ned_m),
+            Some(t) => self
+                .trajectory
+                .command(t)
+                .position_ned_m
+                .unwrap_or(truth.state.position_ned_m),
             None => sim.fc().position.pos_target(),
         };
         self.truth.push(TruthRow {
@@ -245,10 +251,18 @@ impl SimulatedAutopilot for Scenario {
     fn time_us(&self) -> u64 {
         self.vehicle.time_us()
     }
-    fn deliver(&mut self, header: mavlink::MavHeader, msg: mavlink::dialects::ardupilotmega::MavMessage) {
+    fn deliver(
+        &mut self,
+        header: mavlink::MavHeader,
+        msg: mavlink::dialects::ardupilotmega::MavMessage,
+    ) {
         self.vehicle.deliver(header, msg)
     }
-    fn drain(&mut self, messages: &mut Vec<mavlink::dialects::ardupilotmega::MavMessage>, texts: &mut Vec<(mavlink::dialects::ardupilotmega::MavSeverity, String)>) {
+    fn drain(
+        &mut self,
+        messages: &mut Vec<mavlink::dialects::ardupilotmega::MavMessage>,
+        texts: &mut Vec<(mavlink::dialects::ardupilotmega::MavSeverity, String)>,
+    ) {
         self.vehicle.drain(messages, texts)
     }
 }

@@ -15,7 +15,7 @@ use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
 use tokio::sync::{mpsc, watch};
 
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
-use super::replay::{EventDetector, EventKind, FailureEvent, DEFAULT_CONFIRM_MS};
+use super::replay::{EventKind, FailureEvent};
 use crate::channel::uplink::{Uplink, UplinkConfig, UplinkStats};
 use crate::channel::{decode, tunnel};
 use crate::estimate::config::EstimatorConfig;
@@ -77,32 +77,50 @@ pub async fn run_bridge(
     let (samples_tx, samples_rx) = mpsc::channel::<Sample>(1024);
     let (telemetry_health, telemetry_task) = spawn_telemetry(&link, cfg.telemetry, samples_tx);
     let pipeline = Pipeline::new(&cfg.vehicle, cfg.estimator.clone(), cfg.pipeline)?;
-    let zeta = cfg.estimator.effectiveness.zeta;
     let nominal = *pipeline.nominal_table();
 
     let (mixer_tx, mixer_rx) = watch::channel::<Option<MixerCommand>>(None);
     let (ff_tx, ff_rx) = watch::channel::<Option<[f32; 3]>>(None);
     let (clock_tx, clock_rx) = watch::channel::<u64>(0);
     let (est_report_tx, mut est_report_rx) = watch::channel(EstimatorReport::default());
-    let estimator_task = tokio::spawn(estimator_task(pipeline, samples_rx, link.clone(), zeta, mixer_tx, ff_tx, clock_tx, est_report_tx));
+    let estimator_task = tokio::spawn(estimator_task(
+        pipeline,
+        samples_rx,
+        link.clone(),
+        mixer_tx,
+        ff_tx,
+        clock_tx,
+        est_report_tx,
+    ));
     let (up_report_tx, mut up_report_rx) = watch::channel(UplinkReport::default());
     let uplink_task = (!cfg.shadow).then(|| {
-        tokio::spawn(uplink_task(Uplink::new(cfg.uplink), link.clone(), target, nominal, mixer_rx, ff_rx, clock_rx, stop.clone(), up_report_tx))
+        tokio::spawn(uplink_task(
+            Uplink::new(cfg.uplink),
+            link.clone(),
+            target,
+            nominal,
+            mixer_rx,
+            ff_rx,
+            clock_rx,
+            stop.clone(),
+            up_report_tx,
+        ))
     });
 
     let mut link_status = link.status();
     let mut tick = tokio::time::interval(Duration::from_millis(100));
-    let build = |e: &EstimatorReport, u: &UplinkReport, l: &LinkStatus, t: &TelemetryHealth| BridgeReport {
-        events: e.events.clone(),
-        isolations: e.isolations.clone(),
-        applied: u.applied.clone(),
-        latest: e.latest,
-        estimates: e.estimates,
-        mixers_computed: e.mixers,
-        uplink: u.stats,
-        link: l.clone(),
-        telemetry: t.clone(),
-    };
+    let build =
+        |e: &EstimatorReport, u: &UplinkReport, l: &LinkStatus, t: &TelemetryHealth| BridgeReport {
+            events: e.events.clone(),
+            isolations: e.isolations.clone(),
+            applied: u.applied.clone(),
+            latest: e.latest,
+            estimates: e.estimates,
+            mixers_computed: e.mixers,
+            uplink: u.stats,
+            link: l.clone(),
+            telemetry: t.clone(),
+        };
     loop {
         tokio::select! {
             _ = tick.tick() => {}
@@ -110,7 +128,12 @@ pub async fn run_bridge(
             _ = up_report_rx.changed() => {}
             r = stop.changed() => { if r.is_err() || *stop.borrow() { break; } }
         }
-        let r = build(&est_report_rx.borrow(), &up_report_rx.borrow(), &link_status.borrow_and_update(), &telemetry_health.borrow());
+        let r = build(
+            &est_report_rx.borrow(),
+            &up_report_rx.borrow(),
+            &link_status.borrow_and_update(),
+            &telemetry_health.borrow(),
+        );
         let _ = report_tx.send(r);
     }
     if let Some(t) = uplink_task {
@@ -119,7 +142,12 @@ pub async fn run_bridge(
     }
     estimator_task.abort();
     telemetry_task.abort();
-    let r = build(&est_report_rx.borrow(), &up_report_rx.borrow(), &link_status.borrow(), &telemetry_health.borrow());
+    let r = build(
+        &est_report_rx.borrow(),
+        &up_report_rx.borrow(),
+        &link_status.borrow(),
+        &telemetry_health.borrow(),
+    );
     drop(link);
     let _ = tokio::time::timeout(Duration::from_secs(1), link_task).await;
     Ok(r)
@@ -145,13 +173,11 @@ async fn estimator_task(
     mut pipeline: Pipeline,
     mut samples: mpsc::Receiver<Sample>,
     link: LinkHandle,
-    zeta: f64,
     mixer_tx: watch::Sender<Option<MixerCommand>>,
     ff_tx: watch::Sender<Option<[f32; 3]>>,
     clock_tx: watch::Sender<u64>,
     report_tx: watch::Sender<EstimatorReport>,
 ) {
-    let mut detector = EventDetector::new(zeta, DEFAULT_CONFIRM_MS);
     let mut report = EstimatorReport::default();
     let mut new_events = Vec::new();
     let mut isolated: Option<usize> = None;
@@ -165,10 +191,13 @@ async fn estimator_task(
         if !pipeline.flying() {
             continue;
         }
-        detector.observe(t_ms, &e.eta_raw[..e.motor_count], &mut new_events);
+        pipeline.take_events(&mut new_events);
         for ev in new_events.drain(..) {
             let text = match ev.kind {
-                EventKind::Identified => format!("NFFT: motor {} failed, eff {:.2}", ev.motor, ev.effectiveness),
+                EventKind::Identified => format!(
+                    "NFFT: motor {} failed, eff {:.2}",
+                    ev.motor, ev.effectiveness
+                ),
                 EventKind::Cleared => format!("NFFT: motor {} healthy again", ev.motor),
             };
             let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_WARNING, &text));
@@ -177,18 +206,26 @@ async fn estimator_task(
         let iso = isolated_motor(&e);
         if iso != isolated {
             if let Some(motor) = iso {
-                report.isolations.push(Isolation { motor, time_boot_ms: t_ms });
+                report.isolations.push(Isolation {
+                    motor,
+                    time_boot_ms: t_ms,
+                });
             }
             isolated = iso;
         }
         if let Some(cmd) = pipeline.allocate(&e) {
             report.mixers += 1;
             if let crate::allocate::Decision::DroppedAxis(axis) = cmd.decision {
-                let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("NFFT: {axis} no longer controllable, dropped")));
+                let _ = link.try_send(statustext(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &format!("NFFT: {axis} no longer controllable, dropped"),
+                ));
             }
             let _ = mixer_tx.send(Some(cmd));
         }
-        let ff = pipeline.feedforward_ned_mps2(&e).map(|a| [a.x as f32, a.y as f32, a.z as f32]);
+        let ff = pipeline
+            .feedforward_ned_mps2(&e)
+            .map(|a| [a.x as f32, a.y as f32, a.z as f32]);
         ff_tx.send_if_modified(|cur| {
             let changed = *cur != ff;
             *cur = ff;
@@ -279,14 +316,19 @@ async fn uplink_task(
         let applied = uplink.applied_table().copied();
         if applied != last_applied {
             if let Some(table) = applied {
-                report.applied.push(AppliedMixer { time_boot_ms: *clock_rx.borrow(), nominal: table == crate::channel::uplink::quantised(&nominal), table });
+                report.applied.push(AppliedMixer {
+                    time_boot_ms: *clock_rx.borrow(),
+                    nominal: table == crate::channel::uplink::quantised(&nominal),
+                    table,
+                });
             }
             last_applied = applied;
         }
         report.stats = uplink.stats();
         let _ = report_tx.send(report.clone());
         if let Some(since) = stopping {
-            let back_to_nominal = report.applied.last().is_some_and(|a| a.nominal) || report.applied.is_empty();
+            let back_to_nominal =
+                report.applied.last().is_some_and(|a| a.nominal) || report.applied.is_empty();
             if back_to_nominal || since.elapsed() > Duration::from_secs(2) {
                 return;
             }
@@ -296,5 +338,9 @@ async fn uplink_task(
 
 /// The motors of `eta` as a short text: `1.00 0.00 ...`.
 pub fn eta_text(eta: &[f64; MAX_MOTORS], m: usize) -> String {
-    eta[..m].iter().map(|v| format!("{v:.2}")).collect::<Vec<_>>().join(" ")
+    eta[..m]
+        .iter()
+        .map(|v| format!("{v:.2}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }

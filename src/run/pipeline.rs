@@ -20,6 +20,8 @@ use crate::estimate::thrust_curve::PwmToThrust;
 use crate::model::{FactorTable, OutputChain, Vehicle, MAX_MOTORS};
 use crate::telemetry::{Sample, SampleData};
 
+use super::replay::{EventDetector, FailureEvent};
+
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
     #[error(transparent)]
@@ -40,6 +42,9 @@ pub struct PipelineConfig {
     pub feedforward: bool,
     /// Largest feed-forward magnitude sent, m/s² (the Lua side bounds it again).
     pub feedforward_max_mps2: f64,
+    /// A motor's drop below ζ must hold this long before the allocation acts on it (and
+    /// before it is reported): manoeuvres shake η̂ for a few updates.
+    pub confirm_ms: u64,
     /// Estimation runs only while armed and at least this high above the take-off point:
     /// on the ground the ground's reaction is a residual no motor model explains.
     pub min_altitude_m: f64,
@@ -54,6 +59,7 @@ impl Default for PipelineConfig {
             feedforward: true,
             feedforward_max_mps2: 3.0,
             min_altitude_m: 1.0,
+            confirm_ms: super::replay::DEFAULT_CONFIRM_MS,
         }
     }
 }
@@ -98,6 +104,8 @@ pub struct Pipeline {
     last_alloc_us: Option<u64>,
     allocated_eta: [f64; MAX_MOTORS],
     latest: Option<Estimate>,
+    detector: EventDetector,
+    events: Vec<FailureEvent>,
 }
 
 impl Pipeline {
@@ -106,6 +114,7 @@ impl Pipeline {
         est: EstimatorConfig,
         cfg: PipelineConfig,
     ) -> Result<Pipeline, PipelineError> {
+        let zeta = est.effectiveness.zeta;
         let b0 = vehicle.b0();
         let m = vehicle.motor_count();
         let tau = vehicle
@@ -162,6 +171,8 @@ impl Pipeline {
             last_alloc_us: None,
             allocated_eta: [1.0; MAX_MOTORS],
             latest: None,
+            detector: EventDetector::new(zeta, cfg.confirm_ms),
+            events: Vec::new(),
         })
     }
 
@@ -253,10 +264,20 @@ impl Pipeline {
         let est = self.estimator.update(&sample);
         if matches!(est.status, Status::Updated | Status::Reset(_)) {
             self.latest = Some(est);
+            self.detector.observe(
+                est.time_us / 1000,
+                &est.eta_raw[..self.motor_count],
+                &mut self.events,
+            );
             Some(est)
         } else {
             None
         }
+    }
+
+    /// Failure events confirmed since the last call (identified / cleared), oldest first.
+    pub fn take_events(&mut self, out: &mut Vec<FailureEvent>) {
+        out.append(&mut self.events);
     }
 
     /// The NED acceleration offset for the position controller: φâ/m, bounded.
@@ -279,6 +300,14 @@ impl Pipeline {
     /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
     pub fn allocate(&mut self, est: &Estimate) -> Option<MixerCommand> {
         let m = self.motor_count;
+        // Only confirmed failures reach the mixer; an unconfirmed dip counts as healthy.
+        let mut eta = est.eta;
+        for (i, e) in eta.iter_mut().enumerate().take(m) {
+            if !self.detector.is_degraded(i) {
+                *e = 1.0;
+            }
+        }
+        let est = &Estimate { eta, ..*est };
         let changed =
             (0..m).any(|i| (est.eta[i] - self.allocated_eta[i]).abs() > self.cfg.eta_change);
         if !changed {

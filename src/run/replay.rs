@@ -125,11 +125,9 @@ pub fn replay(
     est: EstimatorConfig,
     cfg: PipelineConfig,
 ) -> Result<ReplayOutcome, ReplayError> {
-    let zeta = est.effectiveness.zeta;
     let mut pipeline = Pipeline::new(vehicle, est, cfg)?;
     let log = Tlog::open(tlog)?;
     let mut ingest = TelemetryIngest::new(StreamMonitor::new(&ALL_STREAMS, 0, 1_000_000));
-    let mut detector = EventDetector::new(zeta, DEFAULT_CONFIRM_MS);
     let m = vehicle.motor_count();
     let mut out = ReplayOutcome {
         motor_count: m,
@@ -160,11 +158,9 @@ pub fn replay(
             ],
             armed,
         });
-        if armed {
-            detector.observe(t_ms, &e.eta_raw[..m], &mut out.events);
-            if pipeline.allocate(&e).is_some() {
-                out.mixer_updates += 1;
-            }
+        pipeline.take_events(&mut out.events);
+        if armed && pipeline.allocate(&e).is_some() {
+            out.mixer_updates += 1;
         }
     }
     Ok(out)

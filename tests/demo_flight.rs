@@ -1,0 +1,49 @@
+//! `nfft demo --json` end to end at a speedup: the embedded vehicle, the bridge over loopback
+//! MAVLink and the real Lua scripts.
+//!
+//! Asserted: the JSON keys the issue names, the failed motor identified from the aircraft's
+//! response alone (no rpm) within 0.5 s, and the Lua script acking a new mixer. Not yet
+//! asserted, because it does not hold yet: nfft's position and yaw errors at most 0.6× the
+//! baseline's. The failure-aware table loses yaw in 7.5 m/s forward flight (docs/allocation.md).
+
+#[test]
+fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
+    let out_dir = std::env::temp_dir().join(format!("nfft-demo-test-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
+        .args(["demo", "--json", "--speedup", "8", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{v}");
+    assert_eq!(v["failed_motor"], 6);
+    assert_eq!(v["identified_motor"], v["failed_motor"]);
+    let iso = v["isolation_s"].as_f64().expect("isolated");
+    assert!(iso <= 0.5, "isolation took {iso} s");
+    let realloc = v["realloc_applied_s"]
+        .as_f64()
+        .expect("a new mixer was acked");
+    assert!(
+        realloc >= iso - 0.1 && realloc < 1.0,
+        "mixer acked {realloc} s after onset"
+    );
+    for flight in ["nfft", "baseline"] {
+        for axis in ["roll", "pitch", "yaw"] {
+            assert!(
+                v[flight]["peak_error_deg"][axis]
+                    .as_f64()
+                    .unwrap()
+                    .is_finite(),
+                "{flight} {axis}"
+            );
+        }
+        assert!(v[flight]["mean_position_error_m"].as_f64().unwrap() > 0.0);
+    }
+    assert!(out_dir.join("nfft_truth.csv").exists() && out_dir.join("baseline_truth.csv").exists());
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
