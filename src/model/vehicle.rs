@@ -113,6 +113,28 @@ pub struct Vehicle {
     output: OutputChain,
     pub aero: Aero,
     pub yaw_torque_model: YawTorqueModel,
+    /// How the simulated flight controller is tuned for this airframe (`[fc]`).
+    pub fc_tune: FcTune,
+}
+
+/// The `[fc]` table: the tune of the simulated flight controller.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FcTune {
+    /// Rate-loop gain as a fraction of the loop gain ArduCopter's defaults have on SITL's octa
+    /// (1: the same loop gain; a large airframe is tuned softer).
+    #[serde(default = "one")]
+    pub rate_loop_gain: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for FcTune {
+    fn default() -> Self {
+        FcTune { rate_loop_gain: 1.0 }
+    }
 }
 
 #[derive(Deserialize)]
@@ -128,6 +150,8 @@ struct RawVehicle {
     #[serde(default)]
     aero: Option<Spanned<Aero>>,
     rotor: Vec<Spanned<RawRotor>>,
+    #[serde(default)]
+    fc: Option<Spanned<FcTune>>,
 }
 
 #[derive(Deserialize)]
@@ -268,6 +292,16 @@ impl Vehicle {
             }
         };
 
+        let fc_tune = match &raw.fc {
+            None => FcTune::default(),
+            Some(t) => {
+                let v = *t.get_ref();
+                if !(v.rate_loop_gain.is_finite() && v.rate_loop_gain > 0.0 && v.rate_loop_gain <= 10.0) {
+                    return Err(blame.in_table(t.span(), "rate_loop_gain", format!("expected 0 < rate_loop_gain <= 10, got {}", v.rate_loop_gain)));
+                }
+                v
+            }
+        };
         if raw.rotor.is_empty() || raw.rotor.len() > MAX_MOTORS {
             return Err(ModelError::Vehicle {
                 path: path.to_path_buf(),
@@ -298,6 +332,7 @@ impl Vehicle {
             output,
             aero,
             yaw_torque_model: raw.yaw_torque_model,
+            fc_tune,
         };
         if v.total_lift_n() <= mass_kg * GRAVITY_MSS {
             return Err(ModelError::Vehicle {

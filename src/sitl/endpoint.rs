@@ -89,7 +89,11 @@ impl SitlEndpoint {
     }
 
     pub fn header(&self, sequence: u8) -> MavHeader {
-        MavHeader { system_id: u32::from(self.system_id), component_id: self.component_id, sequence }
+        MavHeader {
+            system_id: u32::from(self.system_id),
+            component_id: self.component_id,
+            sequence,
+        }
     }
 
     pub fn params(&self) -> &ParamTable {
@@ -120,7 +124,13 @@ impl SitlEndpoint {
         target_system == 0 || target_system == self.system_id
     }
 
-    pub fn handle(&mut self, _header: &MavHeader, msg: &MavMessage, ap: &mut dyn Autopilot, out: &mut Vec<MavMessage>) -> Handled {
+    pub fn handle(
+        &mut self,
+        _header: &MavHeader,
+        msg: &MavMessage,
+        ap: &mut dyn Autopilot,
+        out: &mut Vec<MavMessage>,
+    ) -> Handled {
         self.stats.received += 1;
         self.peer_seen = true;
         match msg {
@@ -159,7 +169,8 @@ impl SitlEndpoint {
                 let index = if r.param_index >= 0 {
                     Some(r.param_index as usize)
                 } else {
-                    self.params.index_of(r.param_id.to_str().unwrap_or_default())
+                    self.params
+                        .index_of(r.param_id.to_str().unwrap_or_default())
                 };
                 if let Some(v) = index.and_then(|i| self.param_value(i)) {
                     out.push(v);
@@ -172,7 +183,11 @@ impl SitlEndpoint {
                 let name = p.param_id.to_str().unwrap_or_default().to_string();
                 if self.params.set_existing(&name, p.param_value) {
                     ap.param_changed(&name, p.param_value);
-                    if let Some(v) = self.params.index_of(&name).and_then(|i| self.param_value(i)) {
+                    if let Some(v) = self
+                        .params
+                        .index_of(&name)
+                        .and_then(|i| self.param_value(i))
+                    {
                         out.push(v);
                     }
                 }
@@ -182,7 +197,10 @@ impl SitlEndpoint {
                     return Handled::Done;
                 }
                 if t.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
-                    self.status_text(MavSeverity::MAV_SEVERITY_WARNING, "Guided: only MAV_FRAME_LOCAL_NED targets are supported");
+                    self.status_text(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Guided: only MAV_FRAME_LOCAL_NED targets are supported",
+                    );
                     return Handled::Done;
                 }
                 if let Err(e) = ap.guided_target(guided_target(t)) {
@@ -202,7 +220,10 @@ impl SitlEndpoint {
 
     fn set_mode(&mut self, custom_mode: u32, ap: &mut dyn Autopilot) -> MavResult {
         let Some(mode) = CopterMode::from_custom_mode(custom_mode) else {
-            self.status_text(MavSeverity::MAV_SEVERITY_WARNING, format!("Mode change to {custom_mode} failed: unsupported"));
+            self.status_text(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!("Mode change to {custom_mode} failed: unsupported"),
+            );
             return MavResult::MAV_RESULT_UNSUPPORTED;
         };
         match ap.set_mode(mode) {
@@ -227,8 +248,14 @@ impl SitlEndpoint {
                 if cmd.param1 >= 0.5 {
                     let r = ap.arm();
                     report(self, r)
-                } else if ap.armed() && cmd.param2 != FORCE_DISARM_MAGIC && ap.snapshot().position_ned_m.z < -0.5 {
-                    self.status_text(MavSeverity::MAV_SEVERITY_CRITICAL, "Disarm: vehicle is flying; use force to disarm");
+                } else if ap.armed()
+                    && cmd.param2 != FORCE_DISARM_MAGIC
+                    && ap.snapshot().position_ned_m.z < -0.5
+                {
+                    self.status_text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Disarm: vehicle is flying; use force to disarm",
+                    );
                     MavResult::MAV_RESULT_FAILED
                 } else {
                     let r = ap.disarm();
@@ -240,7 +267,9 @@ impl SitlEndpoint {
                 report(self, r)
             }
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_mode(cmd.param2 as u32, ap),
-            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(cmd.param1 as u32, cmd.param2),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                self.set_interval(cmd.param1 as u32, cmd.param2)
+            }
             _ => {
                 self.stats.unsupported_commands += 1;
                 MavResult::MAV_RESULT_UNSUPPORTED
@@ -260,7 +289,11 @@ impl SitlEndpoint {
         if !interval_us.is_finite() || (interval_us as u64) < MIN_INTERVAL_US {
             return MavResult::MAV_RESULT_DENIED;
         }
-        self.streams.push(Stream { message_id, interval_us: interval_us as u64, next_due_us: 0 });
+        self.streams.push(Stream {
+            message_id,
+            interval_us: interval_us as u64,
+            next_due_us: 0,
+        });
         MavResult::MAV_RESULT_ACCEPTED
     }
 
@@ -289,7 +322,11 @@ impl SitlEndpoint {
             }
             // Stay on the requested grid; after a stall, restart from now instead of bursting.
             let next = s.next_due_us + s.interval_us;
-            self.streams[i].next_due_us = if next <= now_us { now_us + s.interval_us } else { next };
+            self.streams[i].next_due_us = if next <= now_us {
+                now_us + s.interval_us
+            } else {
+                next
+            };
             let snap = snapshot.get_or_insert_with(|| ap.snapshot());
             telemetry(s.message_id, snap, self.motor_count, out);
         }
@@ -322,7 +359,11 @@ impl SitlEndpoint {
             },
             autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
             base_mode,
-            system_status: if ap.armed() { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
+            system_status: if ap.armed() {
+                MavState::MAV_STATE_ACTIVE
+            } else {
+                MavState::MAV_STATE_STANDBY
+            },
             mavlink_version: 3,
         })
     }
@@ -334,7 +375,12 @@ pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
     while !text.is_char_boundary(end) {
         end -= 1;
     }
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text[..end].into(), id: 0, chunk_seq: 0 })
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+        id: 0,
+        chunk_seq: 0,
+    })
 }
 
 fn guided_target(t: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> GuidedTarget {
@@ -364,9 +410,11 @@ fn guided_target(t: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> GuidedTarget {
         ))
         .then(|| v3(t.afx, t.afy, t.afz))
         .and_then(finite),
-        yaw_rad: (!m.contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE) && t.yaw.is_finite())
-            .then_some(f64::from(t.yaw)),
-        yaw_rate_radps: (!m.contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+        yaw_rad: (!m.contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+            && t.yaw.is_finite())
+        .then_some(f64::from(t.yaw)),
+        yaw_rate_radps: (!m
+            .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
             && t.yaw_rate.is_finite())
         .then_some(f64::from(t.yaw_rate)),
     }
@@ -416,7 +464,10 @@ fn telemetry(message_id: u32, s: &VehicleSnapshot, motor_count: usize, out: &mut
             }));
         }
         LOCAL_POSITION_NED_DATA::ID => {
-            let (p, v) = (s.position_ned_m.cast::<f32>(), s.velocity_ned_mps.cast::<f32>());
+            let (p, v) = (
+                s.position_ned_m.cast::<f32>(),
+                s.velocity_ned_mps.cast::<f32>(),
+            );
             out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms,
                 x: p.x,
@@ -452,7 +503,10 @@ fn telemetry(message_id: u32, s: &VehicleSnapshot, motor_count: usize, out: &mut
         }
         ESC_TELEMETRY_1_TO_4_DATA::ID => {
             let rpm = |i: usize| -> u16 {
-                s.motor_rpm.as_ref().and_then(|r| r.get(i)).map_or(0, |&v| v.clamp(0.0, f64::from(u16::MAX)) as u16)
+                s.motor_rpm
+                    .as_ref()
+                    .and_then(|r| r.get(i))
+                    .map_or(0, |&v| v.clamp(0.0, f64::from(u16::MAX)) as u16)
             };
             let block = |first: usize| {
                 let r = [rpm(first), rpm(first + 1), rpm(first + 2), rpm(first + 3)];
@@ -460,10 +514,22 @@ fn telemetry(message_id: u32, s: &VehicleSnapshot, motor_count: usize, out: &mut
                 (r, count)
             };
             let (r, count) = block(0);
-            out.push(MavMessage::ESC_TELEMETRY_1_TO_4(ESC_TELEMETRY_1_TO_4_DATA { rpm: r, count, ..Default::default() }));
+            out.push(MavMessage::ESC_TELEMETRY_1_TO_4(
+                ESC_TELEMETRY_1_TO_4_DATA {
+                    rpm: r,
+                    count,
+                    ..Default::default()
+                },
+            ));
             if motor_count > 4 {
                 let (r, count) = block(4);
-                out.push(MavMessage::ESC_TELEMETRY_5_TO_8(ESC_TELEMETRY_5_TO_8_DATA { rpm: r, count, ..Default::default() }));
+                out.push(MavMessage::ESC_TELEMETRY_5_TO_8(
+                    ESC_TELEMETRY_5_TO_8_DATA {
+                        rpm: r,
+                        count,
+                        ..Default::default()
+                    },
+                ));
             }
         }
         SYS_STATUS_DATA::ID => out.push(MavMessage::SYS_STATUS(SYS_STATUS_DATA::default())),

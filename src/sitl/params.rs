@@ -12,11 +12,24 @@ pub const PARAM_NAME_MAX: usize = 16;
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ParamError {
     #[error("{file}:{line}: expected `NAME VALUE`, found {found:?}")]
-    Syntax { file: String, line: usize, found: String },
+    Syntax {
+        file: String,
+        line: usize,
+        found: String,
+    },
     #[error("{file}:{line}: parameter {name}: value {value:?} is not a finite number")]
-    Value { file: String, line: usize, name: String, value: String },
+    Value {
+        file: String,
+        line: usize,
+        name: String,
+        value: String,
+    },
     #[error("{file}:{line}: parameter name {name:?} is longer than {PARAM_NAME_MAX} characters")]
-    NameTooLong { file: String, line: usize, name: String },
+    NameTooLong {
+        file: String,
+        line: usize,
+        name: String,
+    },
     #[error("cannot read {file}: {reason}")]
     Io { file: String, reason: String },
 }
@@ -37,7 +50,10 @@ impl ParamTable {
     }
 
     pub fn get(&self, name: &str) -> Option<f32> {
-        self.entries.iter().find(|(n, _)| n == name).map(|&(_, v)| v)
+        self.entries
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|&(_, v)| v)
     }
 
     pub fn index_of(&self, name: &str) -> Option<usize> {
@@ -75,18 +91,34 @@ impl ParamTable {
             if content.is_empty() {
                 continue;
             }
-            let mut fields = content.split(|c: char| c == ',' || c.is_whitespace()).filter(|f| !f.is_empty());
-            let (Some(name), Some(value), None) = (fields.next(), fields.next(), fields.next()) else {
-                return Err(ParamError::Syntax { file: file.into(), line, found: raw.to_string() });
+            let mut fields = content
+                .split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|f| !f.is_empty());
+            let (Some(name), Some(value), None) = (fields.next(), fields.next(), fields.next())
+            else {
+                return Err(ParamError::Syntax {
+                    file: file.into(),
+                    line,
+                    found: raw.to_string(),
+                });
             };
             if name.len() > PARAM_NAME_MAX {
-                return Err(ParamError::NameTooLong { file: file.into(), line, name: name.into() });
+                return Err(ParamError::NameTooLong {
+                    file: file.into(),
+                    line,
+                    name: name.into(),
+                });
             }
             let parsed: f32 = value
                 .parse()
                 .ok()
                 .filter(|v: &f32| v.is_finite())
-                .ok_or_else(|| ParamError::Value { file: file.into(), line, name: name.into(), value: value.into() })?;
+                .ok_or_else(|| ParamError::Value {
+                    file: file.into(),
+                    line,
+                    name: name.into(),
+                    value: value.into(),
+                })?;
             self.set(name, parsed);
             count += 1;
         }
@@ -95,7 +127,10 @@ impl ParamTable {
 
     pub fn load_parm_file(&mut self, path: &Path) -> Result<usize, ParamError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ParamError::Io { file: file.clone(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ParamError::Io {
+            file: file.clone(),
+            reason: e.to_string(),
+        })?;
         self.load_parm_str(&text, &file)
     }
 }
@@ -107,18 +142,33 @@ mod tests {
     #[test]
     fn parm_text_loads_and_bad_lines_name_file_line_and_field() {
         let mut t = ParamTable::default();
-        let n = t.load_parm_str("# octa\nFRAME_CLASS 17\nSERVO1_FUNCTION,33\n\nMOT_SPIN_MIN 0.15 # idle\n", "a.parm").unwrap();
+        let n = t
+            .load_parm_str(
+                "# octa\nFRAME_CLASS 17\nSERVO1_FUNCTION,33\n\nMOT_SPIN_MIN 0.15 # idle\n",
+                "a.parm",
+            )
+            .unwrap();
         assert_eq!(n, 3);
         assert_eq!(t.get("FRAME_CLASS"), Some(17.0));
         assert_eq!(t.get("SERVO1_FUNCTION"), Some(33.0));
         assert_eq!(t.index_of("MOT_SPIN_MIN"), Some(2));
 
-        let err = t.load_parm_str("FRAME_CLASS 17\nMOT_SPIN_MAX nan\n", "b.parm").unwrap_err();
-        assert_eq!(err.to_string(), "b.parm:2: parameter MOT_SPIN_MAX: value \"nan\" is not a finite number");
+        let err = t
+            .load_parm_str("FRAME_CLASS 17\nMOT_SPIN_MAX nan\n", "b.parm")
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "b.parm:2: parameter MOT_SPIN_MAX: value \"nan\" is not a finite number"
+        );
         let err = t.load_parm_str("JUST_A_NAME\n", "c.parm").unwrap_err();
         assert!(matches!(err, ParamError::Syntax { line: 1, .. }), "{err}");
-        let err = t.load_parm_str("A_VERY_LONG_PARAMETER_NAME 1\n", "d.parm").unwrap_err();
-        assert!(matches!(err, ParamError::NameTooLong { line: 1, .. }), "{err}");
+        let err = t
+            .load_parm_str("A_VERY_LONG_PARAMETER_NAME 1\n", "d.parm")
+            .unwrap_err();
+        assert!(
+            matches!(err, ParamError::NameTooLong { line: 1, .. }),
+            "{err}"
+        );
     }
 
     #[test]

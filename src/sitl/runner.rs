@@ -41,7 +41,11 @@ pub struct RunnerConfig {
 
 impl Default for RunnerConfig {
     fn default() -> Self {
-        RunnerConfig { speedup: 1.0, step_s: 1.0 / 400.0, max_peers: 8 }
+        RunnerConfig {
+            speedup: 1.0,
+            step_s: 1.0 / 400.0,
+            max_peers: 8,
+        }
     }
 }
 
@@ -105,7 +109,8 @@ pub async fn serve<V: SimVehicle>(
             }
         }
         // Catch simulated time up with scaled wall time, one physics step at a time.
-        let target_us = sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
+        let target_us =
+            sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
         let step_us = (config.step_s * 1e6) as u64;
         // Bounded per tick so a slow machine lags behind real time instead of starving the socket.
         let mut steps = 0;
@@ -120,7 +125,10 @@ pub async fn serve<V: SimVehicle>(
         }
         for msg in out.drain(..) {
             wire.clear();
-            let header = MavHeader { sequence, ..endpoint.header(sequence) };
+            let header = MavHeader {
+                sequence,
+                ..endpoint.header(sequence)
+            };
             sequence = sequence.wrapping_add(1);
             if mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, &msg).is_err() {
                 continue;

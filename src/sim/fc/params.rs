@@ -129,22 +129,21 @@ pub fn control_authority(vehicle: &Vehicle) -> [f64; 3] {
 }
 
 /// SITL's `octa` authority (params/sitl-octa.toml), the plant ArduCopter's defaults fly in SITL.
-const SITL_OCTA_AUTHORITY: [f64; 3] = [287.07, 287.07, 7.93];
+const SITL_OCTA_AUTHORITY: [f64; 3] = [287.372, 287.372, 7.9147];
 
 impl FcParams {
-    /// Defaults with the rate-loop gains rescaled so that `vehicle`'s rate loops have the loop
-    /// gain the defaults have on SITL's octa (a stand-in for the tune a real vehicle gets).
-    /// For sitl-octa itself the scale is 1 to within 0.1 %.
+    /// Defaults with the rate-loop gains (P, I, D, IMAX up to 1) rescaled so that `vehicle`'s
+    /// rate loops have the loop gain the defaults have on SITL's octa, times the vehicle file's
+    /// `[fc] rate_loop_gain` (a stand-in for the tune a real vehicle gets). For sitl-octa the
+    /// scale is exactly 1.
     pub fn for_vehicle(vehicle: &Vehicle) -> FcParams {
         let mut p = FcParams::default();
         let a = control_authority(vehicle);
+        let tune = vehicle.fc_tune.rate_loop_gain;
         let scale = |k: usize| {
             let s = SITL_OCTA_AUTHORITY[k] / a[k];
-            if (s - 1.0).abs() < 1e-3 || !s.is_finite() {
-                1.0
-            } else {
-                s
-            }
+            let s = if (s - 1.0).abs() < 1e-3 || !s.is_finite() { 1.0 } else { s };
+            s * tune
         };
         for (k, g) in [&mut p.rate_roll, &mut p.rate_pitch, &mut p.rate_yaw]
             .into_iter()
