@@ -15,7 +15,6 @@ use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 
 use super::autopilot::{Autopilot, CopterMode, GuidedTarget, VehicleSnapshot};
-use super::params::ParamTable;
 
 /// ArduPilot refuses message intervals below this.
 pub const MIN_INTERVAL_US: u64 = 3_000;
@@ -54,16 +53,16 @@ pub struct EndpointStats {
 
 /// Messages the endpoint does not act on itself but that are addressed to the vehicle
 /// (TUNNEL frames for the Lua scripts, for one) go back to the caller to route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Handled {
     Done,
-    Forward(MavMessage),
+    Forward,
 }
 
 pub struct SitlEndpoint {
     system_id: u8,
     component_id: u8,
     motor_count: usize,
-    params: ParamTable,
     streams: Vec<Stream>,
     next_heartbeat_us: u64,
     param_stream_next: Option<usize>,
@@ -73,12 +72,11 @@ pub struct SitlEndpoint {
 }
 
 impl SitlEndpoint {
-    pub fn new(system_id: u8, motor_count: usize, params: ParamTable) -> SitlEndpoint {
+    pub fn new(system_id: u8, motor_count: usize) -> SitlEndpoint {
         SitlEndpoint {
             system_id,
             component_id: 1,
             motor_count,
-            params,
             streams: Vec::with_capacity(STREAMABLE.len()),
             next_heartbeat_us: 0,
             param_stream_next: None,
@@ -94,14 +92,6 @@ impl SitlEndpoint {
             component_id: self.component_id,
             sequence,
         }
-    }
-
-    pub fn params(&self) -> &ParamTable {
-        &self.params
-    }
-
-    pub fn params_mut(&mut self) -> &mut ParamTable {
-        &mut self.params
     }
 
     pub fn stats(&self) -> EndpointStats {
@@ -169,10 +159,9 @@ impl SitlEndpoint {
                 let index = if r.param_index >= 0 {
                     Some(r.param_index as usize)
                 } else {
-                    self.params
-                        .index_of(r.param_id.to_str().unwrap_or_default())
+                    ap.param_index(r.param_id.to_str().unwrap_or_default())
                 };
-                if let Some(v) = index.and_then(|i| self.param_value(i)) {
+                if let Some(v) = index.and_then(|i| param_value(ap, i)) {
                     out.push(v);
                 }
             }
@@ -180,14 +169,9 @@ impl SitlEndpoint {
                 if !self.addressed_to_us(p.target_system) {
                     return Handled::Done;
                 }
-                let name = p.param_id.to_str().unwrap_or_default().to_string();
-                if self.params.set_existing(&name, p.param_value) {
-                    ap.param_changed(&name, p.param_value);
-                    if let Some(v) = self
-                        .params
-                        .index_of(&name)
-                        .and_then(|i| self.param_value(i))
-                    {
+                let name = p.param_id.to_str().unwrap_or_default();
+                if p.param_value.is_finite() && ap.param_set(name, p.param_value) {
+                    if let Some(v) = ap.param_index(name).and_then(|i| param_value(ap, i)) {
                         out.push(v);
                     }
                 }
@@ -209,7 +193,7 @@ impl SitlEndpoint {
             }
             MavMessage::TUNNEL(t) => {
                 if self.addressed_to_us(t.target_system) {
-                    return Handled::Forward(msg.clone());
+                    return Handled::Forward;
                 }
                 self.stats.ignored_other_target += 1;
             }
@@ -297,17 +281,6 @@ impl SitlEndpoint {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    fn param_value(&self, index: usize) -> Option<MavMessage> {
-        let (name, value) = self.params.at(index)?;
-        Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: value,
-            param_count: self.params.len() as u16,
-            param_index: index as u16,
-            param_id: name.into(),
-            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-        }))
-    }
-
     /// Emits what is due at `now_us`: heartbeat, requested streams, the parameter list, texts.
     pub fn poll(&mut self, now_us: u64, ap: &dyn Autopilot, out: &mut Vec<MavMessage>) {
         if now_us >= self.next_heartbeat_us {
@@ -331,9 +304,10 @@ impl SitlEndpoint {
             telemetry(s.message_id, snap, self.motor_count, out);
         }
         if let Some(start) = self.param_stream_next {
-            let end = (start + PARAMS_PER_POLL).min(self.params.len());
-            out.extend((start..end).filter_map(|i| self.param_value(i)));
-            self.param_stream_next = (end < self.params.len()).then_some(end);
+            let count = ap.param_count();
+            let end = (start + PARAMS_PER_POLL).min(count);
+            out.extend((start..end).filter_map(|i| param_value(ap, i)));
+            self.param_stream_next = (end < count).then_some(end);
         }
         if self.peer_seen {
             while let Some((severity, text)) = self.pending_text.pop_front() {
@@ -367,6 +341,17 @@ impl SitlEndpoint {
             mavlink_version: 3,
         })
     }
+}
+
+fn param_value(ap: &dyn Autopilot, index: usize) -> Option<MavMessage> {
+    let (name, value) = ap.param_at(index)?;
+    Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+        param_value: value,
+        param_count: ap.param_count().min(usize::from(u16::MAX)) as u16,
+        param_index: index as u16,
+        param_id: name.as_str().into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }))
 }
 
 pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
