@@ -5,7 +5,10 @@
 use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 use nfft::model::{FactorTable, MotorFactors, Vehicle};
 use nfft::sim::fc::GuidedCommand;
-use nfft::sim::{FailureEvent, FailureKind, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory, WindConfig};
+use nfft::sim::{
+    FailureEvent, FailureKind, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory,
+    WindConfig,
+};
 
 const VEHICLES: [&str; 4] = ["octocopter", "sitl-octa", "quad-x", "hexa-x"];
 
@@ -47,13 +50,23 @@ fn every_vehicle_holds_hover_at_equilibrium() {
         assert!(worst_pos < 0.01, "{name}: position error {worst_pos}");
         assert!(t.velocity_ned_mps.norm() < 1e-3, "{name}");
         for i in 0..t.motor_count {
-            assert!((t.pwm_us[i] - hover_pwm).abs() < 1.0, "{name}: motor {} at {} µs, hover {hover_pwm}", i + 1, t.pwm_us[i]);
+            assert!(
+                (t.pwm_us[i] - hover_pwm).abs() < 1.0,
+                "{name}: motor {} at {} µs, hover {hover_pwm}",
+                i + 1,
+                t.pwm_us[i]
+            );
         }
     }
 }
 
 /// Largest overshoot past the target and the time after which the error stays within `band`.
-fn step_response(sv: &mut SimVehicle, seconds: f64, mut err: impl FnMut(&SimVehicle) -> f64, band: f64) -> (f64, f64) {
+fn step_response(
+    sv: &mut SimVehicle,
+    seconds: f64,
+    mut err: impl FnMut(&SimVehicle) -> f64,
+    band: f64,
+) -> (f64, f64) {
     let e0 = err(sv).abs();
     let mut overshoot: f64 = 0.0;
     let mut settled_at = 0.0;
@@ -78,19 +91,46 @@ fn step_responses_settle() {
         // 2 m north.
         let mut sv = SimVehicle::new(load(name), SimVehicleConfig::default());
         sv.run_for(1.0);
-        sv.set_guided(GuidedCommand { position_ned_m: Some(Vector3::new(2.0, 0.0, -10.0)), yaw_rad: Some(0.0), ..Default::default() });
-        let (os_n, ts_n) = step_response(&mut sv, 12.0, |s| 2.0 - s.telemetry().position_ned_m.x, 0.05);
+        sv.set_guided(GuidedCommand {
+            position_ned_m: Some(Vector3::new(2.0, 0.0, -10.0)),
+            yaw_rad: Some(0.0),
+            ..Default::default()
+        });
+        let (os_n, ts_n) = step_response(
+            &mut sv,
+            12.0,
+            |s| 2.0 - s.telemetry().position_ned_m.x,
+            0.05,
+        );
         // 2 m up.
         let mut sv = SimVehicle::new(load(name), SimVehicleConfig::default());
         sv.run_for(1.0);
-        sv.set_guided(GuidedCommand { position_ned_m: Some(Vector3::new(0.0, 0.0, -12.0)), yaw_rad: Some(0.0), ..Default::default() });
-        let (os_z, ts_z) = step_response(&mut sv, 12.0, |s| s.telemetry().position_ned_m.z + 12.0, 0.05);
+        sv.set_guided(GuidedCommand {
+            position_ned_m: Some(Vector3::new(0.0, 0.0, -12.0)),
+            yaw_rad: Some(0.0),
+            ..Default::default()
+        });
+        let (os_z, ts_z) = step_response(
+            &mut sv,
+            12.0,
+            |s| s.telemetry().position_ned_m.z + 12.0,
+            0.05,
+        );
         // 45° yaw.
         let mut sv = SimVehicle::new(load(name), SimVehicleConfig::default());
         sv.run_for(1.0);
         let target = 45f64.to_radians();
-        sv.set_guided(GuidedCommand { position_ned_m: Some(Vector3::new(0.0, 0.0, -10.0)), yaw_rad: Some(target), ..Default::default() });
-        let (os_y, ts_y) = step_response(&mut sv, 12.0, |s| wrap_deg(target - yaw_of(&s.telemetry().attitude)), 1.0);
+        sv.set_guided(GuidedCommand {
+            position_ned_m: Some(Vector3::new(0.0, 0.0, -10.0)),
+            yaw_rad: Some(target),
+            ..Default::default()
+        });
+        let (os_y, ts_y) = step_response(
+            &mut sv,
+            12.0,
+            |s| wrap_deg(target - yaw_of(&s.telemetry().attitude)),
+            1.0,
+        );
         println!("{name}: north 2 m: overshoot {os_n:.3} m, settled (5 cm) {ts_n:.2} s; up 2 m: overshoot {os_z:.3} m, settled {ts_z:.2} s; yaw 45°: overshoot {os_y:.2}°, settled (1°) {ts_y:.2} s");
         assert!(ts_n < 8.0 && os_n < 0.3, "{name} north");
         assert!(ts_z < 8.0 && os_z < 0.3, "{name} up");
@@ -126,13 +166,23 @@ fn failure_aware_factors(v: &Vehicle, eta: &[f64]) -> FactorTable {
 /// Peak roll, pitch and yaw error (degrees, against the attitude just before the failure) in
 /// the `seconds` after motor `motor` fails completely at `speed_mps` north; and whether thrust
 /// boost came on.
-fn fly_failure(name: &str, motor: u8, aware: bool, speed_mps: f64, seconds: f64) -> ([f64; 3], bool) {
+fn fly_failure(
+    name: &str,
+    motor: u8,
+    aware: bool,
+    speed_mps: f64,
+    seconds: f64,
+) -> ([f64; 3], bool) {
     let v = load(name);
     let mut eta = vec![1.0; v.motor_count()];
     eta[motor as usize - 1] = 0.0;
     let table = failure_aware_factors(&v, &eta);
     let mut sv = SimVehicle::new(v, SimVehicleConfig::default());
-    sv.set_guided(GuidedCommand { velocity_ned_mps: Some(Vector3::new(speed_mps, 0.0, 0.0)), yaw_rad: Some(0.0), ..Default::default() });
+    sv.set_guided(GuidedCommand {
+        velocity_ned_mps: Some(Vector3::new(speed_mps, 0.0, 0.0)),
+        yaw_rad: Some(0.0),
+        ..Default::default()
+    });
     sv.run_for(10.0);
     let (r0, p0, y0) = sv.telemetry().attitude.euler_angles();
     let t0 = sv.time_s();
@@ -160,10 +210,16 @@ fn outboard_failure_departs_under_the_nominal_mixer_and_not_under_an_aware_one()
     let (nominal, _) = fly_failure("octocopter", 6, false, 0.0, 5.0);
     let (aware, _) = fly_failure("octocopter", 6, true, 0.0, 5.0);
     println!("octocopter, motor 6 dead in hover: peak roll/pitch/yaw error, nominal mixer {nominal:.2?}°, failure-aware mixer {aware:.2?}°");
-    assert!(nominal[0].max(nominal[1]) > 6.0, "nominal roll/pitch {nominal:?}");
+    assert!(
+        nominal[0].max(nominal[1]) > 6.0,
+        "nominal roll/pitch {nominal:?}"
+    );
     assert!(nominal[2] > 6.0, "nominal yaw {nominal:?}");
     for k in 0..3 {
-        assert!(aware[k] < nominal[k] / 5.0 && aware[k] < 1.5, "aware {aware:?} against nominal {nominal:?}");
+        assert!(
+            aware[k] < nominal[k] / 5.0 && aware[k] < 1.5,
+            "aware {aware:?} against nominal {nominal:?}"
+        );
     }
     // At the paper's 7.5 m/s the nominal mixer departs as the paper's baseline does (Table I,
     // outboard: 8.53° roll, 9.64° pitch, 14.95° yaw); the pseudo-inverse table holds roll and
@@ -172,8 +228,14 @@ fn outboard_failure_departs_under_the_nominal_mixer_and_not_under_an_aware_one()
     let (nominal, _) = fly_failure("octocopter", 6, false, 7.5, 5.0);
     let (aware, _) = fly_failure("octocopter", 6, true, 7.5, 5.0);
     println!("octocopter, motor 6 dead at 7.5 m/s: nominal mixer {nominal:.2?}°, failure-aware mixer {aware:.2?}° (paper Table I baseline outboard: [8.53, 9.64, 14.95]°)");
-    assert!(nominal[0] > 6.0 && nominal[1] > 6.0 && nominal[2] > 4.0, "nominal {nominal:?}");
-    assert!(aware[0] < nominal[0] / 3.0 && aware[1] < nominal[1] / 3.0, "aware {aware:?}");
+    assert!(
+        nominal[0] > 6.0 && nominal[1] > 6.0 && nominal[2] > 4.0,
+        "nominal {nominal:?}"
+    );
+    assert!(
+        aware[0] < nominal[0] / 3.0 && aware[1] < nominal[1] / 3.0,
+        "aware {aware:?}"
+    );
 }
 
 #[test]
@@ -187,7 +249,10 @@ fn hover_failures_and_thrust_boost() {
     // limit.throttle_upper holds while the vehicle sinks, and ArduCopter's check fires.
     let (outboard, boost) = fly_failure("octocopter", 6, false, 0.0, 5.0);
     println!("octocopter, motor 6 (outboard) dead in hover: peak errors {outboard:.2?}°, thrust boost {boost}");
-    assert!(boost, "the mixer saturates on this layout, which meets the condition");
+    assert!(
+        boost,
+        "the mixer saturates on this layout, which meets the condition"
+    );
 }
 
 #[test]
@@ -208,16 +273,24 @@ fn thrust_boost_triggers_only_as_arducopter_does() {
             first_boost = Some(sv.time_s() - t0);
         }
     }
-    let t = first_boost.expect("all motors at 38 % thrust: sinking at full throttle must trigger thrust boost");
+    let t = first_boost
+        .expect("all motors at 38 % thrust: sinking at full throttle must trigger thrust boost");
     println!("hexa-x at 38 % thrust on every motor: thrust boost after {t:.2} s");
-    assert!(t >= 1.0, "boost needs a full second of the condition, got {t}");
+    assert!(
+        t >= 1.0,
+        "boost needs a full second of the condition, got {t}"
+    );
 }
 
 fn noisy_config(seed: u64) -> SimVehicleConfig {
     SimVehicleConfig {
         sim: SimConfig {
             seed,
-            wind: WindConfig { steady_ned_mps: Vector3::new(3.0, -1.0, 0.0), turbulence_std_mps: 1.0, turbulence_tau_s: 2.0 },
+            wind: WindConfig {
+                steady_ned_mps: Vector3::new(3.0, -1.0, 0.0),
+                turbulence_std_mps: 1.0,
+                turbulence_tau_s: 2.0,
+            },
             imu: ImuConfig::typical(),
             ..Default::default()
         },
@@ -227,14 +300,36 @@ fn noisy_config(seed: u64) -> SimVehicleConfig {
 
 fn trajectory_bits(seed: u64) -> Vec<u64> {
     let mut sv = SimVehicle::new(load("octocopter"), noisy_config(seed));
-    sv.set_trajectory(Trajectory::Rectangle { origin_ned_m: Vector3::new(0.0, 0.0, -10.0), north_m: 20.0, east_m: 10.0, speed_mps: 7.5, yaw_rad: 0.0 });
-    sv.inject_failure(FailureEvent { motor: 6, start_s: 3.0, end_s: Some(4.0), kind: FailureKind::Intermittent { effectiveness: 0.2, period_s: 0.3, duty: 0.5 } });
+    sv.set_trajectory(Trajectory::Rectangle {
+        origin_ned_m: Vector3::new(0.0, 0.0, -10.0),
+        north_m: 20.0,
+        east_m: 10.0,
+        speed_mps: 7.5,
+        yaw_rad: 0.0,
+    });
+    sv.inject_failure(FailureEvent {
+        motor: 6,
+        start_s: 3.0,
+        end_s: Some(4.0),
+        kind: FailureKind::Intermittent {
+            effectiveness: 0.2,
+            period_s: 0.3,
+            duty: 0.5,
+        },
+    });
     let mut bits = Vec::new();
     for _ in 0..60 {
         sv.run_for(0.1);
         let t = sv.telemetry();
         let q = t.attitude.quaternion();
-        for x in t.position_ned_m.iter().chain(t.velocity_ned_mps.iter()).chain(q.coords.iter()).chain(t.gyro_body_radps.iter()).chain(t.pwm_us.iter()) {
+        for x in t
+            .position_ned_m
+            .iter()
+            .chain(t.velocity_ned_mps.iter())
+            .chain(q.coords.iter())
+            .chain(t.gyro_body_radps.iter())
+            .chain(t.pwm_us.iter())
+        {
             bits.push(x.to_bits());
         }
     }
@@ -247,24 +342,38 @@ fn the_same_seed_gives_a_bit_identical_trajectory() {
     let b = trajectory_bits(42);
     let c = trajectory_bits(43);
     assert_eq!(a, b);
-    assert_ne!(a, c, "the seed must matter (turbulence and IMU noise are on)");
+    assert_ne!(
+        a, c,
+        "the seed must matter (turbulence and IMU noise are on)"
+    );
 }
 
 #[test]
 fn truth_exposes_eta_and_the_residual_aerodynamic_force() {
     let mut sv = SimVehicle::new(load("octocopter"), noisy_config(5));
-    sv.set_guided(GuidedCommand { velocity_ned_mps: Some(Vector3::new(7.5, 0.0, 0.0)), yaw_rad: Some(0.0), ..Default::default() });
+    sv.set_guided(GuidedCommand {
+        velocity_ned_mps: Some(Vector3::new(7.5, 0.0, 0.0)),
+        yaw_rad: Some(0.0),
+        ..Default::default()
+    });
     sv.run_for(8.0);
     let truth = *sv.truth();
     // Flying north at 7.5 m/s into a 3 m/s tailwind... the air comes from ahead at ~4.5 m/s:
     // drag points south.
     println!("aero force NED at 7.5 m/s: {:?}", truth.aero_force_ned_n);
-    assert!(truth.aero_force_ned_n.x < -1.0, "{:?}", truth.aero_force_ned_n);
+    assert!(
+        truth.aero_force_ned_n.x < -1.0,
+        "{:?}",
+        truth.aero_force_ned_n
+    );
     assert!(truth.eta[..8].iter().all(|&e| e == 1.0));
     sv.inject_failure(FailureEvent::partial(3, 0.4, sv.time_s(), None));
     sv.run_for(0.5);
     assert!((sv.truth().eta[2] - 0.4).abs() < 1e-12);
-    assert!(sv.telemetry().rpm.unwrap()[2] > 0.0, "a weak motor still turns");
+    assert!(
+        sv.telemetry().rpm.unwrap()[2] > 0.0,
+        "a weak motor still turns"
+    );
     sv.inject_failure(FailureEvent::complete(4, sv.time_s(), None));
     sv.run_for(0.5);
     assert_eq!(sv.truth().eta[3], 0.0);

@@ -15,7 +15,17 @@ fn quad() -> (Vehicle, Mixer) {
 
 fn run(m: &mut Mixer, roll: f64, pitch: f64, yaw: f64, throttle: f64) -> Vec<f64> {
     let mut pwm = vec![0.0; m.motor_count()];
-    m.output(&MixerInput { roll, pitch, yaw, throttle, throttle_avg_max: throttle }, 0.5, &mut pwm);
+    m.output(
+        &MixerInput {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            throttle_avg_max: throttle,
+        },
+        0.5,
+        &mut pwm,
+    );
     m.thrust_out().to_vec()
 }
 
@@ -30,9 +40,19 @@ fn close(a: &[f64], b: &[f64]) {
 fn quad_x_factors_are_arducopters() {
     let (v, _) = quad();
     let f = v.nominal_factors();
-    let expect = [(-0.5, 0.5, 0.5), (0.5, -0.5, 0.5), (0.5, 0.5, -0.5), (-0.5, -0.5, -0.5)];
+    let expect = [
+        (-0.5, 0.5, 0.5),
+        (0.5, -0.5, 0.5),
+        (0.5, 0.5, -0.5),
+        (-0.5, -0.5, -0.5),
+    ];
     for (r, e) in f.rows().iter().zip(expect) {
-        assert!((r.roll - e.0).abs() < 1e-6 && (r.pitch - e.1).abs() < 1e-6 && (r.yaw - e.2).abs() < 1e-6, "{r:?}");
+        assert!(
+            (r.roll - e.0).abs() < 1e-6
+                && (r.pitch - e.1).abs() < 1e-6
+                && (r.yaw - e.2).abs() < 1e-6,
+            "{r:?}"
+        );
         assert!((r.throttle - 1.0).abs() < 1e-6);
     }
 }
@@ -45,9 +65,22 @@ fn roll_within_range_is_added_about_the_throttle() {
     assert_eq!(m.limits, Default::default());
     // And to PWM through the thrust curve: r = (−0.35 + √(0.35² + 4·0.65·0.45)) / 1.3.
     let mut pwm = vec![0.0; 4];
-    m.output(&MixerInput { roll: 0.1, pitch: 0.0, yaw: 0.0, throttle: 0.5, throttle_avg_max: 0.5 }, 0.5, &mut pwm);
+    m.output(
+        &MixerInput {
+            roll: 0.1,
+            pitch: 0.0,
+            yaw: 0.0,
+            throttle: 0.5,
+            throttle_avg_max: 0.5,
+        },
+        0.5,
+        &mut pwm,
+    );
     let r: f64 = (-0.35 + (0.1225f64 + 4.0 * 0.65 * 0.45).sqrt()) / 1.3;
-    assert!((pwm[0] - (1000.0 + 1000.0 * (0.15 + 0.8 * r))).abs() < 1e-6, "{pwm:?}");
+    assert!(
+        (pwm[0] - (1000.0 + 1000.0 * (0.15 + 0.8 * r))).abs() < 1e-6,
+        "{pwm:?}"
+    );
     assert!((pwm[0] - v.output_chain().thrust_fraction_to_pwm(0.45)).abs() < 1e-9);
 }
 
@@ -86,9 +119,21 @@ fn high_throttle_gives_way_to_attitude() {
 #[test]
 fn load_factors_copies_the_table_as_given() {
     let (_, mut m) = quad();
-    let rows: Vec<MotorFactors> = m.factors().rows().iter().map(|r| MotorFactors { roll: r.roll * 2.0, ..*r }).collect();
+    let rows: Vec<MotorFactors> = m
+        .factors()
+        .rows()
+        .iter()
+        .map(|r| MotorFactors {
+            roll: r.roll * 2.0,
+            ..*r
+        })
+        .collect();
     assert!(m.load_factors(FactorTable::new(&rows).unwrap()));
-    assert_eq!(m.factors().rows()[0].roll, -1.0, "no renormalisation on this path");
+    assert_eq!(
+        m.factors().rows()[0].roll,
+        -1.0,
+        "no renormalisation on this path"
+    );
     close(&run(&mut m, 0.1, 0.0, 0.0, 0.5), &[0.4, 0.6, 0.6, 0.4]);
     // A table for another frame, or with NaN, is refused and the old one kept.
     assert!(!m.load_factors(FactorTable::new(&rows[..3]).unwrap()));
@@ -100,7 +145,11 @@ fn load_factors_copies_the_table_as_given() {
 
 #[test]
 fn failed_motor_check_flags_an_octa_motor_doing_far_more_than_its_share() {
-    let v = Vehicle::load(concat!(env!("CARGO_MANIFEST_DIR"), "/params/sitl-octa.toml")).unwrap();
+    let v = Vehicle::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/params/sitl-octa.toml"
+    ))
+    .unwrap();
     let mut m = Mixer::new(v.nominal_factors(), *v.output_chain(), 1.0 / 400.0);
     // Pitch 0.8 on the plus-octa: motor 1 at 0.9, the mean at 0.5 → balance 1.8 ≥ 1.5 once the
     // 0.5 s filter has caught up.
@@ -113,7 +162,10 @@ fn failed_motor_check_flags_an_octa_motor_doing_far_more_than_its_share() {
     }
     assert!(!m.thrust_balanced());
     assert_eq!(m.motor_lost_index(), 0, "motor 1");
-    assert!(!m.thrust_boost(), "the mixer alone never turns thrust boost on");
+    assert!(
+        !m.thrust_boost(),
+        "the mixer alone never turns thrust boost on"
+    );
     for _ in 0..2000 {
         run(&mut m, 0.0, 0.0, 0.0, 0.5);
     }

@@ -133,7 +133,9 @@ fn one() -> f64 {
 
 impl Default for FcTune {
     fn default() -> Self {
-        FcTune { rate_loop_gain: 1.0 }
+        FcTune {
+            rate_loop_gain: 1.0,
+        }
     }
 }
 
@@ -296,8 +298,18 @@ impl Vehicle {
             None => FcTune::default(),
             Some(t) => {
                 let v = *t.get_ref();
-                if !(v.rate_loop_gain.is_finite() && v.rate_loop_gain > 0.0 && v.rate_loop_gain <= 10.0) {
-                    return Err(blame.in_table(t.span(), "rate_loop_gain", format!("expected 0 < rate_loop_gain <= 10, got {}", v.rate_loop_gain)));
+                if !(v.rate_loop_gain.is_finite()
+                    && v.rate_loop_gain > 0.0
+                    && v.rate_loop_gain <= 10.0)
+                {
+                    return Err(blame.in_table(
+                        t.span(),
+                        "rate_loop_gain",
+                        format!(
+                            "expected 0 < rate_loop_gain <= 10, got {}",
+                            v.rate_loop_gain
+                        ),
+                    ));
                 }
                 v
             }

@@ -335,10 +335,12 @@ impl Sim {
             scale: &scale,
             wind_ned,
         };
-        let (next, _) = rk4_step(&self.state, &self.mass, dt, |s| drive.forces(s).wrench);
+        let (next, f) = rk4_step(&self.state, &self.mass, dt, |s| {
+            let f = drive.forces(s);
+            (f.wrench, f)
+        });
         self.state = next;
         self.step_count += 1;
-        let f = drive.forces(&self.state);
 
         let mut eta = [1.0; MAX_MOTORS];
         for (i, e) in eta.iter_mut().enumerate().take(n) {

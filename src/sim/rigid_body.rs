@@ -70,22 +70,23 @@ fn advance(s: &BodyState, d: &Deriv, h: f64) -> BodyState {
     }
 }
 
-/// One classical RK4 step of `dt_s`; `wrench(state)` gives the forces at each stage.
-/// Returns the new state and the wrench at the start of the step.
-pub fn rk4_step(
+/// One classical RK4 step of `dt_s`; `wrench(state)` gives the forces at each stage together
+/// with whatever else the caller computes with them. Returns the new state and the extras of
+/// the last stage (evaluated at the Euler-predicted end state, which is what sensors read).
+pub fn rk4_step<T>(
     s: &BodyState,
     m: &MassProps,
     dt_s: f64,
-    mut wrench: impl FnMut(&BodyState) -> Wrench,
-) -> (BodyState, Wrench) {
-    let w1 = wrench(s);
-    let k1 = deriv(s, m, &w1);
+    mut wrench: impl FnMut(&BodyState) -> (Wrench, T),
+) -> (BodyState, T) {
+    let k1 = deriv(s, m, &wrench(s).0);
     let s2 = advance(s, &k1, dt_s / 2.0);
-    let k2 = deriv(&s2, m, &wrench(&s2));
+    let k2 = deriv(&s2, m, &wrench(&s2).0);
     let s3 = advance(s, &k2, dt_s / 2.0);
-    let k3 = deriv(&s3, m, &wrench(&s3));
+    let k3 = deriv(&s3, m, &wrench(&s3).0);
     let s4 = advance(s, &k3, dt_s);
-    let k4 = deriv(&s4, m, &wrench(&s4));
+    let (w4, extra) = wrench(&s4);
+    let k4 = deriv(&s4, m, &w4);
     let c = |a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>, d: Vector3<f64>| {
         (a + (b + c) * 2.0 + d) * (dt_s / 6.0)
     };
@@ -96,7 +97,7 @@ pub fn rk4_step(
         attitude: UnitQuaternion::new_normalize(q),
         rate_body_radps: s.rate_body_radps + c(k1.dw, k2.dw, k3.dw, k4.dw),
     };
-    (next, w1)
+    (next, extra)
 }
 
 #[cfg(test)]
@@ -112,7 +113,7 @@ mod tests {
         };
         let mut s = BodyState::at_rest(Vector3::zeros(), 0.0);
         for _ in 0..1000 {
-            s = rk4_step(&s, &m, 0.001, |_| Wrench::default()).0;
+            s = rk4_step(&s, &m, 0.001, |_| (Wrench::default(), ())).0;
         }
         assert!((s.position_ned_m.z - 0.5 * GRAVITY_MSS).abs() < 1e-9);
         // Spin about z at 1 rad/s for π seconds turns yaw by π.
@@ -120,11 +121,11 @@ mod tests {
         s.rate_body_radps = Vector3::new(0.0, 0.0, 1.0);
         let n = 10_000;
         for _ in 0..n {
-            s = rk4_step(&s, &m, std::f64::consts::PI / n as f64, |_| Wrench {
+            let hold = Wrench {
                 force_body_n: Vector3::new(0.0, 0.0, -2.0 * GRAVITY_MSS),
                 ..Default::default()
-            })
-            .0;
+            };
+            s = rk4_step(&s, &m, std::f64::consts::PI / n as f64, |_| (hold, ())).0;
         }
         let (_, _, yaw) = s.attitude.euler_angles();
         assert!((yaw.abs() - std::f64::consts::PI).abs() < 1e-6, "{yaw}");

@@ -142,7 +142,11 @@ impl FcParams {
         let tune = vehicle.fc_tune.rate_loop_gain;
         let scale = |k: usize| {
             let s = SITL_OCTA_AUTHORITY[k] / a[k];
-            let s = if (s - 1.0).abs() < 1e-3 || !s.is_finite() { 1.0 } else { s };
+            let s = if (s - 1.0).abs() < 1e-3 || !s.is_finite() {
+                1.0
+            } else {
+                s
+            };
             s * tune
         };
         for (k, g) in [&mut p.rate_roll, &mut p.rate_pitch, &mut p.rate_yaw]
