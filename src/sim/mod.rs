@@ -14,5 +14,5 @@ pub use failure::{FailureEvent, FailureKind, FailureScript};
 pub use physics::{ImuConfig, Sim, SimConfig, SimSensors, SimTruth};
 pub use rigid_body::BodyState;
 pub use trajectory::Trajectory;
-pub use vehicle_loop::{SimVehicle, SimVehicleConfig, Telemetry};
+pub use vehicle_loop::{FlightPhase, SimError, SimVehicle, SimVehicleConfig, Telemetry};
 pub use wind::WindConfig;

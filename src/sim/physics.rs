@@ -49,6 +49,8 @@ pub struct SimConfig {
     /// command · SIM_VIB_MOT_MAX · 60 (250 → 15000).
     pub esc_rpm_per_command: f64,
     pub failures: FailureScript,
+    /// Height of flat ground as NED z (0: the origin's level); `None`: no ground.
+    pub ground_z_ned_m: Option<f64>,
 }
 
 impl Default for SimConfig {
@@ -59,6 +61,7 @@ impl Default for SimConfig {
             wind: WindConfig::default(),
             imu: ImuConfig::default(),
             esc_rpm_per_command: 15_000.0,
+            ground_z_ned_m: Some(0.0),
             failures: FailureScript::default(),
         }
     }
@@ -113,6 +116,7 @@ pub struct Sim {
     accel_bias: Vector3<f64>,
     truth: SimTruth,
     sensors: SimSensors,
+    on_ground: bool,
 }
 
 /// Per-step inputs the force model needs, fixed over one RK4 step.
@@ -242,7 +246,13 @@ impl Sim {
             accel_bias,
             truth,
             sensors,
+            on_ground: false,
         }
+    }
+
+    /// True while the body rests on the ground.
+    pub fn on_ground(&self) -> bool {
+        self.on_ground
     }
 
     pub fn dt_s(&self) -> f64 {
@@ -341,6 +351,25 @@ impl Sim {
         });
         self.state = next;
         self.step_count += 1;
+        let mut f = f;
+        self.on_ground = false;
+        if let Some(g) = self.cfg.ground_z_ned_m {
+            // Flat, rigid, no bounce: the body rests level where it touched (a landed copter).
+            if self.state.position_ned_m.z >= g && !(self.state.velocity_ned_mps.z < 0.0) {
+                let (_, _, yaw) = self.state.attitude.euler_angles();
+                self.state.position_ned_m.z = g;
+                self.state.velocity_ned_mps = Vector3::zeros();
+                self.state.rate_body_radps = Vector3::zeros();
+                self.state.attitude = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+                // The ground carries whatever the rotors do not: the IMU reads 1 g up.
+                f.wrench.force_body_n = Vector3::new(
+                    0.0,
+                    0.0,
+                    -self.mass.mass_kg * crate::model::vehicle::GRAVITY_MSS,
+                );
+                self.on_ground = true;
+            }
+        }
 
         let mut eta = [1.0; MAX_MOTORS];
         for (i, e) in eta.iter_mut().enumerate().take(n) {

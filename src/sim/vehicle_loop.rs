@@ -3,7 +3,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::failure::FailureEvent;
+use super::failure::{FailureEvent, FailureKind};
 use super::fc::{FcInput, FcParams, FlightController, GuidedCommand};
 use super::physics::{Sim, SimConfig, SimTruth};
 use super::rigid_body::BodyState;
@@ -49,6 +49,35 @@ pub struct Telemetry {
     pub motor_count: usize,
 }
 
+/// Where the vehicle is in its flight, as ArduCopter's arming and spool states see it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FlightPhase {
+    /// Motors at MOT_PWM_MIN (spool state SHUT_DOWN).
+    Disarmed,
+    /// Armed on the ground, motors at MOT_SPIN_ARM (GROUND_IDLE).
+    Armed,
+    /// Flying under the guided controller (THROTTLE_UNLIMITED).
+    Flying,
+    /// Descending at LAND_SPEED; disarms 1 s after touching down.
+    Landing,
+}
+
+/// What the vehicle refuses, in the words ArduPilot would use.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("Arm: vehicle is already armed")]
+    AlreadyArmed,
+    #[error("Disarm: vehicle is flying (expected to be on the ground)")]
+    Flying,
+    #[error("Takeoff: vehicle is not armed")]
+    NotArmed,
+    #[error("Takeoff: expected an altitude between 0.5 and 1000 m, got {0}")]
+    BadAltitude(f64),
+}
+
+/// ArduCopter's LAND_SPEED default, m/s.
+const LAND_SPEED_MPS: f64 = 0.5;
+
 #[derive(Clone, Debug)]
 pub struct SimVehicle {
     vehicle: Vehicle,
@@ -58,12 +87,19 @@ pub struct SimVehicle {
     steps: u64,
     battery_v: Option<f64>,
     trajectory: Option<(Trajectory, f64)>,
+    fc_params: FcParams,
+    phase: FlightPhase,
+    ground_since_s: Option<f64>,
+    ground_z_ned_m: Option<f64>,
 }
 
 impl SimVehicle {
-    /// A vehicle flying level at hover at the start position, holding it in GUIDED.
+    /// A vehicle at the start position: flying level at hover and holding it in GUIDED when that
+    /// is above the ground, disarmed on the ground otherwise.
     pub fn new(vehicle: Vehicle, cfg: SimVehicleConfig) -> SimVehicle {
         let initial = BodyState::at_rest(cfg.start_position_ned_m, cfg.start_yaw_rad);
+        let ground_z_ned_m = cfg.sim.ground_z_ned_m;
+        let grounded = ground_z_ned_m.is_some_and(|g| cfg.start_position_ned_m.z >= g);
         let sim = Sim::new(&vehicle, cfg.sim, initial);
         let p = cfg.fc.unwrap_or_else(|| FcParams::for_vehicle(&vehicle));
         let mut fc = FlightController::new(&vehicle, p);
@@ -81,6 +117,107 @@ impl SimVehicle {
             steps: 0,
             battery_v: cfg.battery_v,
             trajectory: None,
+            fc_params: p,
+            phase: if grounded {
+                FlightPhase::Disarmed
+            } else {
+                FlightPhase::Flying
+            },
+            ground_since_s: None,
+            ground_z_ned_m,
+        }
+    }
+
+    pub fn phase(&self) -> FlightPhase {
+        self.phase
+    }
+
+    pub fn armed(&self) -> bool {
+        self.phase != FlightPhase::Disarmed
+    }
+
+    pub fn on_ground(&self) -> bool {
+        self.sim.on_ground()
+    }
+
+    /// Arms on the ground (motors to MOT_SPIN_ARM).
+    pub fn arm(&mut self) -> Result<(), SimError> {
+        if self.phase != FlightPhase::Disarmed {
+            return Err(SimError::AlreadyArmed);
+        }
+        self.phase = FlightPhase::Armed;
+        Ok(())
+    }
+
+    /// Disarms; refused while flying.
+    pub fn disarm(&mut self) -> Result<(), SimError> {
+        if matches!(self.phase, FlightPhase::Flying | FlightPhase::Landing) && !self.sim.on_ground()
+        {
+            return Err(SimError::Flying);
+        }
+        self.phase = FlightPhase::Disarmed;
+        Ok(())
+    }
+
+    /// GUIDED take-off to `altitude_m` above the ground (MAV_CMD_NAV_TAKEOFF): the guided
+    /// controller starts afresh (as ArduCopter initialises it at take-off) and climbs at
+    /// WPNAV_SPEED_UP to a point above where the vehicle stands.
+    pub fn takeoff(&mut self, altitude_m: f64) -> Result<(), SimError> {
+        if !(altitude_m.is_finite() && (0.5..=1000.0).contains(&altitude_m)) {
+            return Err(SimError::BadAltitude(altitude_m));
+        }
+        if self.phase == FlightPhase::Disarmed {
+            return Err(SimError::NotArmed);
+        }
+        let here = self.sim.state().position_ned_m;
+        let ground = self.ground_z_ned_m.unwrap_or(here.z);
+        let (_, _, yaw) = self.sim.state().attitude.euler_angles();
+        if self.phase == FlightPhase::Armed {
+            let table = *self.fc.mixer.factors();
+            self.fc = FlightController::new(&self.vehicle, self.fc_params);
+            self.fc.load_factors(table);
+        }
+        self.phase = FlightPhase::Flying;
+        self.set_guided(GuidedCommand {
+            position_ned_m: Some(Vector3::new(here.x, here.y, ground - altitude_m)),
+            yaw_rad: Some(yaw),
+            ..Default::default()
+        });
+        Ok(())
+    }
+
+    /// LAND: descend at LAND_SPEED holding yaw; disarm 1 s after touch-down.
+    pub fn land(&mut self) {
+        if matches!(self.phase, FlightPhase::Flying | FlightPhase::Landing) {
+            let (_, _, yaw) = self.sim.state().attitude.euler_angles();
+            self.set_guided(GuidedCommand {
+                velocity_ned_mps: Some(Vector3::new(0.0, 0.0, LAND_SPEED_MPS)),
+                yaw_rad: Some(yaw),
+                ..Default::default()
+            });
+            self.phase = FlightPhase::Landing;
+        }
+    }
+
+    /// SITL's SIM_ENGINE_FAIL (servo bitmask, bit 0 = SERVO1) and SIM_ENGINE_MUL, from now on:
+    /// earlier SITL-style failures end, and each motor in `mask` gets the multiplier.
+    pub fn set_sitl_engine_failure(&mut self, mask: u32, multiplier: f64) {
+        let t = self.sim.time_s();
+        self.sim.failures_mut().end_pwm_multipliers(t);
+        if !multiplier.is_finite() || mask == 0 {
+            return;
+        }
+        for i in 0..self.vehicle.motor_count().min(32) {
+            if mask & (1 << i) != 0 {
+                self.sim.failures_mut().push(FailureEvent {
+                    motor: i as u8 + 1,
+                    start_s: t,
+                    end_s: None,
+                    kind: FailureKind::PwmMultiplier {
+                        multiplier: multiplier.clamp(0.0, 1.0),
+                    },
+                });
+            }
         }
     }
 
@@ -113,29 +250,48 @@ impl SimVehicle {
         self.sim.dt_s()
     }
 
-    /// One physics step; the flight controller runs on every `fc_every`-th.
+    /// One physics step; the flight controller runs on every `fc_every`-th while flying.
+    /// Disarmed motors get MOT_PWM_MIN, armed ones on the ground MOT_SPIN_ARM.
     pub fn step(&mut self) {
-        if self.steps.is_multiple_of(self.fc_every) {
-            if let Some((tr, t0)) = self.trajectory {
-                self.fc.set_guided(tr.command(self.sim.time_s() - t0));
-            }
-            let s = self.sim.sensors();
-            let truth = self.sim.truth();
-            let input = FcInput {
-                attitude: truth.state.attitude,
-                gyro_body_radps: s.gyro_body_radps,
-                specific_force_body_mps2: s.specific_force_body_mps2,
-                position_ned_m: truth.state.position_ned_m,
-                velocity_ned_mps: truth.state.velocity_ned_mps,
-                battery_v: self.battery_v,
-            };
-            self.fc.step(&input);
-        }
-        let pwm = self.fc.pwm_us();
+        let n = self.vehicle.motor_count();
         let mut buf = [0.0; MAX_MOTORS];
-        buf[..pwm.len()].copy_from_slice(pwm);
-        self.sim.step(&buf[..pwm.len()]);
+        match self.phase {
+            FlightPhase::Disarmed => buf[..n].fill(self.vehicle.output_chain().pwm_min_us),
+            FlightPhase::Armed => buf[..n].fill(self.vehicle.output_chain().arm_pwm()),
+            FlightPhase::Flying | FlightPhase::Landing => {
+                if self.steps.is_multiple_of(self.fc_every) {
+                    if let Some((tr, t0)) = self.trajectory {
+                        self.fc.set_guided(tr.command(self.sim.time_s() - t0));
+                    }
+                    let s = self.sim.sensors();
+                    let truth = self.sim.truth();
+                    let input = FcInput {
+                        attitude: truth.state.attitude,
+                        gyro_body_radps: s.gyro_body_radps,
+                        specific_force_body_mps2: s.specific_force_body_mps2,
+                        position_ned_m: truth.state.position_ned_m,
+                        velocity_ned_mps: truth.state.velocity_ned_mps,
+                        battery_v: self.battery_v,
+                    };
+                    self.fc.step(&input);
+                }
+                let pwm = self.fc.pwm_us();
+                buf[..pwm.len()].copy_from_slice(pwm);
+            }
+        }
+        self.sim.step(&buf[..n]);
         self.steps += 1;
+        // ArduCopter's land detector, reduced to its outcome: 1 s on the ground while landing.
+        if self.phase == FlightPhase::Landing && self.sim.on_ground() {
+            let t = self.sim.time_s();
+            let since = *self.ground_since_s.get_or_insert(t);
+            if t - since >= 1.0 {
+                self.phase = FlightPhase::Disarmed;
+                self.ground_since_s = None;
+            }
+        } else {
+            self.ground_since_s = None;
+        }
     }
 
     /// Steps until `seconds` more of simulated time have passed.
@@ -150,8 +306,12 @@ impl SimVehicle {
         let s = self.sim.sensors();
         let st = self.sim.state();
         let mut pwm_us = [0.0; MAX_MOTORS];
-        let p = self.fc.pwm_us();
-        pwm_us[..p.len()].copy_from_slice(p);
+        let n = self.vehicle.motor_count();
+        match self.phase {
+            FlightPhase::Disarmed => pwm_us[..n].fill(self.vehicle.output_chain().pwm_min_us),
+            FlightPhase::Armed => pwm_us[..n].fill(self.vehicle.output_chain().arm_pwm()),
+            _ => pwm_us[..n].copy_from_slice(self.fc.pwm_us()),
+        }
         Telemetry {
             time_us: s.time_us,
             specific_force_body_mps2: s.specific_force_body_mps2,
