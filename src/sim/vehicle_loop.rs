@@ -91,6 +91,8 @@ pub struct SimVehicle {
     phase: FlightPhase,
     ground_since_s: Option<f64>,
     ground_z_ned_m: Option<f64>,
+    /// Forced outputs, as `SRV_Channels:set_output_pwm_chan_timeout` sets them; NaN = none.
+    pwm_override_us: [f64; MAX_MOTORS],
 }
 
 impl SimVehicle {
@@ -125,6 +127,7 @@ impl SimVehicle {
             },
             ground_since_s: None,
             ground_z_ned_m,
+            pwm_override_us: [f64::NAN; MAX_MOTORS],
         }
     }
 
@@ -279,6 +282,7 @@ impl SimVehicle {
                 buf[..pwm.len()].copy_from_slice(pwm);
             }
         }
+        self.apply_overrides(&mut buf);
         self.sim.step(&buf[..n]);
         self.steps += 1;
         // ArduCopter's land detector, reduced to its outcome: 1 s on the ground while landing.
@@ -312,6 +316,7 @@ impl SimVehicle {
             FlightPhase::Armed => pwm_us[..n].fill(self.vehicle.output_chain().arm_pwm()),
             _ => pwm_us[..n].copy_from_slice(self.fc.pwm_us()),
         }
+        self.apply_overrides(&mut pwm_us);
         Telemetry {
             time_us: s.time_us,
             specific_force_body_mps2: s.specific_force_body_mps2,
@@ -364,5 +369,27 @@ impl SimVehicle {
     /// Follows `tr` from now on.
     pub fn set_trajectory(&mut self, tr: Trajectory) {
         self.trajectory = Some((tr, self.sim.time_s()));
+    }
+
+    /// Forces motor `index`'s output (0-based) to `pwm_us`, or releases it with `None`. The
+    /// override replaces what the mixer commands, both at the motor and in SERVO_OUTPUT_RAW,
+    /// as ArduPilot's servo override does.
+    pub fn set_pwm_override(&mut self, index: usize, pwm_us: Option<f64>) {
+        if let Some(slot) = self.pwm_override_us.get_mut(index) {
+            *slot = pwm_us.filter(|p| p.is_finite()).unwrap_or(f64::NAN);
+        }
+    }
+
+    fn apply_overrides(&self, pwm: &mut [f64; MAX_MOTORS]) {
+        for (p, o) in pwm.iter_mut().zip(self.pwm_override_us) {
+            if o.is_finite() {
+                *p = o;
+            }
+        }
+    }
+
+    /// The failure script, to end or add events while flying (SIM_ENGINE_* changes).
+    pub fn failures_mut(&mut self) -> &mut super::failure::FailureScript {
+        self.sim.failures_mut()
     }
 }
