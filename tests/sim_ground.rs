@@ -12,6 +12,7 @@ fn on_ground(name: &str) -> SimVehicle {
         v,
         SimVehicleConfig {
             start_position_ned_m: Vector3::zeros(),
+            start_disarmed: true,
             ..Default::default()
         },
     )

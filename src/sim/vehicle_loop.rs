@@ -20,6 +20,9 @@ pub struct SimVehicleConfig {
     pub start_yaw_rad: f64,
     /// Battery voltage the flight controller compensates for (MOT_BAT_VOLT_*); `None`: none.
     pub battery_v: Option<f64>,
+    /// Start disarmed (motors stopped) when the start position is on the ground. Off by default:
+    /// the vehicle then flies under the guided controller from the first step wherever it starts.
+    pub start_disarmed: bool,
 }
 
 impl Default for SimVehicleConfig {
@@ -30,6 +33,7 @@ impl Default for SimVehicleConfig {
             start_position_ned_m: Vector3::new(0.0, 0.0, -10.0),
             start_yaw_rad: 0.0,
             battery_v: None,
+            start_disarmed: false,
         }
     }
 }
@@ -96,12 +100,13 @@ pub struct SimVehicle {
 }
 
 impl SimVehicle {
-    /// A vehicle at the start position: flying level at hover and holding it in GUIDED when that
-    /// is above the ground, disarmed on the ground otherwise.
+    /// A vehicle at the start position, flying level at hover and holding it in GUIDED; or, with
+    /// `start_disarmed` and a start on the ground, disarmed there.
     pub fn new(vehicle: Vehicle, cfg: SimVehicleConfig) -> SimVehicle {
         let initial = BodyState::at_rest(cfg.start_position_ned_m, cfg.start_yaw_rad);
         let ground_z_ned_m = cfg.sim.ground_z_ned_m;
-        let grounded = ground_z_ned_m.is_some_and(|g| cfg.start_position_ned_m.z >= g);
+        let grounded =
+            cfg.start_disarmed && ground_z_ned_m.is_some_and(|g| cfg.start_position_ned_m.z >= g);
         let sim = Sim::new(&vehicle, cfg.sim, initial);
         let p = cfg.fc.unwrap_or_else(|| FcParams::for_vehicle(&vehicle));
         let mut fc = FlightController::new(&vehicle, p);
