@@ -75,15 +75,6 @@ impl FailureScript {
         self.events.push(e);
     }
 
-    /// Ends, at `t_s`, every active SITL-style PWM-multiplier failure (SIM_ENGINE_FAIL cleared).
-    pub fn end_pwm_multipliers(&mut self, t_s: f64) {
-        for e in &mut self.events {
-            if matches!(e.kind, FailureKind::PwmMultiplier { .. }) && e.active(t_s) {
-                e.end_s = Some(t_s);
-            }
-        }
-    }
-
     pub fn events(&self) -> &[FailureEvent] {
         &self.events
     }

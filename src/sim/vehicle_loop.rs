@@ -211,7 +211,9 @@ impl SimVehicle {
     /// earlier SITL-style failures end, and each motor in `mask` gets the multiplier.
     pub fn set_sitl_engine_failure(&mut self, mask: u32, multiplier: f64) {
         let t = self.sim.time_s();
-        self.sim.failures_mut().end_pwm_multipliers(t);
+        self.sim
+            .failures_mut()
+            .end_active(t, |k| matches!(k, FailureKind::PwmMultiplier { .. }));
         if !multiplier.is_finite() || mask == 0 {
             return;
         }
