@@ -112,3 +112,42 @@ fn non_finite_commands_are_ignored() {
         t.position_ned_m
     );
 }
+
+#[test]
+fn the_airframe_takes_any_pwm_without_breaking() {
+    use nfft::sim::{BodyState, Sim, SimConfig};
+    let v = Vehicle::load(format!(
+        "{}/params/octocopter.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut sim = Sim::new(
+        &v,
+        SimConfig::default(),
+        BodyState::at_rest(Vector3::new(0.0, 0.0, -20.0), 0.0),
+    );
+    let junk = [
+        f64::NAN,
+        f64::INFINITY,
+        -1e9,
+        1e9,
+        0.0,
+        2000.0,
+        1500.0,
+        f64::NEG_INFINITY,
+    ];
+    for k in 0..6000 {
+        let pwm: Vec<f64> = (0..8).map(|i| junk[(i + k / 500) % junk.len()]).collect();
+        sim.step(&pwm[..(k % 9)]);
+        let s = sim.state();
+        assert!(
+            s.position_ned_m
+                .iter()
+                .chain(s.velocity_ned_mps.iter())
+                .chain(s.rate_body_radps.iter())
+                .all(|x| x.is_finite()),
+            "step {k}: {s:?}"
+        );
+        assert!(sim.truth().eta.iter().all(|e| (0.0..=1.0).contains(e)));
+    }
+}

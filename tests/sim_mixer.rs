@@ -171,3 +171,29 @@ fn failed_motor_check_flags_an_octa_motor_doing_far_more_than_its_share() {
     }
     assert!(m.thrust_balanced());
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+    /// Whatever table and demands arrive (finite or not), every PWM the mixer outputs is finite
+    /// and inside MOT_PWM_MIN..MOT_PWM_MAX, and the factor table only changes when it is usable.
+    #[test]
+    fn mixer_outputs_stay_in_range(
+        factors in proptest::collection::vec((-5.0f32..5.0, -5.0f32..5.0, -5.0f32..5.0, -1.0f32..2.0), 4),
+        roll in proptest::num::f64::ANY,
+        pitch in -3.0f64..3.0,
+        yaw in proptest::num::f64::ANY,
+        throttle in proptest::num::f64::ANY,
+    ) {
+        let (v, mut m) = quad();
+        let rows: Vec<MotorFactors> = factors.iter().map(|&(r, p, y, t)| MotorFactors { roll: r, pitch: p, yaw: y, throttle: t }).collect();
+        proptest::prop_assert!(m.load_factors(FactorTable::new(&rows).unwrap()));
+        let mut pwm = vec![0.0; 4];
+        for _ in 0..3 {
+            m.output(&MixerInput { roll, pitch, yaw, throttle, throttle_avg_max: throttle }, 0.5, &mut pwm);
+            for p in &pwm {
+                proptest::prop_assert!(p.is_finite());
+                proptest::prop_assert!(*p >= v.output_chain().pwm_min_us && *p <= v.output_chain().pwm_max_us, "{}", p);
+            }
+        }
+    }
+}

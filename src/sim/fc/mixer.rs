@@ -154,11 +154,13 @@ impl Mixer {
         };
         self.limits = MixerLimits::default();
         let g = self.compensation_gain();
-        let roll = input.roll * g;
-        let pitch = input.pitch * g;
-        let mut yaw = input.yaw * g;
+        // A non-finite demand is dropped rather than mixed: it must never reach a PWM output.
+        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let roll = finite(input.roll) * g;
+        let pitch = finite(input.pitch) * g;
+        let mut yaw = finite(input.yaw) * g;
         let mut throttle = input.throttle * g;
-        let mut throttle_avg_max = input.throttle_avg_max * g;
+        let mut throttle_avg_max = finite(input.throttle_avg_max) * g;
         let throttle_max = self.boost_ratio(1.0, g);
         if throttle <= 0.0 || throttle.is_nan() {
             throttle = 0.0;
