@@ -164,6 +164,15 @@ fn bad_files_name_the_file_line_and_field() {
         "{e}"
     );
 
+    // A TOML syntax error points at its line and the key written there.
+    let bad = GOOD.replace("mass_kg = 1.5", "mass_kg = 1.5.3");
+    let e = load_str(&bad);
+    let line = bad.lines().position(|l| l.starts_with("mass_kg")).unwrap() + 1;
+    assert!(
+        matches!(&e, ModelError::Field { line: l, field, .. } if *l == line && field == "mass_kg"),
+        "{e}"
+    );
+
     // Motors not numbered 1..m.
     let bad = GOOD.replacen("motor = 2", "motor = 1", 1);
     assert!(matches!(load_str(&bad), ModelError::Vehicle { .. }));
