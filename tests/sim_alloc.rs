@@ -1,0 +1,70 @@
+//! The simulator's step allocates nothing: physics, flight controller and the closed loop are
+//! sized at construction (a counting global allocator checks it).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Vector3;
+use nfft::model::Vehicle;
+use nfft::sim::{
+    FailureEvent, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory, WindConfig,
+};
+
+struct Counting;
+
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn stepping_allocates_nothing() {
+    let v = Vehicle::load(format!(
+        "{}/params/octocopter.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let cfg = SimVehicleConfig {
+        sim: SimConfig {
+            wind: WindConfig {
+                steady_ned_mps: Vector3::new(2.0, 1.0, 0.0),
+                turbulence_std_mps: 1.0,
+                turbulence_tau_s: 2.0,
+            },
+            imu: ImuConfig::typical(),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut sv = SimVehicle::new(v, cfg);
+    sv.set_trajectory(Trajectory::Figure8 {
+        center_ned_m: Vector3::new(0.0, 0.0, -10.0),
+        radius_m: 10.0,
+        period_s: 20.0,
+        yaw_rad: 0.0,
+    });
+    sv.inject_failure(FailureEvent::complete(6, 0.5, Some(1.5)));
+    sv.run_for(0.1);
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..2400 {
+        sv.step();
+        std::hint::black_box(sv.telemetry());
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 2 s of flight",
+        after - before
+    );
+}
