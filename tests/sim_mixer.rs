@@ -197,3 +197,53 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn thrust_boost_frees_yaw_from_the_lost_motor() {
+    let v = Vehicle::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/params/sitl-octa.toml"
+    ))
+    .unwrap();
+    let mut m = Mixer::new(v.nominal_factors(), *v.output_chain(), 1.0 / 400.0);
+    // Plus-octa, pitch 0.8, yaw 0.6, throttle 0.5: rp = (0.4, −0.4, ±0.2828 for 3–6, 0 for 7, 8).
+    // Without boost motor 2's lower room (0.5 − 0.4)/0.5 = 0.2 limits yaw to 0.2 (= headroom).
+    let off = run(&mut m, 0.0, 0.8, 0.6, 0.5);
+    let s = 0.5 * 0.8 * std::f64::consts::FRAC_1_SQRT_2;
+    let yaw = 0.2;
+    let expect: Vec<f64> = [
+        (0.4, -0.5),
+        (-0.4, -0.5),
+        (s, 0.5),
+        (-s, 0.5),
+        (s, 0.5),
+        (-s, 0.5),
+        (0.0, -0.5),
+        (0.0, -0.5),
+    ]
+    .iter()
+    .map(|&(rp, yf)| 0.5 + rp + yaw * yf)
+    .collect();
+    close(&off, &expect);
+    assert!(m.limits.yaw);
+    // Motor 3 does most (0.5 + 0.2828 + 0.1): the failed-motor check names it. Boost on, ramped
+    // over MOT_SPOOL_TIME.
+    for _ in 0..2000 {
+        run(&mut m, 0.0, 0.8, 0.6, 0.5);
+    }
+    assert_eq!(m.motor_lost_index(), 2);
+    m.set_thrust_boost(true);
+    for _ in 0..400 {
+        run(&mut m, 0.0, 0.8, 0.6, 0.5);
+    }
+    assert!(m.thrust_boost(), "unbalanced thrust keeps boost on");
+    // Boost raises the yaw floor to 0.5; motor 3's own room (0.2172/0.5 = 0.43) no longer cuts
+    // it → yaw 0.5; rp+yaw spans −0.65 (motor 2) to 0.5328 (motor 5; motor 3 excluded); rpy_scale = min(1/1.1828, 0.5/0.65) = 0.76923;
+    // outputs 0.5 + 0.76923·(rp + 0.5·yaw factor).
+    close(
+        &run(&mut m, 0.0, 0.8, 0.6, 0.5),
+        &[
+            0.615385, 0.0, 0.909879, 0.474736, 0.909879, 0.474736, 0.307692, 0.307692,
+        ],
+    );
+}
