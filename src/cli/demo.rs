@@ -14,7 +14,7 @@ use super::sim::{build_vehicle, SimArgs};
 use crate::demo::metrics::{flight_metrics, FlightMetrics};
 use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
 use crate::estimate::config::EstimatorConfig;
-use crate::link::{LinkAddress, LinkConfig};
+use crate::link::{LinkAddress, LinkConfig, VehicleRequirements};
 use crate::model::Vehicle;
 use crate::run::bridge::{run_bridge, BridgeConfig, BridgeReport};
 use crate::run::PipelineConfig;
@@ -140,6 +140,10 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 pipeline: PipelineConfig::default(),
                 uplink: Default::default(),
                 shadow: false,
+                preflight: Some(VehicleRequirements {
+                    script_params: vec!["NFFT_ENABLE".into()],
+                    ..VehicleRequirements::conventional(8)
+                }),
             };
             tokio::spawn(run_bridge(cfg, bridge_stop_rx, report_tx))
         });
