@@ -283,11 +283,12 @@ local function finite(x)
     return x == x and x ~= math.huge and x ~= -math.huge
 end
 
--- 12-bit signed pairs packed in 24 bits (docs/channel.md, "Mixer").
-local function pair(p, at)
+-- Two 12-bit fields packed in 24 bits (docs/channel.md, "Mixer"). The first is signed unless
+-- `unsigned_first` (the throttle column, never negative, uses all 12 bits for magnitude).
+local function pair(p, at, unsigned_first)
     local w = string.unpack("<I3", p, at)
     local a, b = w & 0xFFF, (w >> 12) & 0xFFF
-    if a >= 0x800 then a = a - 0x1000 end
+    if a >= 0x800 and not unsigned_first then a = a - 0x1000 end
     if b >= 0x800 then b = b - 0x1000 end
     return a, b
 end
@@ -335,8 +336,8 @@ local function handle_mixer(seq, p, now)
     local at = 7
     for i = 1, n_motors do
         if (mask >> (i - 1)) & 1 == 1 then
-            local t, r = pair(p, at)
-            local pi, y = pair(p, at + 3)
+            local t, r = pair(p, at, true)
+            local pi, y = pair(p, at + 3, false)
             local row = {t = t * scale[1], r = r * scale[2], p = pi * scale[3], y = y * scale[4]}
             if row.t < 0 or row.t > MAX_FACTOR or math.abs(row.r) > MAX_FACTOR
                 or math.abs(row.p) > MAX_FACTOR or math.abs(row.y) > MAX_FACTOR then

@@ -1,8 +1,8 @@
 //! Message layer: what each frame type carries, and how factors are packed.
 //!
-//! Mixer factors travel as 12-bit signed integers with one power-of-two scale per column
-//! (throttle, roll, pitch, yaw): `value = raw · 2^(e − 11)`, `raw ∈ [−2048, 2047]`,
-//! `e ∈ 0..=3`. Scaling by a power of two is exact in f32 and in Lua's floats, so the factor
+//! Mixer factors travel as 12-bit integers with one power-of-two scale per column
+//! (throttle, roll, pitch, yaw): `value = raw · 2^(e − 11)`, `e ∈ 0..=3`, `raw ∈ [0, 4095]` for
+//! throttle (never negative) and `raw ∈ [−2048, 2047]` for roll, pitch and yaw. Scaling by a power of two is exact in f32 and in Lua's floats, so the factor
 //! the flight controller loads is bit-for-bit the factor [`MixerUpdate::decode`] returns here.
 //! Packing is what lets a whole 8-motor table plus feed-forward fit a 50 Hz update in a third
 //! of a 115 200-baud UART (docs/channel.md has the budget).
@@ -176,7 +176,7 @@ impl MixerUpdate {
                 }
                 max_abs = max_abs.max(v.abs());
             }
-            *e = (0..=MAX_EXP).find(|&e| quantise(max_abs, e).is_some()).unwrap_or(MAX_EXP);
+            *e = (0..=MAX_EXP).find(|&e| quantise(max_abs, e, axis).is_some()).unwrap_or(MAX_EXP);
         }
         out[0] = (if self.full { mixer_flags::FULL } else { 0 })
             | (if self.accel_ned_mss.is_some() { mixer_flags::FEEDFORWARD } else { 0 });
@@ -192,7 +192,7 @@ impl MixerUpdate {
             let mut raw = [0i32; 4];
             for (axis, r) in raw.iter_mut().enumerate() {
                 let v = axis_value(row, axis);
-                *r = quantise(v, exps[axis]).ok_or(ChannelError::FactorOutOfRange { motor: i + 1, value: v })?;
+                *r = quantise(v, exps[axis], axis).ok_or(ChannelError::FactorOutOfRange { motor: i + 1, value: v })?;
             }
             put_pair(&mut out[at..at + 3], raw[0], raw[1]);
             put_pair(&mut out[at + 3..at + 6], raw[2], raw[3]);
@@ -236,6 +236,8 @@ impl MixerUpdate {
             }
             let (t, r) = get_pair(&p[at..at + 3]);
             let (pi, y) = get_pair(&p[at + 3..at + 6]);
+            // Throttle is never negative, so its column is unsigned: twice the resolution.
+            let (t, r, pi, y) = (t as i32, sign_extend(r), sign_extend(pi), sign_extend(y));
             *row = MotorFactors {
                 throttle: dequantise(t, exps[0] as u8),
                 roll: dequantise(r, exps[1] as u8),
@@ -258,9 +260,11 @@ fn axis_value(row: &MotorFactors, axis: usize) -> f32 {
     }
 }
 
-fn quantise(v: f32, e: u8) -> Option<i32> {
+/// `axis` 0 (throttle) is unsigned, 0..=4095; the others are signed, −2048..=2047.
+fn quantise(v: f32, e: u8, axis: usize) -> Option<i32> {
     let raw = (v as f64 * f64::from(1u32 << (11 - e as u32))).round();
-    if raw >= RAW_MIN as f64 && raw <= RAW_MAX as f64 {
+    let (lo, hi) = if axis == 0 { (0, 2 * RAW_MAX + 1) } else { (RAW_MIN, RAW_MAX) };
+    if raw >= lo as f64 && raw <= hi as f64 {
         Some(raw as i32)
     } else {
         None
@@ -277,10 +281,17 @@ fn put_pair(out: &mut [u8], a: i32, b: i32) {
     out.copy_from_slice(&w.to_le_bytes()[..3]);
 }
 
-fn get_pair(p: &[u8]) -> (i32, i32) {
+fn get_pair(p: &[u8]) -> (u32, u32) {
     let w = p[0] as u32 | (p[1] as u32) << 8 | (p[2] as u32) << 16;
-    let sx = |v: u32| if v >= 0x800 { v as i32 - 0x1000 } else { v as i32 };
-    (sx(w & 0xFFF), sx(w >> 12))
+    (w & 0xFFF, w >> 12)
+}
+
+fn sign_extend(v: u32) -> i32 {
+    if v >= 0x800 {
+        v as i32 - 0x1000
+    } else {
+        v as i32
+    }
 }
 
 fn put_accel(out: &mut [u8], a: [f32; 3]) -> Result<(), ChannelError> {
