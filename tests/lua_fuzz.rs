@@ -1,0 +1,179 @@
+//! Acceptance: 1,000,000 random and mutated frames through the Lua decoder of nfft_mixer.lua
+//! (the real script, in a real Lua 5.3 VM, fed through its scripting serial port). No error
+//! may escape the script (nor be caught by its own pcall guard), and no table may be loaded
+//! that was not sent. The loop runs inside Lua so the million frames take seconds.
+
+mod lua_support;
+use lua_support::*;
+use mlua::{Function, Table};
+use nfft::channel::frame::MAX_FRAME;
+use nfft::channel::uplink::quantised;
+use nfft::channel::{Message, MixerUpdate};
+use std::collections::HashSet;
+
+const FRAMES: u32 = 1_000_000;
+
+const HARNESS: &str = r#"
+local pool, update, total = ...
+math.randomseed(20261213)
+local rnd, char, byte, sub = math.random, string.char, string.byte, string.sub
+local stats = {valid = 0, random = 0, mutated = 0, bad_returns = 0}
+local next_valid = 0
+
+local function random_bytes(n)
+    local t = {}
+    for i = 1, n do t[i] = rnd(0, 255) end
+    return char(table.unpack(t))
+end
+
+local function random_frame()
+    if rnd() < 0.5 then
+        return random_bytes(rnd(0, 140))
+    end
+    -- Header that looks right (marker, version, a known type, consistent length), random
+    -- payload and CRC: these reach the CRC check.
+    local len = rnd(0, 119)
+    return char(0xFA, 1, rnd(1, 5), rnd(0, 255), len) .. random_bytes(len + 4)
+end
+
+-- Mutations always change the frame (an unchanged copy would be a replay, which the sequence
+-- check handles and tests/lua_mixer.rs covers), and splices never leave a whole frame intact.
+local function mutate(original)
+    local s = original
+    for _ = 1, rnd(1, 4) do
+        local n = #s
+        local op = rnd(1, 8)
+        local i = rnd(1, math.max(n, 1))
+        if op == 1 and n > 0 then
+            s = sub(s, 1, i - 1) .. char(byte(s, i) ~ (1 << rnd(0, 7))) .. sub(s, i + 1)
+        elseif op == 2 and n > 0 then
+            s = sub(s, 1, i - 1) .. char(rnd(0, 255)) .. sub(s, i + 1)
+        elseif op == 3 then
+            s = sub(s, 1, i - 1) .. char(rnd(0, 255)) .. sub(s, i)
+        elseif op == 4 and n > 1 then
+            s = sub(s, 1, i - 1) .. sub(s, i + 1)
+        elseif op == 5 then
+            s = sub(s, 1, rnd(0, n))
+        elseif op == 6 and n >= 5 then
+            s = sub(s, 1, 4) .. char(rnd(0, 255)) .. sub(s, 6)
+        elseif op == 7 and n > 0 then
+            local other = pool[rnd(1, #pool)]
+            s = sub(s, 1, rnd(0, n - 1)) .. sub(other, rnd(2, #other))
+        elseif op == 8 and n > 8 then
+            -- swap two bytes of the payload region
+            local a, b = rnd(6, n), rnd(6, n)
+            if a > b then a, b = b, a end
+            if a < b then
+                s = sub(s, 1, a - 1) .. sub(s, b, b) .. sub(s, a + 1, b - 1) .. sub(s, a, a) .. sub(s, b + 1)
+            end
+        end
+    end
+    if s == original or string.find(s, original, 1, true) then
+        local i = rnd(1, #original)
+        s = sub(original, 1, i - 1) .. char(byte(original, i) ~ 0x01) .. sub(original, i + 1)
+    end
+    return s
+end
+
+local now = 0
+for k = 1, total do
+    local r = rnd()
+    local s
+    if r < 0.1 then
+        s = pool[(next_valid % #pool) + 1]
+        next_valid = next_valid + 1
+        stats.valid = stats.valid + 1
+    elseif r < 0.4 then
+        s = random_frame()
+        stats.random = stats.random + 1
+    else
+        s = mutate(pool[rnd(1, #pool)])
+        stats.mutated = stats.mutated + 1
+    end
+    host.serial_push(0, s)
+    now = now + 1
+    host.set_time(now)
+    local f, delay = update()
+    if f ~= update or delay ~= 10 then
+        stats.bad_returns = stats.bad_returns + 1
+        update = f or update
+    end
+    if k % 256 == 0 then
+        local out = host.serial_take(0)
+        -- Count APPLIED acks: marker 0xFA, v1, type 0x81, seq 0, len 3, then seq, type, 0.
+        for pos in string.gmatch(out, "()\250\1\129\0\3") do
+            if byte(out, pos + 6) == 1 and byte(out, pos + 7) == 0 then
+                stats.applied = (stats.applied or 0) + 1
+            elseif byte(out, pos + 6) == 1 then
+                local key = "mixer_status_" .. byte(out, pos + 7)
+                stats[key] = (stats[key] or 0) + 1
+            end
+        end
+    end
+end
+local out = host.serial_take(0)
+for pos in string.gmatch(out, "()\250\1\129\0\3") do
+    if byte(out, pos + 6) == 1 and byte(out, pos + 7) == 0 then
+        stats.applied = (stats.applied or 0) + 1
+    end
+end
+return stats
+"#;
+
+#[test]
+fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
+    let host = octa_host(|_| {});
+    let nominal = host.state().motors.table().unwrap();
+    let mut allowed: HashSet<Vec<u32>> = HashSet::new();
+    let bits = |t: &nfft::model::FactorTable| -> Vec<u32> {
+        t.rows().iter().flat_map(|r| [r.throttle, r.roll, r.pitch, r.yaw].map(f32::to_bits)).collect()
+    };
+    allowed.insert(bits(&nominal));
+    // 256 distinct sent tables, one per sequence number, sent in order.
+    let lua = host.lua();
+    let pool: Table = lua.create_table().unwrap();
+    for seq in 0..=255u8 {
+        let mut t = nominal;
+        for (i, r) in t.rows_mut().iter_mut().enumerate() {
+            r.throttle = 1.0 - (seq as f32 * 0.001) * (i as f32 + 1.0) / 8.0;
+            r.yaw *= 1.0 + seq as f32 / 512.0;
+        }
+        allowed.insert(bits(&quantised(&t)));
+        let mut out = [0u8; MAX_FRAME];
+        let n = Message::Mixer(MixerUpdate::full(&t, Some([0.01 * seq as f32, 0.0, 0.0]))).encode(seq, &mut out).unwrap();
+        pool.set(seq as i64 + 1, lua.create_string(&out[..n]).unwrap()).unwrap();
+    }
+    host.state_mut().motors.distinct_loads = Some(HashSet::new());
+    let update: Function = host.callback(MIXER).unwrap();
+    let started = std::time::Instant::now();
+    let stats: Table = host.harness(HARNESS, (pool, update, FRAMES)).unwrap();
+    let elapsed = started.elapsed();
+    let get = |k: &str| stats.get::<Option<u64>>(k).unwrap().unwrap_or(0);
+    let (valid, random, mutated, applied) = (get("valid"), get("random"), get("mutated"), get("applied"));
+    eprintln!("fuzz: {valid} valid, {random} random, {mutated} mutated frames in {elapsed:.1?}; {applied} applied acks");
+    assert_eq!(valid + random + mutated, FRAMES as u64);
+    assert_eq!(get("bad_returns"), 0, "the script stopped rescheduling itself");
+    for pair in stats.clone().pairs::<String, u64>() {
+        let (k, v) = pair.unwrap();
+        eprintln!("  {k} = {v}");
+    }
+    let st = host.state();
+    eprintln!("serial rx dropped: {}", st.serial[&0].rx_dropped);
+    assert!(host.errors().is_empty(), "an error escaped: {:?}", host.errors());
+    let internal = st.texts_with("internal error");
+    assert!(internal.is_empty(), "the script's own guard caught errors: {:?}", &internal[..internal.len().min(3)]);
+    let loads = st.motors.distinct_loads.as_ref().unwrap();
+    let foreign: Vec<_> = loads.difference(&allowed).collect();
+    assert!(foreign.is_empty(), "{} tables were loaded that were never sent", foreign.len());
+    // Every valid frame got through the noise around it and was answered. A few are rejected as
+    // stale: now and then two consecutive mutated pieces reassemble an old pool frame across
+    // pushes, a genuine replay whose sequence number jumps ahead; frames behind it are then
+    // out of order until the sequence catches up. Nothing else may reject a sent frame.
+    let stale = get("mixer_status_4");
+    assert!(applied + stale >= valid, "valid frames lost in the noise: {applied} applied + {stale} stale < {valid}");
+    assert!(stale * 20 < valid, "too many stale rejections: {stale} of {valid}");
+    for status in [1, 2, 3, 5, 6, 7, 8, 9, 10, 11] {
+        assert_eq!(get(&format!("mixer_status_{status}")), 0, "a sent mixer frame was rejected with status {status}");
+    }
+    assert!(loads.len() > 200, "the valid frames really were applied ({} distinct tables)", loads.len());
+}
