@@ -177,11 +177,12 @@ end
 -- state
 local nominal = nominal_rows(math.floor(NFFT_FRAME:get()))
 if not nominal then
-    gcs:send_text(MAV_SEVERITY.CRITICAL, string.format("NFFT: NFFT_FRAME %d unknown, using octa plus", NFFT_FRAME:get()))
+    gcs:send_text(MAV_SEVERITY.CRITICAL,
+        string.format("NFFT: NFFT_FRAME %s unknown, using octa plus", tostring(NFFT_FRAME:get())))
     nominal = nominal_rows(0)
 end
 local n_motors = #nominal
-local current = {}          -- rows as applied
+local current               -- rows as applied
 local current_seq = nil     -- seq of the mixer frame that installed `current`; nil = nominal
 local ff = nil              -- {x, y, z} NED m/s² while active
 local last_ff_set_ms = 0
@@ -542,7 +543,8 @@ local function open_transports()
             port:begin(math.floor(NFFT_BAUD:get()))
             port:set_flow_control(0)
         else
-            gcs:send_text(MAV_SEVERITY.ERROR, string.format("NFFT: no scripting serial port %d (SERIALn_PROTOCOL 28)", NFFT_PORT:get()))
+            gcs:send_text(MAV_SEVERITY.ERROR,
+                string.format("NFFT: no scripting serial port %d (SERIALn_PROTOCOL 28)", math.floor(NFFT_PORT:get())))
         end
     end
     if t == 1 or t == 2 then
