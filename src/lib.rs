@@ -3,7 +3,7 @@
 //! Data flows one way: link → telemetry → estimate → allocate → channel → link.
 //! `model` is below all of them; `sim` is the embedded vehicle that stands in for a real one.
 
-pub mod model;
 pub mod bench;
 pub mod channel;
+pub mod model;
 pub mod scripting;

@@ -9,17 +9,34 @@ use nfft::channel::{decode, AckStatus, Message, MixerUpdate};
 use nfft::model::{FactorTable, MotorFactors};
 use std::fmt::Write;
 
-const PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/channel_vectors.lua");
+const PATH: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/channel_vectors.lua"
+);
 
 /// ArduPilot's plus-octa factors (AP_MotorsMatrix::setup_octa_matrix, normalised as
 /// normalise_rpy_factors does): angle, yaw direction.
 fn nominal_octa() -> FactorTable {
-    let def = [(0.0, -1.0), (180.0, -1.0), (45.0, 1.0), (135.0, 1.0), (-45.0, 1.0), (-135.0, 1.0), (-90.0, -1.0), (90.0, -1.0)];
+    let def = [
+        (0.0, -1.0),
+        (180.0, -1.0),
+        (45.0, 1.0),
+        (135.0, 1.0),
+        (-45.0, 1.0),
+        (-135.0, 1.0),
+        (-90.0, -1.0),
+        (90.0, -1.0),
+    ];
     let rows: Vec<MotorFactors> = def
         .iter()
         .map(|&(a, y): &(f64, f64)| {
             let a = a.to_radians();
-            MotorFactors { throttle: 1.0, roll: (0.5 * (a + std::f64::consts::FRAC_PI_2).cos()) as f32, pitch: (0.5 * a.cos()) as f32, yaw: (0.5 * y) as f32 }
+            MotorFactors {
+                throttle: 1.0,
+                roll: (0.5 * (a + std::f64::consts::FRAC_PI_2).cos()) as f32,
+                pitch: (0.5 * a.cos()) as f32,
+                yaw: (0.5 * y) as f32,
+            }
         })
         .collect();
     FactorTable::new(&rows).unwrap()
@@ -42,11 +59,27 @@ fn raw(kind: u8, seq: u8, payload: &[u8]) -> Vec<u8> {
 }
 
 fn ack_hex(seq: u8, k: u8, status: AckStatus) -> String {
-    hex(&frame(&Message::Ack { seq, kind: k, status: status as u8 }, 0))
+    hex(&frame(
+        &Message::Ack {
+            seq,
+            kind: k,
+            status: status as u8,
+        },
+        0,
+    ))
 }
 
 fn lua_table(t: &FactorTable) -> String {
-    let rows: Vec<String> = t.rows().iter().map(|r| format!("{{{:?}, {:?}, {:?}, {:?}}}", r.throttle as f64, r.roll as f64, r.pitch as f64, r.yaw as f64)).collect();
+    let rows: Vec<String> = t
+        .rows()
+        .iter()
+        .map(|r| {
+            format!(
+                "{{{:?}, {:?}, {:?}, {:?}}}",
+                r.throttle as f64, r.roll as f64, r.pitch as f64, r.yaw as f64
+            )
+        })
+        .collect();
     format!("{{ {} }}", rows.join(", "))
 }
 
@@ -79,15 +112,76 @@ fn vectors() -> Vec<Vector> {
     let t2q = nomq(&u3, &t1q);
     let ff2 = [-0.125, 0.0625, -2.0];
     let mut v = vec![
-        Vector { name: "mixer_full_with_feedforward", bytes: frame(&Message::Mixer(u1), 1), seq: 1, kind: kind::MIXER, status: AckStatus::Applied, table: Some(t1q), ff: Some([0.25, -0.5, 1.0]) },
-        Vector { name: "feedforward", bytes: frame(&Message::FeedForward { accel_ned_mss: ff2 }, 2), seq: 2, kind: kind::FEEDFORWARD, status: AckStatus::Applied, table: Some(t1q), ff: Some(ff2) },
-        Vector { name: "mixer_patch_rows_2_and_7", bytes: frame(&Message::Mixer(u3), 3), seq: 3, kind: kind::MIXER, status: AckStatus::Applied, table: Some(t2q), ff: Some(ff2) },
-        Vector { name: "heartbeat", bytes: frame(&Message::Heartbeat, 4), seq: 4, kind: kind::HEARTBEAT, status: AckStatus::Applied, table: Some(t2q), ff: Some(ff2) },
-        Vector { name: "replayed_heartbeat", bytes: frame(&Message::Heartbeat, 4), seq: 4, kind: kind::HEARTBEAT, status: AckStatus::StaleSeq, table: Some(t2q), ff: Some(ff2) },
-        Vector { name: "out_of_order_feedforward", bytes: frame(&Message::FeedForward { accel_ned_mss: [1.0, 1.0, 1.0] }, 2), seq: 2, kind: kind::FEEDFORWARD, status: AckStatus::StaleSeq, table: Some(t2q), ff: Some(ff2) },
+        Vector {
+            name: "mixer_full_with_feedforward",
+            bytes: frame(&Message::Mixer(u1), 1),
+            seq: 1,
+            kind: kind::MIXER,
+            status: AckStatus::Applied,
+            table: Some(t1q),
+            ff: Some([0.25, -0.5, 1.0]),
+        },
+        Vector {
+            name: "feedforward",
+            bytes: frame(&Message::FeedForward { accel_ned_mss: ff2 }, 2),
+            seq: 2,
+            kind: kind::FEEDFORWARD,
+            status: AckStatus::Applied,
+            table: Some(t1q),
+            ff: Some(ff2),
+        },
+        Vector {
+            name: "mixer_patch_rows_2_and_7",
+            bytes: frame(&Message::Mixer(u3), 3),
+            seq: 3,
+            kind: kind::MIXER,
+            status: AckStatus::Applied,
+            table: Some(t2q),
+            ff: Some(ff2),
+        },
+        Vector {
+            name: "heartbeat",
+            bytes: frame(&Message::Heartbeat, 4),
+            seq: 4,
+            kind: kind::HEARTBEAT,
+            status: AckStatus::Applied,
+            table: Some(t2q),
+            ff: Some(ff2),
+        },
+        Vector {
+            name: "replayed_heartbeat",
+            bytes: frame(&Message::Heartbeat, 4),
+            seq: 4,
+            kind: kind::HEARTBEAT,
+            status: AckStatus::StaleSeq,
+            table: Some(t2q),
+            ff: Some(ff2),
+        },
+        Vector {
+            name: "out_of_order_feedforward",
+            bytes: frame(
+                &Message::FeedForward {
+                    accel_ned_mss: [1.0, 1.0, 1.0],
+                },
+                2,
+            ),
+            seq: 2,
+            kind: kind::FEEDFORWARD,
+            status: AckStatus::StaleSeq,
+            table: Some(t2q),
+            ff: Some(ff2),
+        },
     ];
     let u_bad_base = MixerUpdate::patch(1, &t2q, &t1q, None).unwrap();
-    v.push(Vector { name: "mixer_patch_wrong_base", bytes: frame(&Message::Mixer(u_bad_base), 5), seq: 5, kind: kind::MIXER, status: AckStatus::BaseMismatch, table: Some(t2q), ff: Some(ff2) });
+    v.push(Vector {
+        name: "mixer_patch_wrong_base",
+        bytes: frame(&Message::Mixer(u_bad_base), 5),
+        seq: 5,
+        kind: kind::MIXER,
+        status: AckStatus::BaseMismatch,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
     // Throttle exponent 3 with raw 1200: 4.6875, encodable but above the 4.0 bound.
     let mut p = vec![0x01, 0x00, 0xFF, 0x00, 0x03, 0x00];
     for _ in 0..8 {
@@ -95,24 +189,100 @@ fn vectors() -> Vec<Vector> {
         p.extend_from_slice(&w.to_le_bytes()[..3]);
         p.extend_from_slice(&[0, 0, 0]);
     }
-    v.push(Vector { name: "mixer_factor_out_of_bounds", bytes: raw(kind::MIXER, 6, &p), seq: 6, kind: kind::MIXER, status: AckStatus::OutOfBounds, table: Some(t2q), ff: Some(ff2) });
+    v.push(Vector {
+        name: "mixer_factor_out_of_bounds",
+        bytes: raw(kind::MIXER, 6, &p),
+        seq: 6,
+        kind: kind::MIXER,
+        status: AckStatus::OutOfBounds,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
     let mut nan = Vec::new();
     for x in [0.0f32, f32::NAN, 0.0] {
         nan.extend_from_slice(&x.to_le_bytes());
     }
-    v.push(Vector { name: "feedforward_nan", bytes: raw(kind::FEEDFORWARD, 7, &nan), seq: 7, kind: kind::FEEDFORWARD, status: AckStatus::NotFinite, table: Some(t2q), ff: Some(ff2) });
-    v.push(Vector { name: "feedforward_above_limit", bytes: frame(&Message::FeedForward { accel_ned_mss: [0.0, 6.0, 0.0] }, 8), seq: 8, kind: kind::FEEDFORWARD, status: AckStatus::OutOfBounds, table: Some(t2q), ff: Some(ff2) });
+    v.push(Vector {
+        name: "feedforward_nan",
+        bytes: raw(kind::FEEDFORWARD, 7, &nan),
+        seq: 7,
+        kind: kind::FEEDFORWARD,
+        status: AckStatus::NotFinite,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
+    v.push(Vector {
+        name: "feedforward_above_limit",
+        bytes: frame(
+            &Message::FeedForward {
+                accel_ned_mss: [0.0, 6.0, 0.0],
+            },
+            8,
+        ),
+        seq: 8,
+        kind: kind::FEEDFORWARD,
+        status: AckStatus::OutOfBounds,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
     let seven = FactorTable::new(&nominal.rows()[..7]).unwrap();
-    v.push(Vector { name: "mixer_seven_motors_on_an_octa", bytes: frame(&Message::Mixer(MixerUpdate::full(&seven, None)), 9), seq: 9, kind: kind::MIXER, status: AckStatus::MotorCount, table: Some(t2q), ff: Some(ff2) });
+    v.push(Vector {
+        name: "mixer_seven_motors_on_an_octa",
+        bytes: frame(&Message::Mixer(MixerUpdate::full(&seven, None)), 9),
+        seq: 9,
+        kind: kind::MIXER,
+        status: AckStatus::MotorCount,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
     let mut out = [0u8; MAX_FRAME];
     let n = encode_frame_versioned(2, kind::HEARTBEAT, 10, &[], &mut out).unwrap();
-    v.push(Vector { name: "version_2_heartbeat", bytes: out[..n].to_vec(), seq: 10, kind: kind::HEARTBEAT, status: AckStatus::BadVersion, table: Some(t2q), ff: Some(ff2) });
-    v.push(Vector { name: "unknown_type", bytes: raw(0x33, 11, &[1, 2, 3]), seq: 11, kind: 0x33, status: AckStatus::UnknownType, table: Some(t2q), ff: Some(ff2) });
-    v.push(Vector { name: "feedforward_short", bytes: raw(kind::FEEDFORWARD, 12, &[0; 8]), seq: 12, kind: kind::FEEDFORWARD, status: AckStatus::BadLength, table: Some(t2q), ff: Some(ff2) });
-    v.push(Vector { name: "revert", bytes: frame(&Message::Revert, 13), seq: 13, kind: kind::REVERT, status: AckStatus::Applied, table: Some(nominal), ff: None });
+    v.push(Vector {
+        name: "version_2_heartbeat",
+        bytes: out[..n].to_vec(),
+        seq: 10,
+        kind: kind::HEARTBEAT,
+        status: AckStatus::BadVersion,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
+    v.push(Vector {
+        name: "unknown_type",
+        bytes: raw(0x33, 11, &[1, 2, 3]),
+        seq: 11,
+        kind: 0x33,
+        status: AckStatus::UnknownType,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
+    v.push(Vector {
+        name: "feedforward_short",
+        bytes: raw(kind::FEEDFORWARD, 12, &[0; 8]),
+        seq: 12,
+        kind: kind::FEEDFORWARD,
+        status: AckStatus::BadLength,
+        table: Some(t2q),
+        ff: Some(ff2),
+    });
+    v.push(Vector {
+        name: "revert",
+        bytes: frame(&Message::Revert, 13),
+        seq: 13,
+        kind: kind::REVERT,
+        status: AckStatus::Applied,
+        table: Some(nominal),
+        ff: None,
+    });
     v.push(Vector {
         name: "inject_while_disabled",
-        bytes: frame(&Message::Inject { motor: 3, effectiveness: 0.0, duration_ms: 500 }, 14),
+        bytes: frame(
+            &Message::Inject {
+                motor: 3,
+                effectiveness: 0.0,
+                duration_ms: 500,
+            },
+            14,
+        ),
         seq: 14,
         kind: kind::INJECT,
         status: AckStatus::Disabled,
@@ -130,19 +300,33 @@ fn nomq(u: &MixerUpdate, base: &FactorTable) -> FactorTable {
 fn render() -> String {
     let mut s = String::new();
     writeln!(s, "-- Shared channel test vectors, generated by the Rust encoder. Do not edit: regenerate with").unwrap();
-    writeln!(s, "--   NFFT_REGEN_VECTORS=1 cargo test --release --test channel_vectors").unwrap();
+    writeln!(
+        s,
+        "--   NFFT_REGEN_VECTORS=1 cargo test --release --test channel_vectors"
+    )
+    .unwrap();
     writeln!(s, "-- Fed in order to a fresh nfft_mixer.lua (sitl-octa.parm, NFFI_ENABLE 0), each frame must draw").unwrap();
     writeln!(s, "-- exactly the `ack` bytes and leave exactly `table` (f32 values) and `ff` (nil = no offset).").unwrap();
     writeln!(s, "return {{").unwrap();
     for v in vectors() {
-        writeln!(s, "  {{ name = {:?}, seq = {}, kind = {}, status = {},", v.name, v.seq, v.kind, v.status as u8).unwrap();
+        writeln!(
+            s,
+            "  {{ name = {:?}, seq = {}, kind = {}, status = {},",
+            v.name, v.seq, v.kind, v.status as u8
+        )
+        .unwrap();
         writeln!(s, "    hex = \"{}\",", hex(&v.bytes)).unwrap();
         writeln!(s, "    ack = \"{}\",", ack_hex(v.seq, v.kind, v.status)).unwrap();
         if let Some(t) = v.table {
             writeln!(s, "    table = {},", lua_table(&t)).unwrap();
         }
         if let Some(f) = v.ff {
-            writeln!(s, "    ff = {{{:?}, {:?}, {:?}}},", f[0] as f64, f[1] as f64, f[2] as f64).unwrap();
+            writeln!(
+                s,
+                "    ff = {{{:?}, {:?}, {:?}}},",
+                f[0] as f64, f[1] as f64, f[2] as f64
+            )
+            .unwrap();
         }
         writeln!(s, "  }},").unwrap();
     }
@@ -156,8 +340,12 @@ fn encoder_reproduces_the_shared_vectors() {
     if std::env::var_os("NFFT_REGEN_VECTORS").is_some() {
         std::fs::write(PATH, &text).unwrap();
     }
-    let stored = std::fs::read_to_string(PATH).expect("tests/data/channel_vectors.lua (regenerate with NFFT_REGEN_VECTORS=1)");
-    assert_eq!(stored, text, "the Rust encoder no longer produces tests/data/channel_vectors.lua");
+    let stored = std::fs::read_to_string(PATH)
+        .expect("tests/data/channel_vectors.lua (regenerate with NFFT_REGEN_VECTORS=1)");
+    assert_eq!(
+        stored, text,
+        "the Rust encoder no longer produces tests/data/channel_vectors.lua"
+    );
 }
 
 #[test]
@@ -168,13 +356,33 @@ fn rust_decoder_reads_every_vector_as_listed() {
                 assert_eq!(seq, v.seq, "{}", v.name);
                 assert_eq!(msg.kind(), v.kind, "{}", v.name);
                 if let (Message::Mixer(m), AckStatus::Applied) = (msg, v.status) {
-                    assert_eq!(m.row_count() > 0, true, "{}", v.name);
+                    assert!(m.row_count() > 0, "{}", v.name);
                 }
             }
-            Err(e) => assert_ne!(v.status, AckStatus::Applied, "{} failed to decode: {e}", v.name),
+            Err(e) => assert_ne!(
+                v.status,
+                AckStatus::Applied,
+                "{} failed to decode: {e}",
+                v.name
+            ),
         }
     }
     // The ack frames themselves decode to what they say.
-    let (_, ack) = decode(&frame(&Message::Ack { seq: 9, kind: kind::MIXER, status: 7 }, 0)).unwrap();
-    assert_eq!(ack, Message::Ack { seq: 9, kind: kind::MIXER, status: 7 });
+    let (_, ack) = decode(&frame(
+        &Message::Ack {
+            seq: 9,
+            kind: kind::MIXER,
+            status: 7,
+        },
+        0,
+    ))
+    .unwrap();
+    assert_eq!(
+        ack,
+        Message::Ack {
+            seq: 9,
+            kind: kind::MIXER,
+            status: 7
+        }
+    );
 }

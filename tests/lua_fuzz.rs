@@ -126,7 +126,10 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
     let nominal = host.state().motors.table().unwrap();
     let mut allowed: HashSet<Vec<u32>> = HashSet::new();
     let bits = |t: &nfft::model::FactorTable| -> Vec<u32> {
-        t.rows().iter().flat_map(|r| [r.throttle, r.roll, r.pitch, r.yaw].map(f32::to_bits)).collect()
+        t.rows()
+            .iter()
+            .flat_map(|r| [r.throttle, r.roll, r.pitch, r.yaw].map(f32::to_bits))
+            .collect()
     };
     allowed.insert(bits(&nominal));
     // 256 distinct sent tables, one per sequence number, sent in order.
@@ -140,8 +143,11 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
         }
         allowed.insert(bits(&quantised(&t)));
         let mut out = [0u8; MAX_FRAME];
-        let n = Message::Mixer(MixerUpdate::full(&t, Some([0.01 * seq as f32, 0.0, 0.0]))).encode(seq, &mut out).unwrap();
-        pool.set(seq as i64 + 1, lua.create_string(&out[..n]).unwrap()).unwrap();
+        let n = Message::Mixer(MixerUpdate::full(&t, Some([0.01 * seq as f32, 0.0, 0.0])))
+            .encode(seq, &mut out)
+            .unwrap();
+        pool.set(seq as i64 + 1, lua.create_string(&out[..n]).unwrap())
+            .unwrap();
     }
     host.state_mut().motors.distinct_loads = Some(HashSet::new());
     let update: Function = host.callback(MIXER).unwrap();
@@ -149,31 +155,62 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
     let stats: Table = host.harness(HARNESS, (pool, update, FRAMES)).unwrap();
     let elapsed = started.elapsed();
     let get = |k: &str| stats.get::<Option<u64>>(k).unwrap().unwrap_or(0);
-    let (valid, random, mutated, applied) = (get("valid"), get("random"), get("mutated"), get("applied"));
+    let (valid, random, mutated, applied) =
+        (get("valid"), get("random"), get("mutated"), get("applied"));
     eprintln!("fuzz: {valid} valid, {random} random, {mutated} mutated frames in {elapsed:.1?}; {applied} applied acks");
     assert_eq!(valid + random + mutated, FRAMES as u64);
-    assert_eq!(get("bad_returns"), 0, "the script stopped rescheduling itself");
+    assert_eq!(
+        get("bad_returns"),
+        0,
+        "the script stopped rescheduling itself"
+    );
     for pair in stats.clone().pairs::<String, u64>() {
         let (k, v) = pair.unwrap();
         eprintln!("  {k} = {v}");
     }
     let st = host.state();
     eprintln!("serial rx dropped: {}", st.serial[&0].rx_dropped);
-    assert!(host.errors().is_empty(), "an error escaped: {:?}", host.errors());
+    assert!(
+        host.errors().is_empty(),
+        "an error escaped: {:?}",
+        host.errors()
+    );
     let internal = st.texts_with("internal error");
-    assert!(internal.is_empty(), "the script's own guard caught errors: {:?}", &internal[..internal.len().min(3)]);
+    assert!(
+        internal.is_empty(),
+        "the script's own guard caught errors: {:?}",
+        &internal[..internal.len().min(3)]
+    );
     let loads = st.motors.distinct_loads.as_ref().unwrap();
     let foreign: Vec<_> = loads.difference(&allowed).collect();
-    assert!(foreign.is_empty(), "{} tables were loaded that were never sent", foreign.len());
+    assert!(
+        foreign.is_empty(),
+        "{} tables were loaded that were never sent",
+        foreign.len()
+    );
     // Every valid frame got through the noise around it and was answered. A few are rejected as
     // stale: now and then two consecutive mutated pieces reassemble an old pool frame across
     // pushes, a genuine replay whose sequence number jumps ahead; frames behind it are then
     // out of order until the sequence catches up. Nothing else may reject a sent frame.
     let stale = get("mixer_status_4");
-    assert!(applied + stale >= valid, "valid frames lost in the noise: {applied} applied + {stale} stale < {valid}");
-    assert!(stale * 20 < valid, "too many stale rejections: {stale} of {valid}");
+    assert!(
+        applied + stale >= valid,
+        "valid frames lost in the noise: {applied} applied + {stale} stale < {valid}"
+    );
+    assert!(
+        stale * 20 < valid,
+        "too many stale rejections: {stale} of {valid}"
+    );
     for status in [1, 2, 3, 5, 6, 7, 8, 9, 10, 11] {
-        assert_eq!(get(&format!("mixer_status_{status}")), 0, "a sent mixer frame was rejected with status {status}");
+        assert_eq!(
+            get(&format!("mixer_status_{status}")),
+            0,
+            "a sent mixer frame was rejected with status {status}"
+        );
     }
-    assert!(loads.len() > 200, "the valid frames really were applied ({} distinct tables)", loads.len());
+    assert!(
+        loads.len() > 200,
+        "the valid frames really were applied ({} distinct tables)",
+        loads.len()
+    );
 }

@@ -10,7 +10,13 @@ use nfft::scripting::ScriptHost;
 
 fn inject(host: &ScriptHost, seq: u8, motor: u8, eff: f32, ms: u16) {
     let mut out = [0u8; MAX_FRAME];
-    let n = Message::Inject { motor, effectiveness: eff, duration_ms: ms }.encode(seq, &mut out).unwrap();
+    let n = Message::Inject {
+        motor,
+        effectiveness: eff,
+        duration_ms: ms,
+    }
+    .encode(seq, &mut out)
+    .unwrap();
     host.serial_push(0, &out[..n]).unwrap();
 }
 
@@ -26,7 +32,10 @@ fn run(host: &mut ScriptHost, from: u64, to: u64) -> Vec<(u8, u8, u8)> {
 #[test]
 fn injection_refuses_clearly_when_disabled() {
     let mut host = octa_host(|h| h.set_param("NFFI_ENABLE", 0.0));
-    assert!(!host.state().texts_with("NFFI: failure injection disabled").is_empty());
+    assert!(!host
+        .state()
+        .texts_with("NFFI: failure injection disabled")
+        .is_empty());
     inject(&host, 1, 3, 0.0, 500);
     let a = run(&mut host, 10, 100);
     assert_eq!(a, vec![(1, kind::INJECT, AckStatus::Disabled as u8)]);
@@ -44,12 +53,25 @@ fn channel_command_forces_the_motor_for_its_duration_then_releases_it() {
     let a = run(&mut host, 10, 60);
     assert_eq!(a, vec![(1, kind::INJECT, AckStatus::Applied as u8)]);
     // Motor 3 is SERVO3 (function 35): channel 2, held at MOT_PWM_MIN while dead.
-    assert_eq!(host.state().active_overrides().collect::<Vec<_>>(), vec![(2, 1000)]);
-    assert!(!host.state().texts_with("NFFI: motor 3 forced to 1000 us for 300 ms (companion)").is_empty());
+    assert_eq!(
+        host.state().active_overrides().collect::<Vec<_>>(),
+        vec![(2, 1000)]
+    );
+    assert!(!host
+        .state()
+        .texts_with("NFFI: motor 3 forced to 1000 us for 300 ms (companion)")
+        .is_empty());
     run(&mut host, 70, 300);
-    assert_eq!(host.state().active_overrides().collect::<Vec<_>>(), vec![(2, 1000)], "refreshed until the end");
+    assert_eq!(
+        host.state().active_overrides().collect::<Vec<_>>(),
+        vec![(2, 1000)],
+        "refreshed until the end"
+    );
     run(&mut host, 310, 360);
-    assert!(!host.state().texts_with("NFFI: motor 3 released (time limit)").is_empty());
+    assert!(!host
+        .state()
+        .texts_with("NFFI: motor 3 released (time limit)")
+        .is_empty());
     // The last refresh lapses within NFFI_HOLD_MS (100 ms).
     run(&mut host, 370, 460);
     assert_eq!(host.state().active_overrides().count(), 0);
@@ -61,11 +83,18 @@ fn partial_effectiveness_and_duration_cap() {
     inject(&host, 1, 8, 0.5, 60_000);
     run(&mut host, 10, 40);
     // 1000 + 0.5 * 0.35 * 1000 µs.
-    assert_eq!(host.state().active_overrides().collect::<Vec<_>>(), vec![(7, 1175)]);
+    assert_eq!(
+        host.state().active_overrides().collect::<Vec<_>>(),
+        vec![(7, 1175)]
+    );
     assert!(!host.state().texts_with("for 200 ms").is_empty());
     inject(&host, 2, 1, 0.0, 100);
     let a = run(&mut host, 50, 80);
-    assert_eq!(a, vec![(2, kind::INJECT, AckStatus::Busy as u8)], "one injection at a time");
+    assert_eq!(
+        a,
+        vec![(2, kind::INJECT, AckStatus::Busy as u8)],
+        "one injection at a time"
+    );
 }
 
 #[test]
@@ -104,10 +133,16 @@ fn rc_switch_starts_and_stops_an_injection() {
     assert_eq!(host.state().overrides.len(), 0);
     host.state_mut().aux.insert(300, 2);
     run(&mut host, 60, 100);
-    assert_eq!(host.state().active_overrides().collect::<Vec<_>>(), vec![(4, 1000)]);
+    assert_eq!(
+        host.state().active_overrides().collect::<Vec<_>>(),
+        vec![(4, 1000)]
+    );
     host.state_mut().aux.insert(300, 0);
     run(&mut host, 110, 300);
-    assert!(!host.state().texts_with("NFFI: motor 5 released (RC switch low)").is_empty());
+    assert!(!host
+        .state()
+        .texts_with("NFFI: motor 5 released (RC switch low)")
+        .is_empty());
     assert_eq!(host.state().active_overrides().count(), 0);
 }
 
@@ -120,7 +155,12 @@ fn rc_switch_refuses_when_disabled() {
     host.state_mut().aux.insert(300, 2);
     run(&mut host, 10, 50);
     assert_eq!(host.state().overrides.len(), 0);
-    assert_eq!(host.state().texts_with("injection refused (RC switch): NFFI_ENABLE is 0").len(), 1);
+    assert_eq!(
+        host.state()
+            .texts_with("injection refused (RC switch): NFFI_ENABLE is 0")
+            .len(),
+        1
+    );
 }
 
 #[test]
@@ -131,6 +171,9 @@ fn disabling_mid_injection_releases_the_motor() {
     assert_eq!(host.state().active_overrides().count(), 1);
     host.set_param("NFFI_ENABLE", 0.0);
     run(&mut host, 60, 200);
-    assert!(!host.state().texts_with("released (NFFI_ENABLE set to 0)").is_empty());
+    assert!(!host
+        .state()
+        .texts_with("released (NFFI_ENABLE set to 0)")
+        .is_empty());
     assert_eq!(host.state().active_overrides().count(), 0);
 }

@@ -32,7 +32,12 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
                 break;
             }
         }
-        assert!(out.windows(ack.len()).any(|w| w == ack.as_slice()), "{name}: expected ack {:02x?} in {:02x?}", ack, out);
+        assert!(
+            out.windows(ack.len()).any(|w| w == ack.as_slice()),
+            "{name}: expected ack {:02x?} in {:02x?}",
+            ack,
+            out
+        );
         let st = host.state();
         let table = st.motors.table().unwrap();
         let want: Table = v.get("table").unwrap();
@@ -40,18 +45,27 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
             let row = row.unwrap();
             let got = table.rows()[i];
             let got = [got.throttle, got.roll, got.pitch, got.yaw];
-            for k in 0..4 {
+            for (k, g) in got.iter().enumerate() {
                 let w: f64 = row.get(k + 1).unwrap();
-                assert_eq!(got[k].to_bits(), (w as f32).to_bits(), "{name}: motor {} column {k}: got {} want {w}", i + 1, got[k]);
+                assert_eq!(
+                    g.to_bits(),
+                    (w as f32).to_bits(),
+                    "{name}: motor {} column {k}: got {g} want {w}",
+                    i + 1
+                );
             }
         }
         let ff: Option<Table> = v.get("ff").unwrap();
         let offset = st.accel_offset_ned_mss();
         match ff {
             Some(ff) => {
-                for k in 0..3 {
+                for (k, o) in offset.iter().enumerate() {
                     let w: f64 = ff.get(k + 1).unwrap();
-                    assert_eq!(offset[k].to_bits(), (w as f32).to_bits(), "{name}: feed-forward axis {k}");
+                    assert_eq!(
+                        o.to_bits(),
+                        (w as f32).to_bits(),
+                        "{name}: feed-forward axis {k}"
+                    );
                 }
             }
             None => assert_eq!(offset, [0.0; 3], "{name}: feed-forward should be cleared"),

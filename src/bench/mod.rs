@@ -3,6 +3,7 @@
 //! Each part of the pipeline adds one module here with a `run(&mut Report)` that inserts its
 //! own keys, so the JSON keys stay the ones the issues name.
 
+pub mod channel;
 pub mod stats;
 
 pub use stats::{time_us, Stats};
@@ -21,7 +22,8 @@ impl Report {
     }
 
     pub fn insert_number(&mut self, key: &str, value: f64) {
-        self.values.insert(key.to_string(), serde_json::json!(value));
+        self.values
+            .insert(key.to_string(), serde_json::json!(value));
     }
 }
 
@@ -29,5 +31,6 @@ impl Report {
 pub fn run_all() -> Report {
     #[allow(unused_mut)]
     let mut report = Report::default();
+    channel::run(&mut report);
     report
 }

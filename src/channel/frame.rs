@@ -30,7 +30,12 @@ pub struct RawFrame<'a> {
 }
 
 /// Writes one frame into `out` and returns its length.
-pub fn encode_frame(kind: u8, seq: u8, payload: &[u8], out: &mut [u8]) -> Result<usize, ChannelError> {
+pub fn encode_frame(
+    kind: u8,
+    seq: u8,
+    payload: &[u8],
+    out: &mut [u8],
+) -> Result<usize, ChannelError> {
     encode_frame_versioned(VERSION, kind, seq, payload, out)
 }
 
@@ -43,11 +48,17 @@ pub fn encode_frame_versioned(
     out: &mut [u8],
 ) -> Result<usize, ChannelError> {
     if payload.len() > MAX_PAYLOAD {
-        return Err(ChannelError::Oversized { max: MAX_PAYLOAD, got: payload.len() });
+        return Err(ChannelError::Oversized {
+            max: MAX_PAYLOAD,
+            got: payload.len(),
+        });
     }
     let total = HEADER_LEN + payload.len() + CRC_LEN;
     if out.len() < total {
-        return Err(ChannelError::BufferTooSmall { need: total, got: out.len() });
+        return Err(ChannelError::BufferTooSmall {
+            need: total,
+            got: out.len(),
+        });
     }
     out[0] = MARKER;
     out[1] = version;
@@ -63,28 +74,53 @@ pub fn encode_frame_versioned(
 /// Parses exactly one frame from `bytes` (a TUNNEL payload, or a frame a [`Deframer`] cut out).
 pub fn parse_frame(bytes: &[u8]) -> Result<RawFrame<'_>, ChannelError> {
     if bytes.len() < HEADER_LEN + CRC_LEN {
-        return Err(ChannelError::Truncated { need: HEADER_LEN + CRC_LEN, got: bytes.len() });
+        return Err(ChannelError::Truncated {
+            need: HEADER_LEN + CRC_LEN,
+            got: bytes.len(),
+        });
     }
     if bytes[0] != MARKER {
         return Err(ChannelError::BadMarker { got: bytes[0] });
     }
     let len = bytes[4] as usize;
     if len > MAX_PAYLOAD {
-        return Err(ChannelError::Oversized { max: MAX_PAYLOAD, got: len });
+        return Err(ChannelError::Oversized {
+            max: MAX_PAYLOAD,
+            got: len,
+        });
     }
     let total = HEADER_LEN + len + CRC_LEN;
     if bytes.len() < total {
-        return Err(ChannelError::Truncated { need: total, got: bytes.len() });
+        return Err(ChannelError::Truncated {
+            need: total,
+            got: bytes.len(),
+        });
     }
     if bytes.len() > total {
-        return Err(ChannelError::TrailingBytes { expected: total, got: bytes.len() });
+        return Err(ChannelError::TrailingBytes {
+            expected: total,
+            got: bytes.len(),
+        });
     }
-    let want = u32::from_le_bytes([bytes[total - 4], bytes[total - 3], bytes[total - 2], bytes[total - 1]]);
+    let want = u32::from_le_bytes([
+        bytes[total - 4],
+        bytes[total - 3],
+        bytes[total - 2],
+        bytes[total - 1],
+    ]);
     let got = crc32(&bytes[1..HEADER_LEN + len]);
     if want != got {
-        return Err(ChannelError::BadCrc { expected: want, computed: got });
+        return Err(ChannelError::BadCrc {
+            expected: want,
+            computed: got,
+        });
     }
-    Ok(RawFrame { version: bytes[1], kind: bytes[2], seq: bytes[3], payload: &bytes[HEADER_LEN..HEADER_LEN + len] })
+    Ok(RawFrame {
+        version: bytes[1],
+        kind: bytes[2],
+        seq: bytes[3],
+        payload: &bytes[HEADER_LEN..HEADER_LEN + len],
+    })
 }
 
 /// Counters of a byte-stream receiver.
@@ -106,7 +142,11 @@ pub struct Deframer {
 
 impl Default for Deframer {
     fn default() -> Self {
-        Deframer { buf: [0; MAX_FRAME], len: 0, stats: DeframerStats::default() }
+        Deframer {
+            buf: [0; MAX_FRAME],
+            len: 0,
+            stats: DeframerStats::default(),
+        }
     }
 }
 
@@ -160,7 +200,9 @@ impl Deframer {
     /// Removes `n` bytes, then any bytes before the next marker.
     fn drop_front(&mut self, n: usize) {
         let n = n.min(self.len);
-        let next = (n..self.len).find(|&i| self.buf[i] == MARKER).unwrap_or(self.len);
+        let next = (n..self.len)
+            .find(|&i| self.buf[i] == MARKER)
+            .unwrap_or(self.len);
         self.stats.skipped_bytes += (next - n) as u64;
         self.buf.copy_within(next..self.len, 0);
         self.len -= next;

@@ -116,12 +116,23 @@ impl MixerUpdate {
     pub fn full(table: &FactorTable, accel_ned_mss: Option<[f32; 3]>) -> MixerUpdate {
         let mut rows = [MotorFactors::default(); MAX_MOTORS];
         rows[..table.len()].copy_from_slice(table.rows());
-        MixerUpdate { full: true, base_seq: 0, mask: ((1u32 << table.len()) - 1) as u16, rows, accel_ned_mss }
+        MixerUpdate {
+            full: true,
+            base_seq: 0,
+            mask: ((1u32 << table.len()) - 1) as u16,
+            rows,
+            accel_ned_mss,
+        }
     }
 
     /// The rows of `new` that differ from `old`, to be applied on top of the table that mixer
     /// frame `base_seq` installed. `None` when the tables differ in length.
-    pub fn patch(base_seq: u8, old: &FactorTable, new: &FactorTable, accel_ned_mss: Option<[f32; 3]>) -> Option<MixerUpdate> {
+    pub fn patch(
+        base_seq: u8,
+        old: &FactorTable,
+        new: &FactorTable,
+        accel_ned_mss: Option<[f32; 3]>,
+    ) -> Option<MixerUpdate> {
         if old.len() != new.len() {
             return None;
         }
@@ -133,7 +144,13 @@ impl MixerUpdate {
                 rows[i] = *b;
             }
         }
-        Some(MixerUpdate { full: false, base_seq, mask, rows, accel_ned_mss })
+        Some(MixerUpdate {
+            full: false,
+            base_seq,
+            mask,
+            rows,
+            accel_ned_mss,
+        })
     }
 
     pub fn row_count(&self) -> usize {
@@ -169,20 +186,32 @@ impl MixerUpdate {
                 }
                 let v = axis_value(row, axis);
                 if !v.is_finite() {
-                    return Err(ChannelError::NotFinite { what: "mixer factor" });
+                    return Err(ChannelError::NotFinite {
+                        what: "mixer factor",
+                    });
                 }
                 if v.abs() > MAX_FACTOR || (axis == 0 && v < 0.0) {
-                    return Err(ChannelError::FactorOutOfRange { motor: i + 1, value: v });
+                    return Err(ChannelError::FactorOutOfRange {
+                        motor: i + 1,
+                        value: v,
+                    });
                 }
                 max_abs = max_abs.max(v.abs());
             }
-            *e = (0..=MAX_EXP).find(|&e| quantise(max_abs, e, axis).is_some()).unwrap_or(MAX_EXP);
+            *e = (0..=MAX_EXP)
+                .find(|&e| quantise(max_abs, e, axis).is_some())
+                .unwrap_or(MAX_EXP);
         }
         out[0] = (if self.full { mixer_flags::FULL } else { 0 })
-            | (if self.accel_ned_mss.is_some() { mixer_flags::FEEDFORWARD } else { 0 });
+            | (if self.accel_ned_mss.is_some() {
+                mixer_flags::FEEDFORWARD
+            } else {
+                0
+            });
         out[1] = self.base_seq;
         out[2..4].copy_from_slice(&self.mask.to_le_bytes());
-        let exp_word = exps[0] as u16 | (exps[1] as u16) << 4 | (exps[2] as u16) << 8 | (exps[3] as u16) << 12;
+        let exp_word =
+            exps[0] as u16 | (exps[1] as u16) << 4 | (exps[2] as u16) << 8 | (exps[3] as u16) << 12;
         out[4..6].copy_from_slice(&exp_word.to_le_bytes());
         let mut at = 6;
         for (i, row) in self.rows.iter().enumerate() {
@@ -192,7 +221,10 @@ impl MixerUpdate {
             let mut raw = [0i32; 4];
             for (axis, r) in raw.iter_mut().enumerate() {
                 let v = axis_value(row, axis);
-                *r = quantise(v, exps[axis], axis).ok_or(ChannelError::FactorOutOfRange { motor: i + 1, value: v })?;
+                *r = quantise(v, exps[axis], axis).ok_or(ChannelError::FactorOutOfRange {
+                    motor: i + 1,
+                    value: v,
+                })?;
             }
             put_pair(&mut out[at..at + 3], raw[0], raw[1]);
             put_pair(&mut out[at + 3..at + 6], raw[2], raw[3]);
@@ -210,7 +242,10 @@ impl MixerUpdate {
     /// flight controller enforces are in [`MixerUpdate::check`].
     pub fn decode(p: &[u8]) -> Result<MixerUpdate, ChannelError> {
         if p.len() < 6 {
-            return Err(ChannelError::BadLength { kind: kind::MIXER, got: p.len() });
+            return Err(ChannelError::BadLength {
+                kind: kind::MIXER,
+                got: p.len(),
+            });
         }
         let flags = p[0];
         let mask = u16::from_le_bytes([p[2], p[3]]);
@@ -218,13 +253,21 @@ impl MixerUpdate {
         let rows_n = mask.count_ones() as usize;
         let want = 6 + 6 * rows_n + if has_ff { 12 } else { 0 };
         if p.len() != want || flags & !(mixer_flags::FULL | mixer_flags::FEEDFORWARD) != 0 {
-            return Err(ChannelError::BadLength { kind: kind::MIXER, got: p.len() });
+            return Err(ChannelError::BadLength {
+                kind: kind::MIXER,
+                got: p.len(),
+            });
         }
         if mask == 0 || (mask as u32) >> MAX_MOTORS != 0 {
             return Err(ChannelError::BadMask { mask });
         }
         let exp_word = u16::from_le_bytes([p[4], p[5]]);
-        let exps = [exp_word & 0xF, (exp_word >> 4) & 0xF, (exp_word >> 8) & 0xF, exp_word >> 12];
+        let exps = [
+            exp_word & 0xF,
+            (exp_word >> 4) & 0xF,
+            (exp_word >> 8) & 0xF,
+            exp_word >> 12,
+        ];
         if exps.iter().any(|&e| e > MAX_EXP as u16) {
             return Err(ChannelError::BadExponent { word: exp_word });
         }
@@ -246,8 +289,18 @@ impl MixerUpdate {
             };
             at += 6;
         }
-        let accel_ned_mss = if has_ff { Some(get_accel(&p[at..at + 12])) } else { None };
-        Ok(MixerUpdate { full: flags & mixer_flags::FULL != 0, base_seq: p[1], mask, rows, accel_ned_mss })
+        let accel_ned_mss = if has_ff {
+            Some(get_accel(&p[at..at + 12]))
+        } else {
+            None
+        };
+        Ok(MixerUpdate {
+            full: flags & mixer_flags::FULL != 0,
+            base_seq: p[1],
+            mask,
+            rows,
+            accel_ned_mss,
+        })
     }
 }
 
@@ -263,7 +316,11 @@ fn axis_value(row: &MotorFactors, axis: usize) -> f32 {
 /// `axis` 0 (throttle) is unsigned, 0..=4095; the others are signed, −2048..=2047.
 fn quantise(v: f32, e: u8, axis: usize) -> Option<i32> {
     let raw = (v as f64 * f64::from(1u32 << (11 - e as u32))).round();
-    let (lo, hi) = if axis == 0 { (0, 2 * RAW_MAX + 1) } else { (RAW_MIN, RAW_MAX) };
+    let (lo, hi) = if axis == 0 {
+        (0, 2 * RAW_MAX + 1)
+    } else {
+        (RAW_MIN, RAW_MAX)
+    };
     if raw >= lo as f64 && raw <= hi as f64 {
         Some(raw as i32)
     } else {
@@ -296,7 +353,9 @@ fn sign_extend(v: u32) -> i32 {
 
 fn put_accel(out: &mut [u8], a: [f32; 3]) -> Result<(), ChannelError> {
     if a.iter().any(|v| !v.is_finite()) {
-        return Err(ChannelError::NotFinite { what: "feed-forward" });
+        return Err(ChannelError::NotFinite {
+            what: "feed-forward",
+        });
     }
     for (k, v) in a.iter().enumerate() {
         out[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
@@ -314,13 +373,23 @@ fn get_accel(p: &[u8]) -> [f32; 3] {
 pub enum Message {
     Mixer(MixerUpdate),
     /// NED acceleration offset for `poscontrol:set_posvelaccel_offset`, m/s².
-    FeedForward { accel_ned_mss: [f32; 3] },
+    FeedForward {
+        accel_ned_mss: [f32; 3],
+    },
     /// Force ArduPilot motor `motor` (1-based) to `effectiveness` ∈ [0, 1] for `duration_ms`.
-    Inject { motor: u8, effectiveness: f32, duration_ms: u16 },
+    Inject {
+        motor: u8,
+        effectiveness: f32,
+        duration_ms: u16,
+    },
     Heartbeat,
     /// Go back to the nominal mixer and clear feed-forward now.
     Revert,
-    Ack { seq: u8, kind: u8, status: u8 },
+    Ack {
+        seq: u8,
+        kind: u8,
+        status: u8,
+    },
     Health(Health),
 }
 
@@ -361,9 +430,15 @@ impl Message {
                 put_accel(&mut out[..12], accel_ned_mss)?;
                 12
             }
-            Message::Inject { motor, effectiveness, duration_ms } => {
+            Message::Inject {
+                motor,
+                effectiveness,
+                duration_ms,
+            } => {
                 if !effectiveness.is_finite() {
-                    return Err(ChannelError::NotFinite { what: "effectiveness" });
+                    return Err(ChannelError::NotFinite {
+                        what: "effectiveness",
+                    });
                 }
                 out[0] = motor;
                 out[1..5].copy_from_slice(&effectiveness.to_le_bytes());
@@ -408,7 +483,9 @@ impl Message {
             kind::MIXER => Message::Mixer(MixerUpdate::decode(p)?),
             kind::FEEDFORWARD => {
                 want(12)?;
-                Message::FeedForward { accel_ned_mss: get_accel(p) }
+                Message::FeedForward {
+                    accel_ned_mss: get_accel(p),
+                }
             }
             kind::INJECT => {
                 want(7)?;
@@ -428,7 +505,11 @@ impl Message {
             }
             kind::ACK => {
                 want(3)?;
-                Message::Ack { seq: p[0], kind: p[1], status: p[2] }
+                Message::Ack {
+                    seq: p[0],
+                    kind: p[1],
+                    status: p[2],
+                }
             }
             kind::HEALTH => {
                 want(10)?;

@@ -14,9 +14,16 @@ pub const TUNNEL_MSG_ID: u32 = 385;
 pub const PAYLOAD_TYPE: u16 = 0;
 
 /// Wraps one encoded frame for `target_system`/`target_component`.
-pub fn wrap(frame: &[u8], target_system: u8, target_component: u8) -> Result<MavMessage, ChannelError> {
+pub fn wrap(
+    frame: &[u8],
+    target_system: u8,
+    target_component: u8,
+) -> Result<MavMessage, ChannelError> {
     if frame.len() > MAX_FRAME {
-        return Err(ChannelError::Oversized { max: MAX_FRAME, got: frame.len() });
+        return Err(ChannelError::Oversized {
+            max: MAX_FRAME,
+            got: frame.len(),
+        });
     }
     let mut payload = [0u8; 128];
     payload[..frame.len()].copy_from_slice(frame);
@@ -32,7 +39,9 @@ pub fn wrap(frame: &[u8], target_system: u8, target_component: u8) -> Result<Mav
 /// The frame bytes a TUNNEL message carries.
 pub fn unwrap(msg: &TUNNEL_DATA) -> Result<&[u8], ChannelError> {
     if msg.payload_length as usize > msg.payload.len() {
-        return Err(ChannelError::BadTunnelLength { got: msg.payload_length });
+        return Err(ChannelError::BadTunnelLength {
+            got: msg.payload_length,
+        });
     }
     Ok(&msg.payload[..msg.payload_length as usize])
 }

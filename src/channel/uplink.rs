@@ -63,10 +63,15 @@ pub struct UplinkStats {
     pub remote_health: Option<Health>,
 }
 
+// Boxing the big variant would allocate per frame; the window is a fixed array instead.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Sent {
     /// `table` is what the flight controller will hold if it applies the frame.
-    Mixer { table: FactorTable, wanted: FactorTable },
+    Mixer {
+        table: FactorTable,
+        wanted: FactorTable,
+    },
     FeedForward,
     Command,
     Heartbeat,
@@ -108,7 +113,10 @@ pub struct Uplink {
 impl Uplink {
     pub fn new(cfg: UplinkConfig) -> Uplink {
         Uplink {
-            cfg: UplinkConfig { max_in_flight: cfg.max_in_flight.clamp(1, WINDOW), ..cfg },
+            cfg: UplinkConfig {
+                max_in_flight: cfg.max_in_flight.clamp(1, WINDOW),
+                ..cfg
+            },
             next_seq: 0,
             wanted_table: None,
             wanted_ff: None,
@@ -135,7 +143,8 @@ impl Uplink {
 
     /// True while replies keep coming.
     pub fn link_up(&self, now_ms: u64) -> bool {
-        self.last_rx_ms.is_some_and(|t| now_ms.saturating_sub(t) < self.cfg.link_timeout_ms)
+        self.last_rx_ms
+            .is_some_and(|t| now_ms.saturating_sub(t) < self.cfg.link_timeout_ms)
     }
 
     /// Wants this mixer table on the vehicle. Non-finite or out-of-range tables are refused
@@ -151,7 +160,9 @@ impl Uplink {
     /// Wants this NED acceleration offset (m/s²) applied through the position controller.
     pub fn set_feedforward(&mut self, accel_ned_mss: [f32; 3]) -> Result<(), ChannelError> {
         if accel_ned_mss.iter().any(|v| !v.is_finite()) {
-            return Err(ChannelError::NotFinite { what: "feed-forward" });
+            return Err(ChannelError::NotFinite {
+                what: "feed-forward",
+            });
         }
         if self.wanted_ff != Some(accel_ned_mss) {
             self.ff_dirty = true;
@@ -164,15 +175,34 @@ impl Uplink {
     pub fn revert(&mut self) {
         self.wanted_table = None;
         self.wanted_ff = None;
-        self.command = Some(Command { msg: Message::Revert, attempts: 0, in_flight: false });
+        self.command = Some(Command {
+            msg: Message::Revert,
+            attempts: 0,
+            in_flight: false,
+        });
     }
 
     /// Asks the failure-injection script to force `motor` (1-based) for `duration_ms`.
-    pub fn inject(&mut self, motor: u8, effectiveness: f32, duration_ms: u16) -> Result<(), ChannelError> {
+    pub fn inject(
+        &mut self,
+        motor: u8,
+        effectiveness: f32,
+        duration_ms: u16,
+    ) -> Result<(), ChannelError> {
         if !effectiveness.is_finite() {
-            return Err(ChannelError::NotFinite { what: "effectiveness" });
+            return Err(ChannelError::NotFinite {
+                what: "effectiveness",
+            });
         }
-        self.command = Some(Command { msg: Message::Inject { motor, effectiveness, duration_ms }, attempts: 0, in_flight: false });
+        self.command = Some(Command {
+            msg: Message::Inject {
+                motor,
+                effectiveness,
+                duration_ms,
+            },
+            attempts: 0,
+            in_flight: false,
+        });
         Ok(())
     }
 
@@ -180,8 +210,16 @@ impl Uplink {
     pub fn on_reply(&mut self, now_ms: u64, msg: &Message) {
         self.last_rx_ms = Some(now_ms);
         match *msg {
-            Message::Ack { seq, kind: k, status } => {
-                let Some(slot) = self.in_flight.iter_mut().find(|s| s.is_some_and(|f| f.seq == seq)) else {
+            Message::Ack {
+                seq,
+                kind: k,
+                status,
+            } => {
+                let Some(slot) = self
+                    .in_flight
+                    .iter_mut()
+                    .find(|s| s.is_some_and(|f| f.seq == seq))
+                else {
                     self.stats.unmatched_acks += 1;
                     return;
                 };
@@ -247,14 +285,25 @@ impl Uplink {
     }
 
     fn mixer_in_flight(&self) -> bool {
-        self.in_flight.iter().any(|s| matches!(s, Some(InFlight { what: Sent::Mixer { .. }, .. })))
+        self.in_flight.iter().any(|s| {
+            matches!(
+                s,
+                Some(InFlight {
+                    what: Sent::Mixer { .. },
+                    ..
+                })
+            )
+        })
     }
 
     /// The next frame to transmit at `now_ms`, if pacing allows one. The slice lives until the
     /// next call.
     pub fn poll(&mut self, now_ms: u64) -> Option<&[u8]> {
         self.expire(now_ms);
-        if self.last_tx_ms.is_some_and(|t| now_ms.saturating_sub(t) < self.cfg.pace_ms) {
+        if self
+            .last_tx_ms
+            .is_some_and(|t| now_ms.saturating_sub(t) < self.cfg.pace_ms)
+        {
             return None;
         }
         if self.in_flight.iter().filter(|s| s.is_some()).count() >= self.cfg.max_in_flight {
@@ -269,7 +318,11 @@ impl Uplink {
         };
         self.next_seq = self.next_seq.wrapping_add(1);
         if let Some(slot) = self.in_flight.iter_mut().find(|s| s.is_none()) {
-            *slot = Some(InFlight { seq, sent_ms: now_ms, what });
+            *slot = Some(InFlight {
+                seq,
+                sent_ms: now_ms,
+                what,
+            });
         }
         self.last_tx_ms = Some(now_ms);
         self.stats.frames_sent += 1;
@@ -306,18 +359,32 @@ impl Uplink {
                     self.ff_dirty = false;
                     self.last_ff_ms = Some(now_ms);
                 }
-                return Some((Message::Mixer(update), Sent::Mixer { table, wanted: want }));
+                return Some((
+                    Message::Mixer(update),
+                    Sent::Mixer {
+                        table,
+                        wanted: want,
+                    },
+                ));
             }
         }
         if let Some(ff) = self.wanted_ff {
-            let due = self.last_ff_ms.is_none_or(|t| now_ms.saturating_sub(t) >= self.cfg.ff_refresh_ms);
+            let due = self
+                .last_ff_ms
+                .is_none_or(|t| now_ms.saturating_sub(t) >= self.cfg.ff_refresh_ms);
             if self.ff_dirty || due {
                 self.ff_dirty = false;
                 self.last_ff_ms = Some(now_ms);
-                return Some((Message::FeedForward { accel_ned_mss: ff }, Sent::FeedForward));
+                return Some((
+                    Message::FeedForward { accel_ned_mss: ff },
+                    Sent::FeedForward,
+                ));
             }
         }
-        if self.last_tx_ms.is_none_or(|t| now_ms.saturating_sub(t) >= self.cfg.heartbeat_ms) {
+        if self
+            .last_tx_ms
+            .is_none_or(|t| now_ms.saturating_sub(t) >= self.cfg.heartbeat_ms)
+        {
             return Some((Message::Heartbeat, Sent::Heartbeat));
         }
         None

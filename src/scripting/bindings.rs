@@ -12,7 +12,9 @@ fn rt(msg: String) -> mlua::Error {
 
 fn range(fname: &str, arg: usize, v: i64, lo: i64, hi: i64) -> mlua::Result<i64> {
     if v < lo || v > hi {
-        return Err(rt(format!("bad argument #{arg} to '{fname}' (out of range: expected {lo}..{hi}, got {v})")));
+        return Err(rt(format!(
+            "bad argument #{arg} to '{fname}' (out of range: expected {lo}..{hi}, got {v})"
+        )));
     }
     Ok(v)
 }
@@ -27,11 +29,23 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let g = lua.globals();
 
     let s = state.clone();
-    g.set("millis", lua.create_function(move |_, ()| Ok(U32(s.borrow().now_ms as u32)))?)?;
+    g.set(
+        "millis",
+        lua.create_function(move |_, ()| Ok(U32(s.borrow().now_ms as u32)))?,
+    )?;
     let s = state.clone();
-    g.set("micros", lua.create_function(move |_, ()| Ok(U32((s.borrow().now_ms * 1000) as u32)))?)?;
-    g.set("Vector3f", lua.create_function(|_, ()| Ok(Vector3f::default()))?)?;
-    g.set("motor_factor_table", lua.create_function(|_, ()| Ok(MotorFactorTable([[0.0; 4]; AP_MAX_MOTORS])))?)?;
+    g.set(
+        "micros",
+        lua.create_function(move |_, ()| Ok(U32((s.borrow().now_ms * 1000) as u32)))?,
+    )?;
+    g.set(
+        "Vector3f",
+        lua.create_function(|_, ()| Ok(Vector3f::default()))?,
+    )?;
+    g.set(
+        "motor_factor_table",
+        lua.create_function(|_, ()| Ok(MotorFactorTable([[0.0; 4]; AP_MAX_MOTORS])))?,
+    )?;
     let s = state.clone();
     g.set(
         "Parameter",
@@ -41,7 +55,10 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
                     return Err(rt(format!("Parameter: no parameter named {n}")));
                 }
             }
-            Ok(ParameterHandle { name, state: s.clone() })
+            Ok(ParameterHandle {
+                name,
+                state: s.clone(),
+            })
         })?,
     )?;
 
@@ -54,7 +71,11 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let sev = range("send_text", 1, sev, 0, 7)?;
             let mut st = s.borrow_mut();
             let time_ms = st.now_ms;
-            st.gcs.push(GcsText { time_ms, severity: sev as u8, text });
+            st.gcs.push(GcsText {
+                time_ms,
+                severity: sev as u8,
+                text,
+            });
             Ok(())
         })?,
     )?;
@@ -68,7 +89,9 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let key = range("add_table", 1, key, 0, 200)?;
             let n = range("add_table", 3, n, 1, 63)?;
             if prefix.len() > 16 {
-                return Err(rt(format!("bad argument #2 to 'add_table' (prefix '{prefix}' longer than 16)")));
+                return Err(rt(format!(
+                    "bad argument #2 to 'add_table' (prefix '{prefix}' longer than 16)"
+                )));
             }
             let mut st = s.borrow_mut();
             match st.param_tables.get(&(key as u32)) {
@@ -83,24 +106,35 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let s = state.clone();
     param.set(
         "add_param",
-        lua.create_function(move |_, (_, key, idx, name, default): (Value, i64, i64, String, f64)| {
-            let idx = range("add_param", 2, idx, 1, 63)?;
-            let mut st = s.borrow_mut();
-            let Some((prefix, n)) = st.param_tables.get(&(key as u32)).cloned() else { return Ok(false) };
-            if idx as u32 > n {
-                return Ok(false);
-            }
-            let full = format!("{prefix}{name}");
-            if full.len() > 16 {
-                return Err(rt(format!("bad argument #3 to 'add_param' (name '{full}' longer than 16)")));
-            }
-            // A stored value (here: one loaded from a .parm file) wins over the default.
-            st.params.entry(full).or_insert(default as f32);
-            Ok(true)
-        })?,
+        lua.create_function(
+            move |_, (_, key, idx, name, default): (Value, i64, i64, String, f64)| {
+                let idx = range("add_param", 2, idx, 1, 63)?;
+                let mut st = s.borrow_mut();
+                let Some((prefix, n)) = st.param_tables.get(&(key as u32)).cloned() else {
+                    return Ok(false);
+                };
+                if idx as u32 > n {
+                    return Ok(false);
+                }
+                let full = format!("{prefix}{name}");
+                if full.len() > 16 {
+                    return Err(rt(format!(
+                        "bad argument #3 to 'add_param' (name '{full}' longer than 16)"
+                    )));
+                }
+                // A stored value (here: one loaded from a .parm file) wins over the default.
+                st.params.entry(full).or_insert(default as f32);
+                Ok(true)
+            },
+        )?,
     )?;
     let s = state.clone();
-    param.set("get", lua.create_function(move |_, (_, name): (Value, String)| Ok(s.borrow().param(&name).map(f64::from)))?)?;
+    param.set(
+        "get",
+        lua.create_function(move |_, (_, name): (Value, String)| {
+            Ok(s.borrow().param(&name).map(f64::from))
+        })?,
+    )?;
     for setter in ["set", "set_and_save"] {
         let s = state.clone();
         param.set(
@@ -121,7 +155,10 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     // arming
     let arming = singleton(lua, "arming")?;
     let s = state.clone();
-    arming.set("is_armed", lua.create_function(move |_, _: Value| Ok(s.borrow().armed))?)?;
+    arming.set(
+        "is_armed",
+        lua.create_function(move |_, _: Value| Ok(s.borrow().armed))?,
+    )?;
 
     // rc
     let rc = singleton(lua, "rc")?;
@@ -147,8 +184,11 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let md = singleton(lua, "Motors_dynamic")?;
     let dynamic = |s: &Shared| -> mlua::Result<()> {
         match s.borrow().param("FRAME_CLASS") {
-            Some(c) if c == 17.0 => Ok(()),
-            other => Err(rt(format!("Motors_dynamic: not available (FRAME_CLASS is {other:?}, needs 17)"))),
+            // Parameters are floats; FRAME_CLASS holds whole numbers.
+            Some(c) if c.round() == 17.0 => Ok(()),
+            other => Err(rt(format!(
+                "Motors_dynamic: not available (FRAME_CLASS is {other:?}, needs 17)"
+            ))),
         }
     };
     let s = state.clone();
@@ -199,13 +239,24 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let s = state.clone();
     pc.set(
         "set_posvelaccel_offset",
-        lua.create_function(move |_, (_, pos, vel, acc): (Value, AnyUserData, AnyUserData, AnyUserData)| {
-            let (p, v, a) = (pos.borrow::<Vector3f>()?.0, vel.borrow::<Vector3f>()?.0, acc.borrow::<Vector3f>()?.0);
-            let mut st = s.borrow_mut();
-            let set_ms = st.now_ms;
-            st.offset = Some(OffsetState { pos_ned_m: p, vel_ned_ms: v, accel_ned_mss: a, set_ms });
-            Ok(true)
-        })?,
+        lua.create_function(
+            move |_, (_, pos, vel, acc): (Value, AnyUserData, AnyUserData, AnyUserData)| {
+                let (p, v, a) = (
+                    pos.borrow::<Vector3f>()?.0,
+                    vel.borrow::<Vector3f>()?.0,
+                    acc.borrow::<Vector3f>()?.0,
+                );
+                let mut st = s.borrow_mut();
+                let set_ms = st.now_ms;
+                st.offset = Some(OffsetState {
+                    pos_ned_m: p,
+                    vel_ned_ms: v,
+                    accel_ned_mss: a,
+                    set_ms,
+                });
+                Ok(true)
+            },
+        )?,
     )?;
     let s = state.clone();
     pc.set(
@@ -214,9 +265,17 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let st = s.borrow();
             Ok(match st.offset {
                 Some(o) if st.now_ms.saturating_sub(o.set_ms) < super::state::OFFSET_TIMEOUT_MS => {
-                    (Some(Vector3f(o.pos_ned_m)), Some(Vector3f(o.vel_ned_ms)), Some(Vector3f(o.accel_ned_mss)))
+                    (
+                        Some(Vector3f(o.pos_ned_m)),
+                        Some(Vector3f(o.vel_ned_ms)),
+                        Some(Vector3f(o.accel_ned_mss)),
+                    )
                 }
-                _ => (Some(Vector3f::default()), Some(Vector3f::default()), Some(Vector3f::default())),
+                _ => (
+                    Some(Vector3f::default()),
+                    Some(Vector3f::default()),
+                    Some(Vector3f::default()),
+                ),
             })
         })?,
     )?;
@@ -230,21 +289,37 @@ fn register_outputs(lua: &Lua, state: &Shared) -> mlua::Result<()> {
         "find_channel",
         lua.create_function(move |_, (_, function): (Value, i64)| {
             let st = s.borrow();
-            Ok((1..=32).find(|n| st.param(&format!("SERVO{n}_FUNCTION")) == Some(function as f32)).map(|n| n as i64 - 1))
+            Ok((1..=32)
+                .find(|n| st.param(&format!("SERVO{n}_FUNCTION")) == Some(function as f32))
+                .map(|n| n as i64 - 1))
         })?,
     )?;
     let s = state.clone();
     srv.set(
         "set_output_pwm_chan_timeout",
-        lua.create_function(move |_, (_, chan, pwm, timeout_ms): (Value, i64, i64, i64)| {
-            let chan = range("set_output_pwm_chan_timeout", 1, chan, 0, 31)?;
-            let pwm = range("set_output_pwm_chan_timeout", 2, pwm, 0, u16::MAX as i64)?;
-            let timeout_ms = range("set_output_pwm_chan_timeout", 3, timeout_ms, 0, u16::MAX as i64)?;
-            let mut st = s.borrow_mut();
-            let until_ms = st.now_ms + timeout_ms as u64;
-            st.overrides.insert(chan as u8, ServoOverride { pwm: pwm as u16, until_ms });
-            Ok(())
-        })?,
+        lua.create_function(
+            move |_, (_, chan, pwm, timeout_ms): (Value, i64, i64, i64)| {
+                let chan = range("set_output_pwm_chan_timeout", 1, chan, 0, 31)?;
+                let pwm = range("set_output_pwm_chan_timeout", 2, pwm, 0, u16::MAX as i64)?;
+                let timeout_ms = range(
+                    "set_output_pwm_chan_timeout",
+                    3,
+                    timeout_ms,
+                    0,
+                    u16::MAX as i64,
+                )?;
+                let mut st = s.borrow_mut();
+                let until_ms = st.now_ms + timeout_ms as u64;
+                st.overrides.insert(
+                    chan as u8,
+                    ServoOverride {
+                        pwm: pwm as u16,
+                        until_ms,
+                    },
+                );
+                Ok(())
+            },
+        )?,
     )?;
     Ok(())
 }
@@ -259,7 +334,10 @@ fn register_serial(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             if !s.borrow().serial.contains_key(&instance) {
                 return Ok(Value::Nil);
             }
-            Ok(Value::UserData(lua.create_userdata(SerialHandle { instance, state: s.clone() })?))
+            Ok(Value::UserData(lua.create_userdata(SerialHandle {
+                instance,
+                state: s.clone(),
+            })?))
         })?,
     )?;
     Ok(())
@@ -287,7 +365,9 @@ fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let id = range("register_rx_msgid", 1, id, 0, (1 << 24) - 1)? as u32;
             let mut st = s.borrow_mut();
             let Some((cap, _)) = st.mavlink.init else {
-                return Err(rt("mavlink:register_rx_msgid: mavlink:init has not been called".into()));
+                return Err(rt(
+                    "mavlink:register_rx_msgid: mavlink:init has not been called".into(),
+                ));
             };
             if st.mavlink.rx_ids.contains(&id) || st.mavlink.rx_ids.len() as u32 >= cap {
                 return Ok(false);
@@ -313,12 +393,18 @@ fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let s = state.clone();
     mav.set(
         "send_chan",
-        lua.create_function(move |_, (_, chan, msgid, payload): (Value, i64, i64, mlua::LuaString)| {
-            let chan = range("send_chan", 1, chan, 0, 7)? as u8;
-            let msgid = range("send_chan", 2, msgid, 0, (1 << 24) - 1)? as u32;
-            s.borrow_mut().mavlink.sent.push(super::state::MavlinkSent { chan, msgid, payload: payload.as_bytes().to_vec() });
-            Ok(true)
-        })?,
+        lua.create_function(
+            move |_, (_, chan, msgid, payload): (Value, i64, i64, mlua::LuaString)| {
+                let chan = range("send_chan", 1, chan, 0, 7)? as u8;
+                let msgid = range("send_chan", 2, msgid, 0, (1 << 24) - 1)? as u32;
+                s.borrow_mut().mavlink.sent.push(super::state::MavlinkSent {
+                    chan,
+                    msgid,
+                    payload: payload.as_bytes().to_vec(),
+                });
+                Ok(true)
+            },
+        )?,
     )?;
     Ok(())
 }

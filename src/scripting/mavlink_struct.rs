@@ -14,7 +14,11 @@ pub const NARROW_LEN: usize = 291;
 pub const WIDE_LEN: usize = 299;
 
 /// Builds the struct ArduPilot would hand a script for `msg` from `header`.
-pub fn message_struct(header: MavHeader, msg: &MavMessage, wide: bool) -> Result<Vec<u8>, HostError> {
+pub fn message_struct(
+    header: MavHeader,
+    msg: &MavMessage,
+    wide: bool,
+) -> Result<Vec<u8>, HostError> {
     let mut wire = Vec::with_capacity(300);
     mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, msg)
         .map_err(|e| HostError::Mavlink(format!("could not encode {}: {e}", msg.message_name())))?;
@@ -46,6 +50,9 @@ pub fn message_struct(header: MavHeader, msg: &MavMessage, wide: bool) -> Result
 
 /// Decodes what a script passed to `mavlink:send_chan(chan, msgid, payload)`.
 pub fn decode_sent(msgid: u32, payload: &[u8]) -> Result<MavMessage, HostError> {
-    MavMessage::parse(MavlinkVersion::V2, msgid, payload)
-        .map_err(|e| HostError::Mavlink(format!("script sent msgid {msgid} with a payload that does not parse: {e}")))
+    MavMessage::parse(MavlinkVersion::V2, msgid, payload).map_err(|e| {
+        HostError::Mavlink(format!(
+            "script sent msgid {msgid} with a payload that does not parse: {e}"
+        ))
+    })
 }

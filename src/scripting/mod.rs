@@ -16,7 +16,9 @@ pub mod mavlink_struct;
 pub mod state;
 pub mod userdata;
 
-pub use state::{GcsText, HostState, MavlinkSent, MotorsState, OffsetState, SerialPort, ServoOverride};
+pub use state::{
+    GcsText, HostState, MavlinkSent, MotorsState, OffsetState, SerialPort, ServoOverride,
+};
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::MavHeader;
@@ -28,9 +30,16 @@ use std::rc::Rc;
 #[derive(Debug, thiserror::Error)]
 pub enum HostError {
     #[error("reading {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    Parm { path: String, line: usize, message: String },
+    Parm {
+        path: String,
+        line: usize,
+        message: String,
+    },
     #[error("script {script}: {message}")]
     Script { script: String, message: String },
     #[error("no script named {0} is loaded")]
@@ -66,7 +75,12 @@ impl ScriptHost {
         let lua = Lua::new();
         let state = Rc::new(RefCell::new(HostState::default()));
         bindings::register(&lua, &state)?;
-        Ok(ScriptHost { lua, state, scripts: Vec::new(), wide_mavlink_struct: false })
+        Ok(ScriptHost {
+            lua,
+            state,
+            scripts: Vec::new(),
+            wide_mavlink_struct: false,
+        })
     }
 
     pub fn state(&self) -> Ref<'_, HostState> {
@@ -82,13 +96,19 @@ impl ScriptHost {
     }
 
     pub fn set_param(&self, name: &str, value: f32) {
-        self.state.borrow_mut().params.insert(name.to_string(), value);
+        self.state
+            .borrow_mut()
+            .params
+            .insert(name.to_string(), value);
     }
 
     /// Loads an ArduPilot .parm file (`NAME VALUE` or `NAME,VALUE`, `#` comments).
     pub fn load_parm_file(&self, path: impl AsRef<Path>) -> Result<usize, HostError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| HostError::Io { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| HostError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         let params = parse_parm(&path.display().to_string(), &text)?;
         let n = params.len();
         self.state.borrow_mut().params.extend(params);
@@ -97,13 +117,19 @@ impl ScriptHost {
 
     /// Makes `serial:find_serial(instance)` return a port.
     pub fn add_serial_port(&self, instance: u8) {
-        self.state.borrow_mut().serial.insert(instance, SerialPort::new(SERIAL_RX_CAPACITY));
+        self.state
+            .borrow_mut()
+            .serial
+            .insert(instance, SerialPort::new(SERIAL_RX_CAPACITY));
     }
 
     /// Bytes arriving on a scripting port; beyond the buffer's capacity they are dropped.
     pub fn serial_push(&self, instance: u8, bytes: &[u8]) -> Result<usize, HostError> {
         let mut st = self.state.borrow_mut();
-        let port = st.serial.get_mut(&instance).ok_or(HostError::NoSerial(instance))?;
+        let port = st
+            .serial
+            .get_mut(&instance)
+            .ok_or(HostError::NoSerial(instance))?;
         let room = port.rx_capacity.saturating_sub(port.rx.len());
         let n = room.min(bytes.len());
         port.rx.extend(&bytes[..n]);
@@ -114,18 +140,28 @@ impl ScriptHost {
     /// Everything the scripts wrote to a port since the last call.
     pub fn serial_take(&self, instance: u8) -> Result<Vec<u8>, HostError> {
         let mut st = self.state.borrow_mut();
-        let port = st.serial.get_mut(&instance).ok_or(HostError::NoSerial(instance))?;
+        let port = st
+            .serial
+            .get_mut(&instance)
+            .ok_or(HostError::NoSerial(instance))?;
         Ok(std::mem::take(&mut port.tx))
     }
 
     /// A MAVLink message arriving on `chan`. Queued for `mavlink:receive_chan` only if a script
     /// registered its id; dropped (and counted) when the queue is full. Returns whether queued.
-    pub fn mavlink_deliver(&self, chan: u8, header: MavHeader, msg: &MavMessage) -> Result<bool, HostError> {
+    pub fn mavlink_deliver(
+        &self,
+        chan: u8,
+        header: MavHeader,
+        msg: &MavMessage,
+    ) -> Result<bool, HostError> {
         use mavlink::Message;
         let bytes = mavlink_struct::message_struct(header, msg, self.wide_mavlink_struct)?;
         let mut st = self.state.borrow_mut();
         let now = st.now_ms as u32;
-        let Some((_, cap)) = st.mavlink.init else { return Ok(false) };
+        let Some((_, cap)) = st.mavlink.init else {
+            return Ok(false);
+        };
         if !st.mavlink.rx_ids.contains(&msg.message_id()) {
             return Ok(false);
         }
@@ -148,9 +184,18 @@ impl ScriptHost {
         let meta = self.lua.create_table()?;
         meta.set("__index", self.lua.globals())?;
         env.set_metatable(Some(meta))?;
-        let result: mlua::Result<(Option<Function>, Option<i64>)> =
-            self.lua.load(source).set_name(format!("@{name}")).set_environment(env.clone()).call(());
-        let mut script = Script { name: name.to_string(), env, next: None, error: None };
+        let result: mlua::Result<(Option<Function>, Option<i64>)> = self
+            .lua
+            .load(source)
+            .set_name(format!("@{name}"))
+            .set_environment(env.clone())
+            .call(());
+        let mut script = Script {
+            name: name.to_string(),
+            env,
+            next: None,
+            error: None,
+        };
         match result {
             Ok((Some(f), delay)) => {
                 let now = self.state.borrow().now_ms;
@@ -162,7 +207,10 @@ impl ScriptHost {
                 self.report_error(name, &message);
                 script.error = Some(message.clone());
                 self.scripts.push(script);
-                return Err(HostError::Script { script: name.to_string(), message });
+                return Err(HostError::Script {
+                    script: name.to_string(),
+                    message,
+                });
             }
         }
         self.scripts.push(script);
@@ -171,16 +219,28 @@ impl ScriptHost {
 
     pub fn load_file(&mut self, path: impl AsRef<Path>) -> Result<(), HostError> {
         let path = path.as_ref();
-        let src = std::fs::read_to_string(path).map_err(|source| HostError::Io { path: path.display().to_string(), source })?;
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let src = std::fs::read_to_string(path).map_err(|source| HostError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         self.load_script(&name, &src)
     }
 
     /// Loads every `*.lua` in `dir`, in name order (ArduPilot loads a directory's scripts).
     pub fn load_dir(&mut self, dir: impl AsRef<Path>) -> Result<usize, HostError> {
         let dir = dir.as_ref();
-        let rd = std::fs::read_dir(dir).map_err(|source| HostError::Io { path: dir.display().to_string(), source })?;
-        let mut paths: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "lua")).collect();
+        let rd = std::fs::read_dir(dir).map_err(|source| HostError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let mut paths: Vec<_> = rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "lua"))
+            .collect();
         paths.sort();
         for p in &paths {
             self.load_file(p)?;
@@ -191,7 +251,11 @@ impl ScriptHost {
     fn report_error(&self, name: &str, message: &str) {
         let mut st = self.state.borrow_mut();
         let time_ms = st.now_ms;
-        st.gcs.push(GcsText { time_ms, severity: 3, text: format!("Lua: {name}: {message}") });
+        st.gcs.push(GcsText {
+            time_ms,
+            severity: 3,
+            text: format!("Lua: {name}: {message}"),
+        });
     }
 
     /// Advances the clock to `now_ms` and runs every callback due by then, earliest first.
@@ -210,7 +274,10 @@ impl ScriptHost {
                 let mut st = self.state.borrow_mut();
                 st.now_ms = t.max(st.now_ms);
             }
-            let (f, _) = self.scripts[i].next.take().expect("due script has a callback");
+            let (f, _) = self.scripts[i]
+                .next
+                .take()
+                .expect("due script has a callback");
             let result: mlua::Result<(Option<Function>, Option<i64>)> = f.call(());
             match result {
                 Ok((Some(f), delay)) => {
@@ -232,12 +299,17 @@ impl ScriptHost {
 
     /// Scripts that stopped on an error: (name, message).
     pub fn errors(&self) -> Vec<(String, String)> {
-        self.scripts.iter().filter_map(|s| s.error.clone().map(|e| (s.name.clone(), e))).collect()
+        self.scripts
+            .iter()
+            .filter_map(|s| s.error.clone().map(|e| (s.name.clone(), e)))
+            .collect()
     }
 
     /// True while the named script has a callback scheduled.
     pub fn is_running(&self, name: &str) -> bool {
-        self.scripts.iter().any(|s| s.name == name && s.next.is_some())
+        self.scripts
+            .iter()
+            .any(|s| s.name == name && s.next.is_some())
     }
 
     /// The callback the named script will run next (tests drive it in a loop inside Lua).
@@ -251,12 +323,20 @@ impl ScriptHost {
 
     /// A script's environment (its globals).
     pub fn env(&self, name: &str) -> Result<Table, HostError> {
-        self.scripts.iter().find(|s| s.name == name).map(|s| s.env.clone()).ok_or_else(|| HostError::NoScript(name.to_string()))
+        self.scripts
+            .iter()
+            .find(|s| s.name == name)
+            .map(|s| s.env.clone())
+            .ok_or_else(|| HostError::NoScript(name.to_string()))
     }
 
     /// Runs test code with the API globals plus `host`, a table of harness functions:
     /// `host.serial_push(instance, s)`, `host.serial_take(instance)`, `host.set_time(ms)`.
-    pub fn harness<R: mlua::FromLuaMulti>(&self, source: &str, args: impl mlua::IntoLuaMulti) -> Result<R, HostError> {
+    pub fn harness<R: mlua::FromLuaMulti>(
+        &self,
+        source: &str,
+        args: impl mlua::IntoLuaMulti,
+    ) -> Result<R, HostError> {
         let env = self.lua.create_table()?;
         let meta = self.lua.create_table()?;
         meta.set("__index", self.lua.globals())?;
@@ -265,34 +345,49 @@ impl ScriptHost {
         let s = self.state.clone();
         h.set(
             "serial_push",
-            self.lua.create_function(move |_, (instance, data): (u8, mlua::LuaString)| {
-                let mut st = s.borrow_mut();
-                let port = st.serial.get_mut(&instance).ok_or_else(|| mlua::Error::RuntimeError(format!("no port {instance}")))?;
-                let bytes = data.as_bytes();
-                let room = port.rx_capacity.saturating_sub(port.rx.len());
-                let n = room.min(bytes.len());
-                port.rx.extend(&bytes[..n]);
-                port.rx_dropped += (bytes.len() - n) as u64;
-                Ok(n)
-            })?,
+            self.lua
+                .create_function(move |_, (instance, data): (u8, mlua::LuaString)| {
+                    let mut st = s.borrow_mut();
+                    let port = st
+                        .serial
+                        .get_mut(&instance)
+                        .ok_or_else(|| mlua::Error::RuntimeError(format!("no port {instance}")))?;
+                    let bytes = data.as_bytes();
+                    let room = port.rx_capacity.saturating_sub(port.rx.len());
+                    let n = room.min(bytes.len());
+                    port.rx.extend(&bytes[..n]);
+                    port.rx_dropped += (bytes.len() - n) as u64;
+                    Ok(n)
+                })?,
         )?;
         let s = self.state.clone();
         h.set(
             "serial_take",
             self.lua.create_function(move |lua, instance: u8| {
                 let mut st = s.borrow_mut();
-                let port = st.serial.get_mut(&instance).ok_or_else(|| mlua::Error::RuntimeError(format!("no port {instance}")))?;
+                let port = st
+                    .serial
+                    .get_mut(&instance)
+                    .ok_or_else(|| mlua::Error::RuntimeError(format!("no port {instance}")))?;
                 let tx = std::mem::take(&mut port.tx);
                 lua.create_string(&tx)
             })?,
         )?;
         let s = self.state.clone();
-        h.set("set_time", self.lua.create_function(move |_, ms: u64| {
-            s.borrow_mut().now_ms = ms;
-            Ok(())
-        })?)?;
+        h.set(
+            "set_time",
+            self.lua.create_function(move |_, ms: u64| {
+                s.borrow_mut().now_ms = ms;
+                Ok(())
+            })?,
+        )?;
         env.set("host", h)?;
-        Ok(self.lua.load(source).set_name("@harness").set_environment(env).call(args)?)
+        Ok(self
+            .lua
+            .load(source)
+            .set_name("@harness")
+            .set_environment(env)
+            .call(args)?)
     }
 }
 
@@ -304,12 +399,26 @@ pub fn parse_parm(path: &str, text: &str) -> Result<Vec<(String, f32)>, HostErro
         if line.is_empty() {
             continue;
         }
-        let mut parts = line.split(|c: char| c == ',' || c.is_whitespace()).filter(|s| !s.is_empty());
+        let mut parts = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty());
         let (Some(name), Some(value), None) = (parts.next(), parts.next(), parts.next()) else {
-            return Err(HostError::Parm { path: path.into(), line: i + 1, message: format!("expected `NAME VALUE`, got `{line}`") });
+            return Err(HostError::Parm {
+                path: path.into(),
+                line: i + 1,
+                message: format!("expected `NAME VALUE`, got `{line}`"),
+            });
         };
-        if name.len() > 16 || !name.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_') {
-            return Err(HostError::Parm { path: path.into(), line: i + 1, message: format!("`{name}` is not an ArduPilot parameter name") });
+        if name.len() > 16
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_')
+        {
+            return Err(HostError::Parm {
+                path: path.into(),
+                line: i + 1,
+                message: format!("`{name}` is not an ArduPilot parameter name"),
+            });
         }
         let v: f32 = value.parse().map_err(|_| HostError::Parm {
             path: path.into(),
@@ -317,7 +426,11 @@ pub fn parse_parm(path: &str, text: &str) -> Result<Vec<(String, f32)>, HostErro
             message: format!("value of {name}: expected a number, got `{value}`"),
         })?;
         if !v.is_finite() {
-            return Err(HostError::Parm { path: path.into(), line: i + 1, message: format!("value of {name} is not finite") });
+            return Err(HostError::Parm {
+                path: path.into(),
+                line: i + 1,
+                message: format!("value of {name} is not finite"),
+            });
         }
         out.push((name.to_string(), v));
     }
@@ -326,7 +439,11 @@ pub fn parse_parm(path: &str, text: &str) -> Result<Vec<(String, f32)>, HostErro
 
 impl std::fmt::Debug for ScriptHost {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ScriptHost").field("scripts", &self.scripts.iter().map(|s| &s.name).collect::<Vec<_>>()).finish()
+        f.debug_struct("ScriptHost")
+            .field(
+                "scripts",
+                &self.scripts.iter().map(|s| &s.name).collect::<Vec<_>>(),
+            )
+            .finish()
     }
 }
-

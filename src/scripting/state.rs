@@ -40,7 +40,12 @@ impl MotorsState {
         let mut rows = [MotorFactors::default(); crate::model::MAX_MOTORS];
         for (i, row) in rows.iter_mut().enumerate().take(n) {
             let [throttle, roll, pitch, yaw] = self.factors[i];
-            *row = MotorFactors { throttle, roll, pitch, yaw };
+            *row = MotorFactors {
+                throttle,
+                roll,
+                pitch,
+                yaw,
+            };
         }
         FactorTable::new(&rows[..n])
     }
@@ -49,7 +54,10 @@ impl MotorsState {
         self.loads += 1;
         let n = self.added.len();
         if let Some(set) = self.distinct_loads.as_mut() {
-            let bits = self.factors[..n].iter().flat_map(|r| r.iter().map(|v| v.to_bits())).collect();
+            let bits = self.factors[..n]
+                .iter()
+                .flat_map(|r| r.iter().map(|v| v.to_bits()))
+                .collect();
             set.insert(bits);
         }
     }
@@ -82,7 +90,13 @@ pub struct SerialPort {
 
 impl SerialPort {
     pub fn new(rx_capacity: usize) -> SerialPort {
-        SerialPort { rx: VecDeque::with_capacity(rx_capacity), rx_capacity, rx_dropped: 0, tx: Vec::new(), baud: None }
+        SerialPort {
+            rx: VecDeque::with_capacity(rx_capacity),
+            rx_capacity,
+            rx_dropped: 0,
+            tx: Vec::new(),
+            baud: None,
+        }
     }
 }
 
@@ -141,11 +155,17 @@ impl HostState {
 
     /// Servo overrides still in force now: channel (0-based) → PWM.
     pub fn active_overrides(&self) -> impl Iterator<Item = (u8, u16)> + '_ {
-        self.overrides.iter().filter(|(_, o)| o.until_ms > self.now_ms).map(|(c, o)| (*c, o.pwm))
+        self.overrides
+            .iter()
+            .filter(|(_, o)| o.until_ms > self.now_ms)
+            .map(|(c, o)| (*c, o.pwm))
     }
 
     /// Texts containing `needle`.
     pub fn texts_with(&self, needle: &str) -> Vec<&GcsText> {
-        self.gcs.iter().filter(|t| t.text.contains(needle)).collect()
+        self.gcs
+            .iter()
+            .filter(|t| t.text.contains(needle))
+            .collect()
     }
 }

@@ -19,7 +19,10 @@ fn u32_of(v: &Value) -> mlua::Result<u32> {
         Value::Integer(i) => Ok(*i as u32),
         Value::Number(n) if n.fract() == 0.0 => Ok(*n as i64 as u32),
         Value::UserData(ud) => Ok(ud.borrow::<U32>()?.0),
-        other => Err(mlua::Error::RuntimeError(format!("uint32_t_ud: expected integer, got {}", other.type_name()))),
+        other => Err(mlua::Error::RuntimeError(format!(
+            "uint32_t_ud: expected integer, got {}",
+            other.type_name()
+        ))),
     }
 }
 
@@ -28,11 +31,21 @@ impl UserData for U32 {
         m.add_method("toint", |_, this, ()| Ok(this.0 as i64));
         m.add_method("tofloat", |_, this, ()| Ok(this.0 as f64));
         m.add_meta_method(MetaMethod::ToString, |_, this, ()| Ok(this.0.to_string()));
-        m.add_meta_function(MetaMethod::Add, |_, (a, b): (Value, Value)| Ok(U32(u32_of(&a)?.wrapping_add(u32_of(&b)?))));
-        m.add_meta_function(MetaMethod::Sub, |_, (a, b): (Value, Value)| Ok(U32(u32_of(&a)?.wrapping_sub(u32_of(&b)?))));
-        m.add_meta_function(MetaMethod::Lt, |_, (a, b): (Value, Value)| Ok(u32_of(&a)? < u32_of(&b)?));
-        m.add_meta_function(MetaMethod::Le, |_, (a, b): (Value, Value)| Ok(u32_of(&a)? <= u32_of(&b)?));
-        m.add_meta_function(MetaMethod::Eq, |_, (a, b): (Value, Value)| Ok(u32_of(&a)? == u32_of(&b)?));
+        m.add_meta_function(MetaMethod::Add, |_, (a, b): (Value, Value)| {
+            Ok(U32(u32_of(&a)?.wrapping_add(u32_of(&b)?)))
+        });
+        m.add_meta_function(MetaMethod::Sub, |_, (a, b): (Value, Value)| {
+            Ok(U32(u32_of(&a)?.wrapping_sub(u32_of(&b)?)))
+        });
+        m.add_meta_function(MetaMethod::Lt, |_, (a, b): (Value, Value)| {
+            Ok(u32_of(&a)? < u32_of(&b)?)
+        });
+        m.add_meta_function(MetaMethod::Le, |_, (a, b): (Value, Value)| {
+            Ok(u32_of(&a)? <= u32_of(&b)?)
+        });
+        m.add_meta_function(MetaMethod::Eq, |_, (a, b): (Value, Value)| {
+            Ok(u32_of(&a)? == u32_of(&b)?)
+        });
     }
 }
 
@@ -50,7 +63,9 @@ impl UserData for Vector3f {
                 Ok(this.0[k] as f64)
             });
         }
-        m.add_method("length", |_, this, ()| Ok((this.0.iter().map(|v| v * v).sum::<f32>()).sqrt() as f64));
+        m.add_method("length", |_, this, ()| {
+            Ok((this.0.iter().map(|v| v * v).sum::<f32>()).sqrt() as f64)
+        });
     }
 }
 
@@ -97,10 +112,16 @@ impl UserData for ParameterHandle {
             Ok(found)
         });
         m.add_method("get", |_, this, ()| {
-            Ok(this.name.as_ref().and_then(|n| this.state.borrow().param(n)).map(f64::from))
+            Ok(this
+                .name
+                .as_ref()
+                .and_then(|n| this.state.borrow().param(n))
+                .map(f64::from))
         });
         let set = |_: &mlua::Lua, this: &ParameterHandle, v: f64| {
-            let Some(n) = this.name.as_ref() else { return Ok(false) };
+            let Some(n) = this.name.as_ref() else {
+                return Ok(false);
+            };
             let mut st = this.state.borrow_mut();
             match st.params.get_mut(n) {
                 Some(p) => {
@@ -132,17 +153,32 @@ impl UserData for SerialHandle {
         m.add_method("set_flow_control", |_, _, _v: i64| Ok(()));
         m.add_method("set_unbuffered_writes", |_, _, _v: bool| Ok(()));
         m.add_method("available", |_, this, ()| {
-            Ok(U32(this.state.borrow().serial.get(&this.instance).map_or(0, |p| p.rx.len() as u32)))
+            Ok(U32(this
+                .state
+                .borrow()
+                .serial
+                .get(&this.instance)
+                .map_or(0, |p| p.rx.len() as u32)))
         });
         m.add_method("read", |_, this, ()| {
-            Ok(this.state.borrow_mut().serial.get_mut(&this.instance).and_then(|p| p.rx.pop_front()).map_or(-1, i64::from))
+            Ok(this
+                .state
+                .borrow_mut()
+                .serial
+                .get_mut(&this.instance)
+                .and_then(|p| p.rx.pop_front())
+                .map_or(-1, i64::from))
         });
         m.add_method("readstring", |lua, this, count: i64| {
             if count < 0 {
-                return Err(mlua::Error::RuntimeError(format!("bad argument #1 to 'readstring' (count {count} < 0)")));
+                return Err(mlua::Error::RuntimeError(format!(
+                    "bad argument #1 to 'readstring' (count {count} < 0)"
+                )));
             }
             let mut st = this.state.borrow_mut();
-            let Some(p) = st.serial.get_mut(&this.instance) else { return Ok(None) };
+            let Some(p) = st.serial.get_mut(&this.instance) else {
+                return Ok(None);
+            };
             let n = (count as usize).min(p.rx.len());
             let bytes: Vec<u8> = p.rx.drain(..n).collect();
             drop(st);
@@ -150,7 +186,9 @@ impl UserData for SerialHandle {
         });
         m.add_method("write", |_, this, byte: i64| {
             if !(0..=255).contains(&byte) {
-                return Err(mlua::Error::RuntimeError(format!("bad argument #1 to 'write' (byte {byte} out of 0..255)")));
+                return Err(mlua::Error::RuntimeError(format!(
+                    "bad argument #1 to 'write' (byte {byte} out of 0..255)"
+                )));
             }
             if let Some(p) = this.state.borrow_mut().serial.get_mut(&this.instance) {
                 p.tx.push(byte as u8);

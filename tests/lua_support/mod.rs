@@ -13,7 +13,8 @@ pub const INJECT: &str = "nfft_inject.lua";
 /// `tweak` changes parameters before the scripts start.
 pub fn octa_host(tweak: impl FnOnce(&ScriptHost)) -> ScriptHost {
     let mut host = ScriptHost::new().unwrap();
-    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm")).unwrap();
+    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm"))
+        .unwrap();
     host.set_param("MOT_PWM_MIN", 1000.0);
     host.set_param("MOT_PWM_MAX", 2000.0);
     host.set_param("MOT_THST_HOVER", 0.35);
@@ -32,7 +33,13 @@ pub fn replies(host: &ScriptHost) -> Vec<Message> {
     let bytes = host.serial_take(0).unwrap();
     let mut d = Deframer::default();
     let mut out = Vec::new();
-    d.push(&bytes, |f| out.push(nfft::channel::decode_raw(&f).expect("script sent a frame Rust cannot decode").1));
+    d.push(&bytes, |f| {
+        out.push(
+            nfft::channel::decode_raw(&f)
+                .expect("script sent a frame Rust cannot decode")
+                .1,
+        )
+    });
     assert_eq!(d.stats().bad_crc, 0);
     out
 }
@@ -48,5 +55,8 @@ pub fn acks(host: &ScriptHost) -> Vec<(u8, u8, u8)> {
 }
 
 pub fn unhex(s: &str) -> Vec<u8> {
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
 }
