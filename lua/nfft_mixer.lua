@@ -108,7 +108,11 @@ local TUNNEL_PAYLOAD_TYPE = 0
 local LOOP_MS = 10
 local HEALTH_MS = 1000
 local FF_REFRESH_MS = 500 -- set_posvelaccel_offset offsets fall back to zero 3 s after the last call
-local RX_BUFFER_MAX = 512
+local RX_BUFFER_MAX = 256
+-- AP_Scripting aborts a run beyond SCR_VM_I_COUNT (10000) VM instructions. A CRC over a
+-- 128-byte candidate costs about 1500, so each loop checks at most this many candidates and
+-- leaves the rest in the UART buffer for the next loop (10 ms later).
+local CRC_CHECKS_PER_LOOP = 3
 local INJECT_ACK_TIMEOUT_MS = 200
 
 -- ArduPilot's frame definitions (libraries/AP_Motors/AP_MotorsMatrix.cpp): angle in degrees,
@@ -441,6 +445,7 @@ end
 
 -- Cuts frames out of the byte stream; resynchronises on the marker after garbage.
 local function parse_stream(now)
+    local checks = 0
     while true do
         local s = string.find(rx_buf, "\250", 1, true)
         if not s then
@@ -459,7 +464,8 @@ local function parse_stream(now)
             rx_buf = string.sub(rx_buf, 2)
         else
             local total = HEADER_LEN + len + CRC_LEN
-            if #rx_buf < total then return end
+            if #rx_buf < total or checks >= CRC_CHECKS_PER_LOOP then return end
+            checks = checks + 1
             local want = string.unpack("<I4", rx_buf, HEADER_LEN + len + 1) & MASK32
             if crc32(rx_buf, 2, HEADER_LEN + len) == want then
                 local ver, kind, seq = string.byte(rx_buf, 2, 4)
@@ -557,13 +563,13 @@ end
 local function update()
     local now = millis():toint()
     if port then
-        local chunk = port:readstring(256)
+        -- Read only what this loop can parse; the rest waits in the UART's own buffer.
+        local room = RX_BUFFER_MAX - #rx_buf
+        local chunk = room > 0 and port:readstring(room) or nil
         if chunk and #chunk > 0 then
             rx_buf = rx_buf .. chunk
-            if #rx_buf > RX_BUFFER_MAX then
-                counts.bad = counts.bad + 1
-                rx_buf = string.sub(rx_buf, -RX_BUFFER_MAX)
-            end
+        end
+        if #rx_buf > 0 then
             parse_stream(now)
         end
     end

@@ -93,7 +93,7 @@ for k = 1, total do
     host.serial_push(0, s)
     now = now + 1
     host.set_time(now)
-    local f, delay = update()
+    local f, delay = host.run_limited(update)
     if f ~= update or delay ~= 10 then
         stats.bad_returns = stats.bad_returns + 1
         update = f or update
@@ -154,6 +154,14 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
     let started = std::time::Instant::now();
     let stats: Table = host.harness(HARNESS, (pool, update, FRAMES)).unwrap();
     let elapsed = started.elapsed();
+    let peak = host.peak_instructions();
+    eprintln!("most VM instructions in one update: {peak} (SCR_VM_I_COUNT 10000)");
+    // The stand-in aborts a run past the budget, as AP_Scripting does; keep a margin below it.
+    assert!(
+        peak <= 8000,
+        "the decoder came within {} instructions of ArduPilot's limit",
+        10_000 - peak
+    );
     let get = |k: &str| stats.get::<Option<u64>>(k).unwrap().unwrap_or(0);
     let (valid, random, mutated, applied) =
         (get("valid"), get("random"), get("mutated"), get("applied"));

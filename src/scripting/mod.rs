@@ -23,7 +23,7 @@ pub use state::{
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::MavHeader;
 use mlua::{Function, Lua, Table};
-use std::cell::{Ref, RefCell, RefMut};
+use std::cell::{Cell, Ref, RefCell, RefMut};
 use std::path::Path;
 use std::rc::Rc;
 
@@ -63,6 +63,7 @@ pub struct ScriptHost {
     lua: Lua,
     state: Rc<RefCell<HostState>>,
     scripts: Vec<Script>,
+    budget: Rc<Budget>,
     /// Use the 299-byte mavlink_message_t (32-bit sysid firmware) instead of 291.
     pub wide_mavlink_struct: bool,
 }
@@ -70,17 +71,76 @@ pub struct ScriptHost {
 /// ArduPilot's scripting serial ports buffer this much input (AP_Scripting's default).
 pub const SERIAL_RX_CAPACITY: usize = 512;
 
+/// SCR_VM_I_COUNT's default: AP_Scripting aborts a script whose one run (its load, or one
+/// callback) executes more Lua VM instructions than this.
+pub const DEFAULT_VM_INSTRUCTIONS: u32 = 10_000;
+const HOOK_EVERY: u32 = 500;
+
+/// The instruction budget of the run in progress, counted by a VM hook.
+#[derive(Default)]
+struct Budget {
+    armed: Cell<bool>,
+    used: Cell<u32>,
+    limit: Cell<u32>,
+    /// Most instructions any one run used (to the hook's granularity of 100).
+    peak: Cell<u32>,
+}
+
+impl Budget {
+    fn arm(&self, limit: u32) {
+        self.armed.set(true);
+        self.used.set(0);
+        self.limit.set(limit);
+    }
+
+    fn disarm(&self) {
+        self.armed.set(false);
+        self.peak.set(self.peak.get().max(self.used.get()));
+    }
+}
+
 impl ScriptHost {
     pub fn new() -> Result<ScriptHost, HostError> {
         let lua = Lua::new();
         let state = Rc::new(RefCell::new(HostState::default()));
         bindings::register(&lua, &state)?;
+        let budget = Rc::new(Budget::default());
+        let b = budget.clone();
+        let every = mlua::HookTriggers {
+            every_nth_instruction: Some(HOOK_EVERY),
+            ..Default::default()
+        };
+        lua.set_global_hook(every, move |_, _| {
+            if b.armed.get() {
+                let used = b.used.get() + HOOK_EVERY;
+                b.used.set(used);
+                if used > b.limit.get() {
+                    b.disarm();
+                    let msg = format!("exceeded time limit ({} VM instructions)", b.limit.get());
+                    return Err(mlua::Error::RuntimeError(msg));
+                }
+            }
+            Ok(mlua::VmState::Continue)
+        })?;
         Ok(ScriptHost {
             lua,
             state,
             scripts: Vec::new(),
+            budget,
             wide_mavlink_struct: false,
         })
+    }
+
+    fn vm_limit(&self) -> u32 {
+        self.state
+            .borrow()
+            .param("SCR_VM_I_COUNT")
+            .map_or(DEFAULT_VM_INSTRUCTIONS, |v| v.max(1000.0) as u32)
+    }
+
+    /// The most VM instructions any one script run has used so far (to within 500).
+    pub fn peak_instructions(&self) -> u32 {
+        self.budget.peak.get()
     }
 
     pub fn state(&self) -> Ref<'_, HostState> {
@@ -278,7 +338,9 @@ impl ScriptHost {
                 .next
                 .take()
                 .expect("due script has a callback");
+            self.budget.arm(self.vm_limit());
             let result: mlua::Result<(Option<Function>, Option<i64>)> = f.call(());
+            self.budget.disarm();
             match result {
                 Ok((Some(f), delay)) => {
                     // A zero delay still waits a millisecond, so a loop cannot spin.
@@ -331,7 +393,8 @@ impl ScriptHost {
     }
 
     /// Runs test code with the API globals plus `host`, a table of harness functions:
-    /// `host.serial_push(instance, s)`, `host.serial_take(instance)`, `host.set_time(ms)`.
+    /// `host.serial_push(instance, s)`, `host.serial_take(instance)`, `host.set_time(ms)`, and
+    /// `host.run_limited(f)`, which calls a script callback under the SCR_VM_I_COUNT budget.
     pub fn harness<R: mlua::FromLuaMulti>(
         &self,
         source: &str,
@@ -371,6 +434,16 @@ impl ScriptHost {
                     .ok_or_else(|| mlua::Error::RuntimeError(format!("no port {instance}")))?;
                 let tx = std::mem::take(&mut port.tx);
                 lua.create_string(&tx)
+            })?,
+        )?;
+        let (b, limit) = (self.budget.clone(), self.vm_limit());
+        h.set(
+            "run_limited",
+            self.lua.create_function(move |_, f: Function| {
+                b.arm(limit);
+                let r: mlua::Result<mlua::MultiValue> = f.call(());
+                b.disarm();
+                r
             })?,
         )?;
         let s = self.state.clone();
