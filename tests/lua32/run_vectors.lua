@@ -1,0 +1,144 @@
+--[[
+Runs lua/nfft_mixer.lua on a Lua 5.3 built with LUA_32BITS (ArduPilot's 32-bit integers and
+floats) against tests/data/channel_vectors.lua, then through a short random fuzz.
+Usage (from .ci/run): lua32 tests/lua32/run_vectors.lua <repository root>
+
+The mock API here is minimal and pure Lua (only what nfft_mixer.lua calls on the serial
+transport, with docs.lua's signatures); the full stand-in is src/scripting, exercised by the
+cargo tests on a 64-bit VM. This run exists to catch 32-bit integer and float32 traps.
+--]]
+local root = arg[1] or "."
+assert(math.maxinteger == 2147483647, "this must run on a LUA_32BITS interpreter")
+
+local now = 0
+local params, tables, texts = {}, {}, {}
+for line in io.lines(root .. "/params/sitl-octa.parm") do
+    local name, value = line:match("^%s*([%u%d_]+)[%s,]+([-%d%.]+)")
+    if name then params[name] = tonumber(value) end
+end
+params.NFFT_TRANSPORT = 0
+
+local rx, tx = "", {}
+local loaded, offset, added = nil, nil, 0
+
+local function methods(t) return setmetatable({}, {__index = t}) end
+local env = setmetatable({}, {__index = _G})
+env.millis = function() return methods({toint = function() return now end}) end
+env.param = {
+    add_table = function(_, key, prefix) tables[key] = prefix; return true end,
+    add_param = function(_, key, _, name, default)
+        local full = tables[key] .. name
+        if params[full] == nil then params[full] = default end
+        return true
+    end,
+    get = function(_, name) return params[name] end,
+    set = function(_, name, v) if params[name] == nil then return false end; params[name] = v; return true end,
+}
+env.Parameter = function(name) return methods({get = function() return params[name] end}) end
+env.gcs = {send_text = function(_, _, text) texts[#texts + 1] = text end}
+env.Vector3f = function()
+    local v = {0.0, 0.0, 0.0}
+    local function acc(i) return function(_, a) if a then v[i] = a end; return v[i] end end
+    return methods({x = acc(1), y = acc(2), z = acc(3)})
+end
+env.motor_factor_table = function()
+    local cols = {throttle = {}, roll = {}, pitch = {}, yaw = {}}
+    local m = {}
+    for name, col in pairs(cols) do
+        m[name] = function(_, i, v)
+            assert(i >= 0 and i < 32, "index out of range")
+            if v then col[i] = v end
+            return col[i]
+        end
+    end
+    m._cols = cols
+    return methods(m)
+end
+env.Motors_dynamic = {
+    add_motor = function() added = added + 1 end,
+    init = function(_, n) return n == added end,
+    load_factors = function(_, f)
+        local c = f._cols
+        loaded = {}
+        for i = 0, added - 1 do
+            loaded[i + 1] = {c.throttle[i] or 0.0, c.roll[i] or 0.0, c.pitch[i] or 0.0, c.yaw[i] or 0.0}
+        end
+    end,
+}
+env.poscontrol = {set_posvelaccel_offset = function(_, _, _, a) offset = {a:x(), a:y(), a:z()}; return true end}
+local port = methods({
+    begin = function() end,
+    set_flow_control = function() end,
+    readstring = function(_, n) local s = rx:sub(1, n); rx = rx:sub(n + 1); return s end,
+    writestring = function(_, s) tx[#tx + 1] = s; return #s end,
+})
+env.serial = {find_serial = function(_, i) if i == 0 then return port end end}
+
+local chunk = assert(loadfile(root .. "/lua/nfft_mixer.lua", "t", env))
+local update, delay = chunk()
+assert(type(update) == "function" and delay == 10)
+
+local function unhex(h) return (h:gsub("..", function(b) return string.char(tonumber(b, 16)) end)) end
+local function same(a, b, tol) return a == b or math.abs(a - b) <= tol end
+
+local vectors = dofile(root .. "/tests/data/channel_vectors.lua")
+local failures = 0
+for _, v in ipairs(vectors) do
+    rx = rx .. unhex(v.hex)
+    tx = {}
+    local ack = unhex(v.ack)
+    for _ = 1, 5 do
+        now = now + 10
+        update = update()
+        if table.concat(tx):find(ack, 1, true) then break end
+    end
+    local ok = table.concat(tx):find(ack, 1, true) ~= nil
+    -- The nominal table is computed with cosf here and with cos in the Rust generator: allow one ulp.
+    local tol = (v.name == "revert" or v.name == "inject_while_disabled") and 1e-7 or 0
+    for i, row in ipairs(v.table or {}) do
+        for k = 1, 4 do
+            if not same(loaded[i][k], row[k], tol) then
+                ok = false
+                print(string.format("%s: motor %d column %d: got %.9g want %.9g", v.name, i, k, loaded[i][k], row[k]))
+            end
+        end
+    end
+    if v.ff then
+        for k = 1, 3 do
+            if offset == nil or offset[k] ~= v.ff[k] then ok = false end
+        end
+    elseif offset ~= nil and (offset[1] ~= 0 or offset[2] ~= 0 or offset[3] ~= 0) then
+        ok = false
+    end
+    if not ok then
+        failures = failures + 1
+        print("FAIL " .. v.name)
+    end
+end
+
+-- A short fuzz: random and bit-flipped frames must never raise inside the script.
+math.randomseed(5)
+for _ = 1, 20000 do
+    local s
+    if math.random() < 0.5 then
+        local t = {}
+        for i = 1, math.random(0, 140) do t[i] = math.random(0, 255) end
+        s = string.char(table.unpack(t))
+    else
+        s = unhex(vectors[math.random(1, #vectors)].hex)
+        local i = math.random(1, #s)
+        s = s:sub(1, i - 1) .. string.char(s:byte(i) ~ (1 << math.random(0, 7))) .. s:sub(i + 1)
+    end
+    rx = rx .. s
+    now = now + 10
+    update = update()
+end
+for _, t in ipairs(texts) do
+    if t:find("internal error", 1, true) then
+        failures = failures + 1
+        print("FAIL " .. t)
+        break
+    end
+end
+print(string.format("lua32: %d vectors, %d failures", #vectors, failures))
+os.exit(failures == 0 and 0 or 1)
