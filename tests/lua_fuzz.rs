@@ -222,3 +222,113 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
         loads.len()
     );
 }
+
+/// The TUNNEL path: 100,000 TUNNEL messages (valid frames, mutated frames, random bytes, lying
+/// `payload_length`s and foreign `payload_type`s) through `mavlink:receive_chan` in both struct
+/// layouts. Driven from Rust, one message per script loop.
+#[test]
+fn tunnel_messages_with_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
+    use mavlink::dialects::ardupilotmega::{MavMessage, MavTunnelPayloadType, TUNNEL_DATA};
+    use mavlink::MavHeader;
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    for wide in [false, true] {
+        let mut host = octa_host(|h| h.set_param("NFFT_TRANSPORT", 1.0));
+        host.wide_mavlink_struct = wide;
+        let nominal = host.state().motors.table().unwrap();
+        let bits = |t: &nfft::model::FactorTable| -> Vec<u32> {
+            t.rows()
+                .iter()
+                .flat_map(|r| [r.throttle, r.roll, r.pitch, r.yaw].map(f32::to_bits))
+                .collect()
+        };
+        let mut allowed: HashSet<Vec<u32>> = HashSet::from([bits(&nominal)]);
+        let mut pool = Vec::new();
+        for seq in 0..=255u8 {
+            let mut t = nominal;
+            t.rows_mut()[(seq % 8) as usize].throttle = 0.5 + seq as f32 / 1024.0;
+            allowed.insert(bits(&quantised(&t)));
+            let mut out = [0u8; MAX_FRAME];
+            let n = Message::Mixer(MixerUpdate::full(&t, None))
+                .encode(seq, &mut out)
+                .unwrap();
+            pool.push(out[..n].to_vec());
+        }
+        host.state_mut().motors.distinct_loads = Some(HashSet::new());
+        let header = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        let (mut valid, mut now, mut next_valid) = (0u64, 0u64, 0usize);
+        for _ in 0..50_000 {
+            let r = next() % 100;
+            let mut payload = [0u8; 128];
+            let mut len;
+            let mut payload_type = MavTunnelPayloadType::MAV_TUNNEL_PAYLOAD_TYPE_UNKNOWN;
+            if r < 10 {
+                let f = &pool[next_valid % 256];
+                next_valid += 1;
+                valid += 1;
+                payload[..f.len()].copy_from_slice(f);
+                len = f.len() as u8;
+            } else if r < 40 {
+                len = (next() % 256) as u8;
+                for b in payload.iter_mut() {
+                    *b = next() as u8;
+                }
+                if r < 25 {
+                    payload[0] = 0xFA;
+                    payload[1] = 1;
+                }
+            } else {
+                let f = &pool[(next() % 256) as usize];
+                payload[..f.len()].copy_from_slice(f);
+                len = f.len() as u8;
+                for _ in 0..1 + next() % 3 {
+                    let i = (next() % f.len() as u64) as usize;
+                    payload[i] ^= 1 << (next() % 8);
+                }
+                match next() % 8 {
+                    0 => len = len.wrapping_add((next() % 40) as u8),
+                    1 => len = len.saturating_sub((next() % 20) as u8 + 1),
+                    2 => {
+                        payload_type =
+                            MavTunnelPayloadType::MAV_TUNNEL_PAYLOAD_TYPE_STORM32_RESERVED0
+                    }
+                    _ => {}
+                }
+            }
+            let msg = MavMessage::TUNNEL(TUNNEL_DATA {
+                payload_type,
+                target_system: 1,
+                target_component: 1,
+                payload_length: len,
+                payload,
+            });
+            host.mavlink_deliver(0, header, &msg).unwrap();
+            now += 10;
+            host.tick(now);
+            host.mavlink_take();
+        }
+        let st = host.state();
+        assert!(host.errors().is_empty(), "{:?}", host.errors());
+        assert!(st.texts_with("internal error").is_empty());
+        let loads = st.motors.distinct_loads.as_ref().unwrap();
+        assert!(
+            loads.difference(&allowed).next().is_none(),
+            "a table was loaded that was never sent"
+        );
+        assert!(
+            loads.len() > 200,
+            "valid frames were applied: {} distinct tables of {valid} sent",
+            loads.len()
+        );
+        assert_eq!(st.mavlink.dropped, 0);
+    }
+}

@@ -488,3 +488,29 @@ fn revert_command_restores_nominal_on_request() {
         .texts_with("nominal mixer restored: companion request")
         .is_empty());
 }
+
+#[test]
+fn tunnel_messages_of_another_payload_type_are_left_alone() {
+    use mavlink::dialects::ardupilotmega::MavTunnelPayloadType;
+    let mut host = tunnel_host(false);
+    let nominal = host.state().motors.table().unwrap();
+    let frame = enc(
+        Message::Mixer(MixerUpdate::full(&custom_table(&host, 0.1), None)),
+        1,
+    );
+    let MavMessage::TUNNEL(mut t) = tunnel::wrap(&frame, 1, 1).unwrap() else {
+        panic!()
+    };
+    t.payload_type = MavTunnelPayloadType::MAV_TUNNEL_PAYLOAD_TYPE_MODALAI_REMOTE_OSD;
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    assert!(host
+        .mavlink_deliver(0, header, &MavMessage::TUNNEL(t))
+        .unwrap());
+    host.tick(10);
+    assert_eq!(host.state().motors.table().unwrap(), nominal);
+    assert!(host.mavlink_take().is_empty(), "not ours: not even acked");
+}
