@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use nfft::channel::{Deframer, Message, Uplink, UplinkConfig};
+use nfft::channel::{Deframer, Uplink, UplinkConfig};
 use nfft::model::Vehicle;
 use nfft::sim::SimVehicleConfig;
 use nfft::sitl::embedded::EmbeddedVehicle;
