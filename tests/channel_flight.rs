@@ -5,7 +5,8 @@
 
 use std::path::Path;
 
-use nfft::channel::{Deframer, Uplink, UplinkConfig};
+use nfft::channel::transport::SerialReplies;
+use nfft::channel::{Uplink, UplinkConfig};
 use nfft::model::Vehicle;
 use nfft::sim::SimVehicleConfig;
 use nfft::sitl::embedded::EmbeddedVehicle;
@@ -15,7 +16,7 @@ use nfft::sitl::Autopilot;
 struct Bench {
     ev: EmbeddedVehicle,
     up: Uplink,
-    rx: Deframer,
+    rx: SerialReplies,
     link: bool,
 }
 
@@ -32,12 +33,7 @@ impl Bench {
                 self.ev.serial_push(0, f).unwrap();
             }
             let bytes = self.ev.serial_take(0).unwrap();
-            let up = &mut self.up;
-            self.rx.push(&bytes, |f| {
-                if let Ok((_, m)) = nfft::channel::decode_raw(&f) {
-                    up.on_reply(now_ms, &m);
-                }
-            });
+            self.rx.feed(&mut self.up, now_ms, &bytes);
         }
     }
 
@@ -60,7 +56,7 @@ fn sender_flies_the_embedded_octa_through_injection_and_link_loss() {
     let mut b = Bench {
         ev,
         up: Uplink::new(UplinkConfig::default()),
-        rx: Deframer::default(),
+        rx: SerialReplies::default(),
         link: true,
     };
     b.run(1.0);

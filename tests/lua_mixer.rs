@@ -367,6 +367,7 @@ fn unpaced_burst_overflows_the_script_queue_and_the_paced_sender_does_not() {
     let mut up = Uplink::new(UplinkConfig::default());
     up.set_table(&custom_table(&host, 0.05)).unwrap();
     let mut sent = 0;
+    let mut replies = nfft::channel::transport::ReplyStats::default();
     for now in (0..2000).step_by(5) {
         if let Some(f) = up.poll(now) {
             assert!(deliver(&host, f));
@@ -374,12 +375,16 @@ fn unpaced_burst_overflows_the_script_queue_and_the_paced_sender_does_not() {
         }
         host.tick(now);
         for s in host.mavlink_take() {
-            let MavMessage::TUNNEL(t) = decode_sent(s.msgid, &s.payload).unwrap() else {
-                panic!()
-            };
-            up.on_reply(now, &decode(tunnel::unwrap(&t).unwrap()).unwrap().1);
+            let msg = decode_sent(s.msgid, &s.payload).unwrap();
+            assert!(nfft::channel::transport::feed_mavlink(
+                &mut up,
+                now,
+                &msg,
+                &mut replies
+            ));
         }
     }
+    assert_eq!(replies.undecodable, 0);
     assert_eq!(host.state().mavlink.dropped, 0);
     assert!(sent > 10);
     let st = up.stats();

@@ -2,7 +2,7 @@
 //! check every channel frame ends with. A 32-bit check rather than MAVLink's 16-bit X.25
 //! because a 16-bit check lets about one random frame in 65 536 through, which a million-frame
 //! fuzz run (and a noisy UART over a long flight) would hit; see docs/channel.md.
-//! `lua/nfft_channel.lua` computes the same table.
+//! `lua/nfft_mixer.lua` computes the same table.
 
 const fn make_table() -> [u32; 256] {
     let mut table = [0u32; 256];

@@ -3,12 +3,14 @@
 //! Layers, each its own file: `crc` (CRC-32), `frame` (marker, version, type, sequence, length,
 //! CRC; stream deframing), `message` (what each type carries; factor packing), `tunnel` (one
 //! frame per MAVLink TUNNEL message), `uplink` (the sender's pacing, retries and acks, a plain
-//! synchronous struct driven by a clock). docs/channel.md is the protocol's specification; the
-//! Lua side (`lua/nfft_channel.lua`) is checked byte for byte against tests/data/channel_vectors.lua.
+//! synchronous struct driven by a clock), `transport` (replies from either transport into the
+//! sender). docs/channel.md is the protocol's specification; the
+//! Lua side (in `lua/nfft_mixer.lua`) is checked byte for byte against tests/data/channel_vectors.lua.
 
 pub mod crc;
 pub mod frame;
 pub mod message;
+pub mod transport;
 pub mod tunnel;
 pub mod uplink;
 
