@@ -519,3 +519,44 @@ fn tunnel_messages_of_another_payload_type_are_left_alone() {
     assert_eq!(host.state().motors.table().unwrap(), nominal);
     assert!(host.mavlink_take().is_empty(), "not ours: not even acked");
 }
+
+#[test]
+fn frames_split_across_uart_reads_are_reassembled() {
+    // A TCP socket (SITL's SERIAL2) or a UART delivers a frame in arbitrary pieces.
+    let mut host = octa_host(|_| {});
+    let mut stream = Vec::new();
+    let mut tables = Vec::new();
+    for seq in 1..=20u8 {
+        let t = custom_table(&host, 0.01 * seq as f32);
+        tables.push(t);
+        stream.extend(enc(Message::Mixer(MixerUpdate::full(&t, None)), seq));
+    }
+    let mut now = 0;
+    let mut applied = Vec::new();
+    for (i, piece) in stream.chunks(7).enumerate() {
+        host.serial_push(0, piece).unwrap();
+        if i % 3 == 0 {
+            now += 10;
+            host.tick(now);
+            applied.extend(acks(&host));
+        }
+    }
+    now += 10;
+    host.tick(now);
+    applied.extend(acks(&host));
+    assert_eq!(applied.len(), 20);
+    assert!(applied.iter().all(|a| a.2 == 0), "{applied:?}");
+    let Message::Mixer(m) = decode(&enc(
+        Message::Mixer(MixerUpdate::full(&tables[19], None)),
+        20,
+    ))
+    .unwrap()
+    .1
+    else {
+        panic!()
+    };
+    assert_eq!(
+        host.state().motors.table().unwrap(),
+        m.apply_to(&tables[19])
+    );
+}
