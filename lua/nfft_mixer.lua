@@ -107,7 +107,12 @@ local TUNNEL_MSGID = 385
 local TUNNEL_PAYLOAD_TYPE = 0
 local LOOP_MS = 10
 local HEALTH_MS = 1000
-local FF_REFRESH_MS = 500 -- set_posvelaccel_offset offsets fall back to zero 3 s after the last call
+-- Offsets lapse 3 s after the last set_posvelaccel_offset call, but that is not why this is
+-- every loop: AC_PosControl::update_offsets_NE/U treat the offset *target* as a trajectory and
+-- advance it each step (velocity += accel·dt, position += velocity·dt), so a held acceleration
+-- drags the position offset away quadratically until the next call resets it to (0, 0, a).
+-- Re-issuing it every 10 ms keeps that drift below a millimetre for |a| <= 5 m/s².
+local FF_REFRESH_MS = LOOP_MS
 local RX_BUFFER_MAX = 256
 -- AP_Scripting aborts a run beyond SCR_VM_I_COUNT (10000) VM instructions. A CRC over a
 -- 128-byte candidate costs about 1500, so each loop checks at most this many candidates and
