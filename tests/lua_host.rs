@@ -99,8 +99,15 @@ fn offsets_lapse_three_seconds_after_the_last_call() {
     .unwrap();
     host.tick(2999);
     assert_eq!(host.state().accel_offset_ned_mss(), [0.0, 0.0, -1.0]);
+    // The target moves as a trajectory between calls, as in AC_PosControl::update_offsets_U.
+    let (pos, vel, acc) = host.state().offset.unwrap().target_at(2000);
+    assert_eq!((pos[2], vel[2], acc[2]), (-2.0, -2.0, -1.0));
     host.tick(3000);
     assert_eq!(host.state().accel_offset_ned_mss(), [0.0; 3]);
+    assert_eq!(
+        host.state().offset.unwrap().target_at(3000),
+        ([0.0; 3], [0.0; 3], [0.0; 3])
+    );
 }
 
 #[test]

@@ -72,6 +72,29 @@ pub struct OffsetState {
     pub set_ms: u64,
 }
 
+impl OffsetState {
+    /// The offset target as AC_PosControl holds it `now_ms`: advanced as a trajectory since the
+    /// call (velocity += accel·t, position += velocity·t + ½·accel·t², which is what
+    /// `update_offsets_NE/U` do step by step), and zero once [`OFFSET_TIMEOUT_MS`] passed.
+    /// Returns (position m, velocity m/s, acceleration m/s²), NED. The jerk-limited shaping of
+    /// the applied offset towards this target is the position controller's, not modelled here.
+    pub fn target_at(&self, now_ms: u64) -> ([f32; 3], [f32; 3], [f32; 3]) {
+        let dt_ms = now_ms.saturating_sub(self.set_ms);
+        if dt_ms >= OFFSET_TIMEOUT_MS {
+            return ([0.0; 3], [0.0; 3], [0.0; 3]);
+        }
+        let t = dt_ms as f32 / 1000.0;
+        let mut pos = [0.0; 3];
+        let mut vel = [0.0; 3];
+        for k in 0..3 {
+            let (p, v, a) = (self.pos_ned_m[k], self.vel_ned_ms[k], self.accel_ned_mss[k]);
+            vel[k] = v + a * t;
+            pos[k] = p + v * t + 0.5 * a * t * t;
+        }
+        (pos, vel, self.accel_ned_mss)
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ServoOverride {
     pub pwm: u16,
