@@ -264,7 +264,10 @@ fn feedforward_is_refreshed_before_the_3_s_fallback() {
         // Re-issued every loop: AC_PosControl advances the offset target as a trajectory
         // between calls, so a stale call lets the position offset drift.
         let set_ms = host.state().offset.unwrap().set_ms;
-        assert!(t - set_ms <= 10, "last set_posvelaccel_offset at {set_ms} ms, now {t} ms");
+        assert!(
+            t - set_ms <= 10,
+            "last set_posvelaccel_offset at {set_ms} ms, now {t} ms"
+        );
     }
 }
 
