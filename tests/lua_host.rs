@@ -177,3 +177,21 @@ fn script_parameters_keep_values_loaded_before_them() {
     assert_eq!(host.state().param("XX_A"), Some(1.5));
     assert_eq!(host.state().param("XX_B"), Some(7.0));
 }
+
+#[test]
+fn both_scripts_fit_the_default_scripting_heap() {
+    // SCR_HEAP_SIZE in params/sitl-octa.parm is 204800 bytes, shared by every script. This VM
+    // is 64-bit (16-byte values, 8-byte pointers); ArduPilot's 32-bit build needs less.
+    let mut host = ScriptHost::new().unwrap();
+    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm"))
+        .unwrap();
+    host.set_param("NFFT_TRANSPORT", 2.0);
+    host.add_serial_port(0);
+    let base = host.lua().used_memory();
+    host.load_dir(format!("{ROOT}/lua")).unwrap();
+    host.tick(5000);
+    host.lua().gc_collect().unwrap();
+    let used = host.lua().used_memory() - base;
+    eprintln!("lua/ uses {used} bytes of Lua heap after 5 s");
+    assert!(used < 204_800 * 3 / 4, "{used} bytes");
+}
