@@ -74,9 +74,13 @@ local port = methods({
 })
 env.serial = {find_serial = function(_, i) if i == 0 then return port end end}
 
+collectgarbage()
+local heap_before = collectgarbage("count")
 local chunk = assert(loadfile(root .. "/lua/nfft_mixer.lua", "t", env))
 local update, delay = chunk()
 assert(type(update) == "function" and delay == 10)
+collectgarbage()
+local heap_kb = collectgarbage("count") - heap_before
 
 local function unhex(h) return (h:gsub("..", function(b) return string.char(tonumber(b, 16)) end)) end
 local function same(a, b, tol) return a == b or math.abs(a - b) <= tol end
@@ -140,5 +144,10 @@ for _, t in ipairs(texts) do
         break
     end
 end
-print(string.format("lua32: %d vectors, %d failures", #vectors, failures))
+-- SCR_HEAP_SIZE is 204800 bytes in params/sitl-octa.parm, shared by all scripts.
+if heap_kb > 100 then
+    failures = failures + 1
+    print(string.format("FAIL nfft_mixer.lua holds %.1f kB of Lua heap", heap_kb))
+end
+print(string.format("lua32: %d vectors, %d failures; nfft_mixer.lua heap %.1f kB", #vectors, failures, heap_kb))
 os.exit(failures == 0 and 0 or 1)
