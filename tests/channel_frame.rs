@@ -418,3 +418,30 @@ fn commands_are_retried_until_acked_and_their_outcome_reported() {
         Some((kind::INJECT, AckStatus::Disabled))
     );
 }
+
+#[test]
+fn sender_refuses_feedforward_beyond_the_scripts_limit_and_tracks_nominal() {
+    let mut up = Uplink::new(UplinkConfig::default());
+    assert_eq!(
+        up.set_feedforward([0.0, -5.5, 0.0]),
+        Err(ChannelError::AccelOutOfRange {
+            value: -5.5,
+            max: 5.0
+        })
+    );
+    assert!(up.set_feedforward([0.0, -5.0, 0.0]).is_ok());
+    assert!(!up.vehicle_on_nominal());
+    up.set_table(&table(8, 0.2)).unwrap();
+    let f = up.poll(0).unwrap().to_vec();
+    up.on_reply(5, &ack_for(&f));
+    assert!(up.applied_table().is_some() && !up.vehicle_on_nominal());
+    up.revert();
+    let f = up.poll(40).unwrap().to_vec();
+    assert_eq!(decode(&f).unwrap().1, Message::Revert);
+    up.on_reply(45, &ack_for(&f));
+    assert!(up.vehicle_on_nominal());
+    assert_eq!(
+        up.stats().last_command_result,
+        Some((kind::REVERT, AckStatus::Applied))
+    );
+}

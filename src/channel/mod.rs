@@ -47,6 +47,8 @@ pub enum ChannelError {
     NotFinite { what: &'static str },
     #[error("factor {value} for motor {motor} is outside [-4, 4] (throttle [0, 4])")]
     FactorOutOfRange { motor: usize, value: f32 },
+    #[error("feed-forward {value} m/s² is beyond the script's limit of {max} m/s² (NFFT_FF_MAX)")]
+    AccelOutOfRange { value: f32, max: f32 },
     #[error("TUNNEL payload_length {got} exceeds 128")]
     BadTunnelLength { got: u8 },
 }

@@ -31,6 +31,9 @@ pub struct UplinkConfig {
     pub link_timeout_ms: u64,
     /// Attempts for a command (inject, revert) before it is reported failed.
     pub command_attempts: u8,
+    /// Largest feed-forward per NED axis, m/s²: the script's NFFT_FF_MAX. A larger value would
+    /// be rejected there, and with it the mixer frame it rides in, so it is refused here.
+    pub max_accel_mss: f32,
 }
 
 impl Default for UplinkConfig {
@@ -43,6 +46,7 @@ impl Default for UplinkConfig {
             ff_refresh_ms: 200,
             link_timeout_ms: 1000,
             command_attempts: 5,
+            max_accel_mss: super::message::DEFAULT_MAX_ACCEL_MSS,
         }
     }
 }
@@ -102,6 +106,8 @@ pub struct Uplink {
     last_ff_ms: Option<u64>,
     /// (seq of the applied mixer frame, table as applied, table as wanted when sent).
     applied: Option<(u8, FactorTable, FactorTable)>,
+    /// The script said it flies its nominal mixer (revert acked, or health state 0).
+    remote_nominal: bool,
     in_flight: [Option<InFlight>; WINDOW],
     command: Option<Command>,
     last_tx_ms: Option<u64>,
@@ -123,6 +129,7 @@ impl Uplink {
             ff_dirty: false,
             last_ff_ms: None,
             applied: None,
+            remote_nominal: false,
             in_flight: [None; WINDOW],
             command: None,
             last_tx_ms: None,
@@ -139,6 +146,12 @@ impl Uplink {
     /// The table the flight controller acked as applied, if any (quantised as it holds it).
     pub fn applied_table(&self) -> Option<&FactorTable> {
         self.applied.as_ref().map(|(_, t, _)| t)
+    }
+
+    /// True once the script has said it flies its nominal mixer (a revert acked, or a health
+    /// report with mixer state 0) and no table was applied since.
+    pub fn vehicle_on_nominal(&self) -> bool {
+        self.remote_nominal && self.applied.is_none()
     }
 
     /// True while replies keep coming.
@@ -162,6 +175,15 @@ impl Uplink {
         if accel_ned_mss.iter().any(|v| !v.is_finite()) {
             return Err(ChannelError::NotFinite {
                 what: "feed-forward",
+            });
+        }
+        if let Some(&v) = accel_ned_mss
+            .iter()
+            .find(|v| v.abs() > self.cfg.max_accel_mss)
+        {
+            return Err(ChannelError::AccelOutOfRange {
+                value: v,
+                max: self.cfg.max_accel_mss,
             });
         }
         if self.wanted_ff != Some(accel_ned_mss) {
@@ -233,7 +255,10 @@ impl Uplink {
                 }
                 match flight.what {
                     Sent::Mixer { table, wanted } => match status {
-                        AckStatus::Applied => self.applied = Some((seq, table, wanted)),
+                        AckStatus::Applied => {
+                            self.applied = Some((seq, table, wanted));
+                            self.remote_nominal = false;
+                        }
                         // The script no longer holds the base we patched: next time, send it all.
                         _ => self.applied = None,
                     },
@@ -242,6 +267,7 @@ impl Uplink {
                         if let Some(c) = self.command {
                             if c.msg == Message::Revert && status == AckStatus::Applied {
                                 self.applied = None;
+                                self.remote_nominal = true;
                             }
                         }
                         self.stats.last_command_result = Some((k, status));
@@ -251,9 +277,10 @@ impl Uplink {
                 }
             }
             Message::Health(h) => {
-                if h.mixer_state == 0 && self.applied.is_some() {
-                    // The script reverted (watchdog): our acked base is gone.
+                if h.mixer_state == 0 {
+                    // The script flies nominal (after a watchdog trip, our acked base is gone).
                     self.applied = None;
+                    self.remote_nominal = true;
                 }
                 self.stats.remote_health = Some(h);
             }
