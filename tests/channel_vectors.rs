@@ -356,7 +356,7 @@ fn rust_decoder_reads_every_vector_as_listed() {
                 assert_eq!(seq, v.seq, "{}", v.name);
                 assert_eq!(msg.kind(), v.kind, "{}", v.name);
                 if let (Message::Mixer(m), AckStatus::Applied) = (msg, v.status) {
-                    assert_eq!(m.row_count() > 0, true, "{}", v.name);
+                    assert!(m.row_count() > 0, "{}", v.name);
                 }
             }
             Err(e) => assert_ne!(

@@ -184,7 +184,8 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let md = singleton(lua, "Motors_dynamic")?;
     let dynamic = |s: &Shared| -> mlua::Result<()> {
         match s.borrow().param("FRAME_CLASS") {
-            Some(c) if c == 17.0 => Ok(()),
+            // Parameters are floats; FRAME_CLASS holds whole numbers.
+            Some(c) if c.round() == 17.0 => Ok(()),
             other => Err(rt(format!(
                 "Motors_dynamic: not available (FRAME_CLASS is {other:?}, needs 17)"
             ))),
