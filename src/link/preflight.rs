@@ -2,6 +2,7 @@
 //! controller is not set up the way the bridge needs. Plain synchronous code over a readout.
 
 use super::params::ParamReadout;
+use crate::model::Vehicle;
 
 /// FRAME_CLASS 17: the dynamic scripting matrix (AP_Motors_Class.h, MOTOR_FRAME_DYNAMIC_SCRIPTING_MATRIX),
 /// the only frame whose mixer a Lua script may replace in flight.
@@ -19,6 +20,9 @@ pub struct VehicleRequirements {
     pub script_params: Vec<String>,
     /// `--shadow` sends nothing that changes the vehicle, so any frame class is allowed.
     pub shadow: bool,
+    /// The output chain the vehicle file assumes, and the file's name for messages. The
+    /// flight controller's MOT_* must agree, or the model's thrust would be wrong.
+    pub expected_output: Option<(OutputParams, String)>,
 }
 
 impl VehicleRequirements {
@@ -29,6 +33,32 @@ impl VehicleRequirements {
             motor_servos: (1..=motor_count as u8).collect(),
             script_params: Vec::new(),
             shadow: false,
+            expected_output: None,
+        }
+    }
+
+    /// What `vehicle` (loaded from `file`) needs: its motors on SERVOn for motor n, its
+    /// MOT_* chain, and the parameters lua/nfft_mixer.lua creates (NFFT_ENABLE).
+    pub fn for_vehicle(vehicle: &Vehicle, file: &str, shadow: bool) -> Self {
+        let chain = vehicle.output_chain();
+        let motor_servos: Vec<u8> = vehicle.rotors().iter().map(|r| r.motor).collect();
+        Self {
+            motor_count: vehicle.motor_count(),
+            motor_servos: motor_servos.clone(),
+            script_params: vec!["NFFT_ENABLE".into()],
+            shadow,
+            expected_output: Some((
+                OutputParams {
+                    frame_class: FRAME_CLASS_DYNAMIC_SCRIPTING,
+                    pwm_min_us: chain.pwm_min_us as f32,
+                    pwm_max_us: chain.pwm_max_us as f32,
+                    spin_min: chain.spin_min as f32,
+                    spin_max: chain.spin_max as f32,
+                    thrust_expo: chain.thrust_expo as f32,
+                    motor_servos,
+                },
+                file.to_string(),
+            )),
         }
     }
 
@@ -86,6 +116,15 @@ pub enum PreflightError {
         motor: usize,
         expected: u8,
         found: String,
+    },
+    #[error(
+        "{name} is {vehicle_value} on the vehicle but {file_value} in {file}: make them agree"
+    )]
+    ModelMismatch {
+        name: &'static str,
+        vehicle_value: f32,
+        file_value: f32,
+        file: String,
     },
     #[error("SERVO{servo}_FUNCTION is {function} (motor {motor}), but the vehicle file has {motor_count} motors")]
     ExtraMotor {
@@ -279,10 +318,7 @@ pub fn check(
         motor_servos.push(expected);
     }
 
-    if !problems.is_empty() {
-        return Err(PreflightFailure { problems });
-    }
-    Ok(OutputParams {
+    let found = OutputParams {
         frame_class: frame_class.unwrap_or(0.0) as u8,
         pwm_min_us: pwm_min.unwrap_or_default(),
         pwm_max_us: pwm_max.unwrap_or_default(),
@@ -290,7 +326,55 @@ pub fn check(
         spin_max: spin_max.unwrap_or_default(),
         thrust_expo: expo.unwrap_or_default(),
         motor_servos,
-    })
+    };
+    if let Some((expected, file)) = &req.expected_output {
+        for (name, got, want, present) in [
+            (
+                "MOT_PWM_MIN",
+                found.pwm_min_us,
+                expected.pwm_min_us,
+                pwm_min.is_some(),
+            ),
+            (
+                "MOT_PWM_MAX",
+                found.pwm_max_us,
+                expected.pwm_max_us,
+                pwm_max.is_some(),
+            ),
+            (
+                "MOT_SPIN_MIN",
+                found.spin_min,
+                expected.spin_min,
+                spin_min.is_some(),
+            ),
+            (
+                "MOT_SPIN_MAX",
+                found.spin_max,
+                expected.spin_max,
+                spin_max.is_some(),
+            ),
+            (
+                "MOT_THST_EXPO",
+                found.thrust_expo,
+                expected.thrust_expo,
+                expo.is_some(),
+            ),
+        ] {
+            // Parameters travel as f32; anything past a few ulps is a real difference.
+            if present && (got - want).abs() > 1e-4 * want.abs().max(1.0) {
+                problems.push(PreflightError::ModelMismatch {
+                    name,
+                    vehicle_value: got,
+                    file_value: want,
+                    file: file.clone(),
+                });
+            }
+        }
+    }
+    if !problems.is_empty() {
+        return Err(PreflightFailure { problems });
+    }
+    Ok(found)
 }
 
 #[cfg(test)]
@@ -354,6 +438,22 @@ mod tests {
             assert!(text.contains(needle), "missing `{needle}` in:\n{text}");
         }
         assert_eq!(e.problems.len(), 6, "{text}");
+    }
+
+    #[test]
+    fn the_vehicle_files_chain_and_motors_must_match_the_vehicles() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/params/sitl-octa.toml");
+        let vehicle = Vehicle::load(path).unwrap();
+        let req = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+        assert_eq!(req.motor_servos, (1..=8).collect::<Vec<u8>>());
+        assert!(check(&octa_scripting(), &req).is_ok());
+        let mut r = octa_scripting();
+        r.values.insert("MOT_THST_EXPO".into(), 0.5);
+        let e = check(&r, &req).unwrap_err().to_string();
+        assert!(
+            e.contains("MOT_THST_EXPO is 0.5 on the vehicle but 0.65 in params/sitl-octa.toml"),
+            "{e}"
+        );
     }
 
     #[test]
