@@ -10,5 +10,6 @@ pub mod estimate;
 pub mod link;
 pub mod model;
 pub mod scripting;
+pub mod run;
 pub mod sitl;
 pub mod telemetry;

@@ -120,7 +120,15 @@ def main():
     ap.add_argument("--blast", type=int, default=0, help="numbered telemetry messages to send")
     ap.add_argument("--rate", type=float, default=400.0, help="blast rate, messages/s")
     ap.add_argument("--junk-every", type=int, default=50)
+    ap.add_argument("--param", action="append", default=[],
+                    help="NAME=VALUE to change a parameter, NAME=none to remove it")
     args = ap.parse_args()
+    for p in args.param:
+        name, value = p.split("=")
+        if value == "none":
+            PARAMS.pop(name, None)
+        else:
+            PARAMS[name] = float(value)
 
     port = Port(args.link)
     me = mav.MAVLink(None, srcSystem=1, srcComponent=1)
