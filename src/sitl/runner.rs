@@ -17,8 +17,9 @@ use super::autopilot::Autopilot;
 use super::endpoint::{Handled, SitlEndpoint};
 
 /// The vehicle the runner drives: an autopilot that can also advance in time, and that may
-/// host scripts which talk over MAVLink.
-pub trait SimVehicle: Autopilot + Send {
+/// host scripts which talk over MAVLink. It need not be `Send` (the Lua VM is not): run `serve`
+/// on a current-thread runtime or a `LocalSet`.
+pub trait SimVehicle: Autopilot {
     /// Advances simulated time by `dt_s`.
     fn step(&mut self, dt_s: f64);
     fn time_us(&self) -> u64;
@@ -41,7 +42,11 @@ pub struct RunnerConfig {
 
 impl Default for RunnerConfig {
     fn default() -> Self {
-        RunnerConfig { speedup: 1.0, step_s: 1.0 / 400.0, max_peers: 8 }
+        RunnerConfig {
+            speedup: 1.0,
+            step_s: 1.0 / 400.0,
+            max_peers: 8,
+        }
     }
 }
 
@@ -94,8 +99,8 @@ pub async fn serve<V: SimVehicle>(
                 loop {
                     match reader.read_any_message::<MavMessage>() {
                         Ok((header, msg)) => {
-                            if let Handled::Forward(m) = endpoint.handle(&header, &msg, &mut vehicle, &mut out) {
-                                vehicle.deliver(m);
+                            if endpoint.handle(&header, &msg, &mut vehicle, &mut out) == Handled::Forward {
+                                vehicle.deliver(msg);
                             }
                         }
                         Err(mavlink::error::MessageReadError::Io(_)) => break,
@@ -105,7 +110,8 @@ pub async fn serve<V: SimVehicle>(
             }
         }
         // Catch simulated time up with scaled wall time, one physics step at a time.
-        let target_us = sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
+        let target_us =
+            sim_start_us + (wall_start.elapsed().as_secs_f64() * config.speedup * 1e6) as u64;
         let step_us = (config.step_s * 1e6) as u64;
         // Bounded per tick so a slow machine lags behind real time instead of starving the socket.
         let mut steps = 0;
@@ -120,7 +126,10 @@ pub async fn serve<V: SimVehicle>(
         }
         for msg in out.drain(..) {
             wire.clear();
-            let header = MavHeader { sequence, ..endpoint.header(sequence) };
+            let header = MavHeader {
+                sequence,
+                ..endpoint.header(sequence)
+            };
             sequence = sequence.wrapping_add(1);
             if mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, &msg).is_err() {
                 continue;
