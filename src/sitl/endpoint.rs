@@ -159,10 +159,9 @@ impl SitlEndpoint {
                 let index = if r.param_index >= 0 {
                     Some(r.param_index as usize)
                 } else {
-                    self.params
-                        .index_of(r.param_id.to_str().unwrap_or_default())
+                    ap.param_index(r.param_id.to_str().unwrap_or_default())
                 };
-                if let Some(v) = index.and_then(|i| self.param_value(i)) {
+                if let Some(v) = index.and_then(|i| param_value(ap, i)) {
                     out.push(v);
                 }
             }
@@ -170,14 +169,9 @@ impl SitlEndpoint {
                 if !self.addressed_to_us(p.target_system) {
                     return Handled::Done;
                 }
-                let name = p.param_id.to_str().unwrap_or_default().to_string();
-                if self.params.set_existing(&name, p.param_value) {
-                    ap.param_changed(&name, p.param_value);
-                    if let Some(v) = self
-                        .params
-                        .index_of(&name)
-                        .and_then(|i| self.param_value(i))
-                    {
+                let name = p.param_id.to_str().unwrap_or_default();
+                if p.param_value.is_finite() && ap.param_set(name, p.param_value) {
+                    if let Some(v) = ap.param_index(name).and_then(|i| param_value(ap, i)) {
                         out.push(v);
                     }
                 }
