@@ -323,3 +323,80 @@ async fn decodes_pymavlink_telemetry_at_400_per_s_over_tcp() {
 async fn decodes_pymavlink_telemetry_at_400_per_s_over_a_serial_pty() {
     decode_blast("serial:{pty}:921600".into(), None).await;
 }
+
+/// MAVLink 2 signing against pymavlink's: with the shared key both ends accept each other's
+/// signed frames; with a different key neither does, and each side counts the rejections.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn signed_links_interoperate_with_pymavlink_and_a_wrong_key_is_refused() {
+    let Some(py) = python() else { return };
+    let key = link::Signing::key_from_passphrase("nfft interop");
+    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+    for right_key in [true, false] {
+        let port = free_udp_port();
+        let peer = Peer::spawn(
+            &py,
+            &[
+                "--link",
+                &format!("udpin:127.0.0.1:{port}"),
+                "--signing-key",
+                &hex,
+                "--duration",
+                "6",
+            ],
+        );
+        let mut config = LinkConfig::new(format!("udpout:127.0.0.1:{port}").parse().unwrap());
+        let ours = if right_key { key } else { [0x42; 32] };
+        config.signing = Some(link::Signing::new(ours, 0, true, false));
+        let (link, task) = link::spawn(config).unwrap();
+        let status = link.status();
+        let connected = link.wait_connected(Duration::from_secs(4)).await;
+        if right_key {
+            assert!(connected, "{:?}", *status.borrow());
+            let target = RequestTarget {
+                system: 1,
+                component: 1,
+                ack_timeout: Duration::from_millis(500),
+                tries: 3,
+            };
+            let grants = request_streams(&link, target, &ALL_STREAMS[..1], 50.0)
+                .await
+                .unwrap();
+            assert_eq!(grants[0].message_name, "HIGHRES_IMU");
+            link.send(messages::statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "nfft test done",
+            ))
+            .await
+            .unwrap();
+        } else {
+            assert!(!connected, "connected with the wrong key");
+        }
+        let report = peer.report(Duration::from_secs(10));
+        drop(link);
+        task.await.unwrap();
+        // The final status, published as the task ended.
+        let counters = status.borrow().counters;
+        let ours_seen: Vec<&Value> = report["heartbeats_from"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|h| h[1] == 191)
+            .collect();
+        println!(
+            "right key {right_key}: peer saw {} of our heartbeats, {} bad frames; we counted {counters:?}",
+            ours_seen.len(),
+            report["bad_frames_seen"]
+        );
+        if right_key {
+            assert!(!ours_seen.is_empty() && ours_seen.iter().all(|h| h[4] == true));
+            assert_eq!(report["bad_frames_seen"], 0);
+            assert_eq!(counters.bad_signatures, 0);
+            assert!(counters.frames_ok >= 2);
+        } else {
+            assert!(ours_seen.is_empty(), "{report}");
+            assert!(report["bad_frames_seen"].as_u64().unwrap() >= 2, "{report}");
+            assert!(counters.bad_signatures >= 2, "{counters:?}");
+            assert_eq!(counters.frames_ok, 0);
+        }
+    }
+}

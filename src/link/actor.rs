@@ -13,7 +13,7 @@ use tokio::task::JoinHandle;
 use tokio::time::{interval, timeout, Instant, MissedTickBehavior};
 
 use super::address::LinkAddress;
-use super::frame::{FrameCounters, FrameDecoder, FrameEncoder};
+use super::frame::{FrameCounters, FrameDecoder, FrameEncoder, Signing};
 use super::messages;
 use super::tlog_writer::{unix_time_us, TlogWriteError, TlogWriter};
 
@@ -48,6 +48,8 @@ pub struct LinkConfig {
     pub tlog: Option<PathBuf>,
     pub inbound_capacity: usize,
     pub outbound_capacity: usize,
+    /// MAVLink 2 signing, off by default (ArduPilot: MAV_SIGNING / `signing setup` in MAVProxy).
+    pub signing: Option<Signing>,
 }
 
 impl LinkConfig {
@@ -65,6 +67,7 @@ impl LinkConfig {
             tlog: None,
             inbound_capacity: 2048,
             outbound_capacity: 64,
+            signing: None,
         }
     }
 }
@@ -175,8 +178,11 @@ pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkErro
     };
     let mut decoder = FrameDecoder::new(Some(config.target_system));
     decoder.ignore_own(config.system_id, config.component_id);
+    decoder.set_signing(config.signing.clone());
+    let mut encoder = FrameEncoder::new(config.system_id, config.component_id);
+    encoder.set_signing(config.signing.clone());
     let actor = LinkActor {
-        encoder: FrameEncoder::new(config.system_id, config.component_id),
+        encoder,
         config,
         decoder,
         tlog,

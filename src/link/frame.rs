@@ -5,8 +5,13 @@
 //! garbage and bad CRCs silently; the brief wants every rejected byte and frame counted. The crate
 //! still does the parts it is good at: CRC_EXTRA, payload (de)serialisation and the frame layout.
 
+use std::sync::Arc;
+
 use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+use mavlink::{
+    MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig,
+    SigningData,
+};
 
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
@@ -38,8 +43,12 @@ pub struct FrameCounters {
     pub mavlink1_frames: u64,
     /// MAVLink 2 frames with incompatibility flags we do not understand.
     pub unsupported_flags: u64,
-    /// Signed frames (we do not verify signatures, so we do not trust them either).
+    /// Signed frames while signing is off (we cannot verify them, so we do not trust them).
     pub signed_rejected: u64,
+    /// Signing on: frames whose signature or timestamp failed the check.
+    pub bad_signatures: u64,
+    /// Signing on, unsigned frames not allowed: unsigned frames.
+    pub unsigned_rejected: u64,
 }
 
 impl FrameCounters {
@@ -53,6 +62,54 @@ impl FrameCounters {
             + self.mavlink1_frames
             + self.unsupported_flags
             + self.signed_rejected
+            + self.bad_signatures
+            + self.unsigned_rejected
+    }
+}
+
+/// MAVLink 2 signing (https://mavlink.io/en/guide/message_signing.html): one shared state per
+/// link, because the timestamp must only grow across both directions.
+#[derive(Clone)]
+pub struct Signing {
+    data: Arc<SigningData>,
+    sign_outgoing: bool,
+    allow_unsigned: bool,
+}
+
+impl std::fmt::Debug for Signing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Never print the key.
+        f.debug_struct("Signing")
+            .field("sign_outgoing", &self.sign_outgoing)
+            .field("allow_unsigned", &self.allow_unsigned)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Signing {
+    pub fn new(
+        secret_key: [u8; 32],
+        link_id: u8,
+        sign_outgoing: bool,
+        allow_unsigned: bool,
+    ) -> Self {
+        Self {
+            data: Arc::new(SigningData::from_config(SigningConfig::new(
+                secret_key,
+                link_id,
+                sign_outgoing,
+                allow_unsigned,
+            ))),
+            sign_outgoing,
+            allow_unsigned,
+        }
+    }
+
+    /// The key MAVProxy's `signing setup PASSPHRASE` and Mission Planner derive: SHA-256 of
+    /// the passphrase.
+    pub fn key_from_passphrase(passphrase: &str) -> [u8; 32] {
+        use sha2::Digest;
+        sha2::Sha256::digest(passphrase.as_bytes()).into()
     }
 }
 
@@ -82,6 +139,7 @@ pub struct FrameDecoder {
     own_id: Option<(u8, u8)>,
     counters: FrameCounters,
     scratch: Box<MAVLinkV2MessageRaw>,
+    signing: Option<Signing>,
 }
 
 impl Default for FrameDecoder {
@@ -100,7 +158,13 @@ impl FrameDecoder {
             own_id: None,
             counters: FrameCounters::default(),
             scratch: Box::new(MAVLinkV2MessageRaw::new()),
+            signing: None,
         }
+    }
+
+    /// Check signatures (and, unless allowed, refuse unsigned frames) from now on.
+    pub fn set_signing(&mut self, signing: Option<Signing>) {
+        self.signing = signing;
     }
 
     /// Ignore frames carrying our own system and component id.
@@ -200,9 +264,23 @@ impl FrameDecoder {
                 continue;
             }
             self.start += total;
-            if signature_len != 0 {
-                self.counters.signed_rejected += 1;
-                continue;
+            match &self.signing {
+                None if signature_len != 0 => {
+                    self.counters.signed_rejected += 1;
+                    continue;
+                }
+                None => {}
+                Some(signing) => {
+                    // verify_signature applies allow_unsigned to unsigned frames itself.
+                    if !signing.data.verify_signature(raw) {
+                        if signature_len != 0 {
+                            self.counters.bad_signatures += 1;
+                        } else {
+                            self.counters.unsigned_rejected += 1;
+                        }
+                        continue;
+                    }
+                }
             }
             let system_id = raw.system_id();
             let component_id = raw.component_id();
@@ -246,6 +324,7 @@ pub struct FrameEncoder {
     pub component_id: u8,
     sequence: u8,
     raw: Box<MAVLinkV2MessageRaw>,
+    signing: Option<Signing>,
 }
 
 impl FrameEncoder {
@@ -255,7 +334,12 @@ impl FrameEncoder {
             component_id,
             sequence: 0,
             raw: Box::new(MAVLinkV2MessageRaw::new()),
+            signing: None,
         }
+    }
+
+    pub fn set_signing(&mut self, signing: Option<Signing>) {
+        self.signing = signing;
     }
 
     /// The wire bytes of `message` (valid until the next call).
@@ -267,7 +351,13 @@ impl FrameEncoder {
         };
         self.sequence = self.sequence.wrapping_add(1);
         *self.raw = MAVLinkV2MessageRaw::new();
-        self.raw.serialize_message(header, message);
+        match &self.signing {
+            Some(signing) if signing.sign_outgoing => {
+                self.raw.serialize_message_for_signing(header, message);
+                signing.data.sign_message(&mut self.raw);
+            }
+            _ => self.raw.serialize_message(header, message),
+        }
         self.raw.raw_bytes()
     }
 }
@@ -335,6 +425,38 @@ mod tests {
         assert!(dec.next_frame().is_some());
         assert_eq!(dec.counters().unknown_messages, 1);
         assert_eq!(dec.counters().frames_ok, 1);
+    }
+
+    #[test]
+    fn signed_frames_verify_with_the_key_and_fail_without_it() {
+        let key = Signing::key_from_passphrase("nfft");
+        let mut enc = FrameEncoder::new(1, 1);
+        enc.set_signing(Some(Signing::new(key, 0, true, false)));
+        let signed = enc.encode(&heartbeat()).to_vec();
+        let mut plain = FrameEncoder::new(1, 1);
+        let unsigned = plain.encode(&heartbeat()).to_vec();
+
+        let mut good = FrameDecoder::new(Some(1));
+        good.set_signing(Some(Signing::new(key, 0, true, false)));
+        good.push(&signed);
+        good.push(&unsigned);
+        assert!(good.next_frame().is_some());
+        assert!(good.next_frame().is_none());
+        assert_eq!(good.counters().unsigned_rejected, 1);
+
+        let mut wrong = FrameDecoder::new(Some(1));
+        wrong.set_signing(Some(Signing::new([7; 32], 0, true, true)));
+        wrong.push(&signed);
+        wrong.push(&unsigned);
+        // The unsigned one is allowed here; the signed one fails with the wrong key.
+        assert!(wrong.next_frame().is_some());
+        assert!(wrong.next_frame().is_none());
+        assert_eq!(wrong.counters().bad_signatures, 1);
+
+        let mut off = FrameDecoder::new(Some(1));
+        off.push(&signed);
+        assert!(off.next_frame().is_none());
+        assert_eq!(off.counters().signed_rejected, 1);
     }
 
     #[test]

@@ -18,6 +18,6 @@ pub use actor::{
     prepare, spawn, Inbound, LinkConfig, LinkError, LinkHandle, LinkState, LinkStatus, PendingLink,
 };
 pub use address::{AddressError, LinkAddress};
-pub use frame::{Frame, FrameCounters, FrameDecoder, FrameEncoder};
+pub use frame::{Frame, FrameCounters, FrameDecoder, FrameEncoder, Signing};
 pub use params::{read_params, ParamReadout, ParamTarget};
 pub use preflight::{OutputParams, PreflightError, PreflightFailure, VehicleRequirements};

@@ -120,6 +120,7 @@ def main():
     ap.add_argument("--blast", type=int, default=0, help="numbered telemetry messages to send")
     ap.add_argument("--rate", type=float, default=400.0, help="blast rate, messages/s")
     ap.add_argument("--junk-every", type=int, default=50)
+    ap.add_argument("--signing-key", default=None, help="64 hex digits: sign and verify")
     ap.add_argument("--param", action="append", default=[],
                     help="NAME=VALUE to change a parameter, NAME=none to remove it")
     args = ap.parse_args()
@@ -136,6 +137,15 @@ def main():
     stranger = mav.MAVLink(None, srcSystem=2, srcComponent=1)
     parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     parser.robust_parsing = True
+    if args.signing_key:
+        key = bytes.fromhex(args.signing_key)
+        # MAVLink signing time: 10 µs units since 2015-01-01 (what MAVProxy starts from).
+        now = int((time.time() - 1420070400) * 100000)
+        for link in (me, parser):
+            link.signing.secret_key = key
+            link.signing.timestamp = now
+            link.signing.link_id = 0
+        me.signing.sign_outgoing = True
 
     def pack(m, link=me, v1=False):
         b = m.pack(link, force_mavlink1=v1)
@@ -181,7 +191,8 @@ def main():
                     continue
                 src = (m.get_srcSystem(), m.get_srcComponent())
                 if t == "HEARTBEAT":
-                    report["heartbeats_from"].append([src[0], src[1], m.type, m.autopilot])
+                    report["heartbeats_from"].append(
+                        [src[0], src[1], m.type, m.autopilot, bool(m.get_signed())])
                 elif t == "COMMAND_LONG" and m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
                     msgid = int(m.param1)
                     report["set_message_interval"].append(
