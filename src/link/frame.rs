@@ -269,18 +269,16 @@ impl FrameDecoder {
                     self.counters.signed_rejected += 1;
                     continue;
                 }
-                None => {}
-                Some(signing) => {
-                    // verify_signature applies allow_unsigned to unsigned frames itself.
-                    if !signing.data.verify_signature(raw) {
-                        if signature_len != 0 {
-                            self.counters.bad_signatures += 1;
-                        } else {
-                            self.counters.unsigned_rejected += 1;
-                        }
-                        continue;
+                // verify_signature applies allow_unsigned to unsigned frames itself.
+                Some(signing) if !signing.data.verify_signature(raw) => {
+                    if signature_len != 0 {
+                        self.counters.bad_signatures += 1;
+                    } else {
+                        self.counters.unsigned_rejected += 1;
                     }
+                    continue;
                 }
+                _ => {}
             }
             let system_id = raw.system_id();
             let component_id = raw.component_id();
