@@ -16,7 +16,7 @@ pub mod channel;
 pub mod estimate;
 pub mod link;
 pub mod model;
-pub mod scripting;
 pub mod run;
+pub mod scripting;
 pub mod sitl;
 pub mod telemetry;
