@@ -18,5 +18,6 @@ pub mod link;
 pub mod model;
 pub mod run;
 pub mod scripting;
+pub mod sim;
 pub mod sitl;
 pub mod telemetry;
