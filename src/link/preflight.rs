@@ -276,6 +276,11 @@ pub fn check(
     let mut servos_of_motor: Vec<Vec<u8>> = vec![Vec::new(); req.motor_count.max(12)];
     for servo in 1..=SERVO_CHANNELS {
         let name = format!("SERVO{servo}_FUNCTION");
+        // A board with fewer outputs has fewer SERVOn_* parameters: only the outputs the motor
+        // map needs must exist.
+        if readout.get(&name).is_none() && !req.motor_servos.contains(&servo) {
+            continue;
+        }
         let Some(function) = get(&name, &mut problems) else {
             continue;
         };
@@ -452,6 +457,21 @@ mod tests {
         let e = check(&r, &req).unwrap_err().to_string();
         assert!(
             e.contains("MOT_THST_EXPO is 0.5 on the vehicle but 0.65 in params/sitl-octa.toml"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn outputs_the_motor_map_does_not_use_may_be_absent() {
+        let mut r = octa_scripting();
+        for n in 9..=16 {
+            r.values.remove(&format!("SERVO{n}_FUNCTION"));
+        }
+        assert!(check(&r, &req()).is_ok());
+        r.values.remove("SERVO8_FUNCTION");
+        let e = check(&r, &req()).unwrap_err().to_string();
+        assert!(
+            e.contains("parameter SERVO8_FUNCTION did not arrive"),
             "{e}"
         );
     }
