@@ -5,31 +5,32 @@
 use std::path::Path;
 use std::time::Duration;
 
+use nfft::link::LinkState;
 use nfft::link::{LinkConfig, VehicleRequirements};
 use nfft::model::Vehicle;
 use nfft::run::{connect_and_check, StartupConfig};
 use nfft::sim::SimVehicleConfig;
 use nfft::sitl::embedded::EmbeddedVehicle;
+use nfft::sitl::runner::RunnerStats;
 use nfft::sitl::runner::{serve, RunnerConfig};
 use nfft::sitl::SitlEndpoint;
 use nfft::telemetry::{SampleData, TelemetryConfig};
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn starts_on_the_embedded_vehicle_over_udp_and_decodes_its_streams() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let vehicle = Vehicle::load(root.join("params/sitl-octa.toml")).unwrap();
-    let requirements = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
-    let motor_count = vehicle.motor_count();
-    // The embedded vehicle holds a Lua VM (not Send): it runs on a thread of its own, with
-    // its own runtime, as `nfft sim` would run it in a process of its own.
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let addr = socket.local_addr().unwrap();
+/// Serves a freshly booted embedded vehicle on `socket`. It holds a Lua VM (not Send), so it
+/// runs on a thread of its own with its own runtime, as `nfft sim` would in its own process.
+fn spawn_embedded(
+    vehicle: Vehicle,
+    motor_count: usize,
+    socket: std::net::UdpSocket,
+) -> (
+    tokio::sync::watch::Sender<bool>,
+    std::thread::JoinHandle<RunnerStats>,
+) {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let sim_vehicle = vehicle.clone();
     let server = std::thread::spawn(move || {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let sim = EmbeddedVehicle::new(
-            sim_vehicle,
+            vehicle,
             SimVehicleConfig::default(),
             Some(&root.join("lua")),
             &[&root.join("params/sitl-octa.parm")],
@@ -55,6 +56,18 @@ async fn starts_on_the_embedded_vehicle_over_udp_and_decodes_its_streams() {
             .1
         })
     });
+    (stop_tx, server)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn starts_on_the_embedded_vehicle_over_udp_and_decodes_its_streams() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let vehicle = Vehicle::load(root.join("params/sitl-octa.toml")).unwrap();
+    let requirements = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+    let motor_count = vehicle.motor_count();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap();
+    let (stop_tx, server) = spawn_embedded(vehicle.clone(), motor_count, socket);
 
     let mut vehicle = connect_and_check(StartupConfig {
         link: LinkConfig::new(format!("udpout:{addr}").parse().unwrap()),
@@ -123,4 +136,99 @@ async fn starts_on_the_embedded_vehicle_over_udp_and_decodes_its_streams() {
     stop_tx.send(true).unwrap();
     let stats = server.join().unwrap();
     println!("runner: {stats:?}");
+}
+
+/// The vehicle goes away for 5 s and comes back rebooted (so it has forgotten the stream
+/// intervals): the link notices, reconnects, the telemetry task asks for the streams again and
+/// samples flow as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_vehicle_gone_5_s_and_rebooted_is_found_again_and_streams_resume() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let vehicle = Vehicle::load(root.join("params/sitl-octa.toml")).unwrap();
+    let requirements = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+    let motor_count = vehicle.motor_count();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap();
+    let (stop_tx, server) = spawn_embedded(vehicle.clone(), motor_count, socket);
+    let mut bridge = connect_and_check(StartupConfig {
+        link: LinkConfig::new(format!("udpout:{addr}").parse().unwrap()),
+        telemetry: TelemetryConfig::default(),
+        requirements,
+        connect_timeout: Duration::from_secs(5),
+        sample_capacity: 4096,
+    })
+    .await
+    .unwrap();
+
+    async fn imu_in(bridge: &mut nfft::run::ConnectedVehicle, d: Duration) -> u32 {
+        let mut n = 0;
+        let until = tokio::time::Instant::now() + d;
+        while let Ok(Some(s)) = tokio::time::timeout_at(until, bridge.samples.recv()).await {
+            if matches!(s.data, SampleData::Imu(_)) {
+                n += 1;
+            }
+        }
+        n
+    }
+    assert!(imu_in(&mut bridge, Duration::from_secs(1)).await > 100);
+
+    stop_tx.send(true).unwrap();
+    server.join().unwrap();
+    let gone = tokio::time::Instant::now();
+    let mut status = bridge.link_status.clone();
+    tokio::time::timeout(
+        Duration::from_secs(5),
+        status.wait_for(|s| s.state == LinkState::Lost),
+    )
+    .await
+    .expect("loss not noticed")
+    .unwrap();
+    // Telemetry names what stopped.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let problems = bridge.telemetry_health.borrow().problems.clone();
+    assert!(
+        !problems.is_empty(),
+        "no stale streams reported while the vehicle is gone"
+    );
+    println!(
+        "while gone: {}",
+        problems
+            .iter()
+            .map(|p| p.to_string())
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
+    tokio::time::sleep(Duration::from_secs(5).saturating_sub(gone.elapsed())).await;
+
+    // Back, rebooted, on the same port.
+    let socket = std::net::UdpSocket::bind(addr).unwrap();
+    let back = tokio::time::Instant::now();
+    let (stop_tx, server) = spawn_embedded(vehicle, motor_count, socket);
+    tokio::time::timeout(
+        Duration::from_secs(5),
+        status.wait_for(|s| s.state == LinkState::Connected),
+    )
+    .await
+    .expect("not reconnected within 5 s of the vehicle's return")
+    .unwrap();
+    println!(
+        "reconnected {:.2} s after the vehicle came back",
+        back.elapsed().as_secs_f64()
+    );
+    // Drain what queued while away, then count fresh samples.
+    while bridge.samples.try_recv().is_ok() {}
+    let resumed = imu_in(&mut bridge, Duration::from_secs(2)).await;
+    println!("{resumed} IMU samples in the 2 s after reconnecting");
+    assert!(
+        resumed > 200,
+        "streams did not resume: {resumed} IMU samples in 2 s"
+    );
+    let s = bridge.link_status.borrow().clone();
+    assert_eq!(s.losses, 1, "{s:?}");
+    assert!(bridge.telemetry_health.borrow().problems.is_empty());
+
+    bridge.telemetry_task.abort();
+    bridge.link_task.abort();
+    stop_tx.send(true).unwrap();
+    server.join().unwrap();
 }
