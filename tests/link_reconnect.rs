@@ -140,10 +140,13 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
     drop(socket);
     let present = Arc::new(AtomicBool::new(true));
     let flag = present.clone();
+    let texts_seen = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let texts = texts_seen.clone();
     // A vehicle that replies to whoever spoke last (SITL's UDP ports behave so), and that
     // closes its socket while absent.
     let vehicle = tokio::spawn(async move {
         let mut enc = FrameEncoder::new(1, 1);
+        let mut dec = FrameDecoder::new(None);
         let mut out = Vec::new();
         let mut buf = vec![0u8; 4096];
         let mut tick = 0u64;
@@ -151,10 +154,19 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
             let socket = tokio::net::UdpSocket::bind(addr).await.unwrap();
             let mut peer = None;
             while flag.load(Ordering::SeqCst) {
-                if let Ok(Ok((_, from))) =
+                if let Ok(Ok((n, from))) =
                     timeout(Duration::from_millis(20), socket.recv_from(&mut buf)).await
                 {
                     peer = Some(from);
+                    dec.push(&buf[..n]);
+                    while let Some(f) = dec.next_frame() {
+                        if let MavMessage::STATUSTEXT(t) = &f.message {
+                            texts
+                                .lock()
+                                .unwrap()
+                                .push(t.text.to_str().unwrap_or("").to_string());
+                        }
+                    }
                     continue;
                 }
                 if let Some(p) = peer {
@@ -188,6 +200,13 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
     task.await.unwrap();
     vehicle.abort();
     assert!(reason.vehicle_heartbeats >= 2, "{reason:?}");
+    // The GCS hears that the link came back, and how long it was gone.
+    let texts = texts_seen.lock().unwrap().clone();
+    println!("STATUSTEXT seen by the vehicle: {texts:?}");
+    assert!(
+        texts.iter().any(|t| t.starts_with("nfft: link back after")),
+        "{texts:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage};
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage, MavSeverity};
 use mavlink::MavHeader;
 use tokio::sync::{broadcast, mpsc, watch};
 use tokio::task::JoinHandle;
@@ -190,6 +190,8 @@ pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkErro
         outbound: out_rx,
         status_tx,
         status: LinkStatus::default(),
+        lost_since: None,
+        restore_text: None,
     };
     Ok((handle, PendingLink(actor)))
 }
@@ -212,6 +214,10 @@ struct LinkActor {
     outbound: mpsc::Receiver<MavMessage>,
     status_tx: watch::Sender<LinkStatus>,
     status: LinkStatus,
+    /// When the link was lost, while it is; used to tell the GCS how long it was gone.
+    lost_since: Option<Instant>,
+    /// A STATUSTEXT to send once the vehicle is back.
+    restore_text: Option<String>,
 }
 
 /// Why one connection ended.
@@ -260,6 +266,7 @@ impl LinkActor {
                     tracing::warn!("link lost ({}): {why}", self.config.address);
                     if self.status.state == LinkState::Connected {
                         self.status.losses += 1;
+                        self.lost_since = Some(Instant::now());
                     }
                     self.status.last_error = Some(why);
                     self.set_state(LinkState::Lost);
@@ -311,6 +318,15 @@ impl LinkActor {
                         if self.take_bytes(&read_buf[..n]) {
                             last_vehicle_heartbeat = Instant::now();
                             *backoff = self.config.backoff_initial;
+                        }
+                        if let Some(text) = self.restore_text.take() {
+                            tracing::warn!("{text}");
+                            let msg = messages::statustext(MavSeverity::MAV_SEVERITY_WARNING, &text);
+                            if let Err(e) = self.write(&mut transport, &msg).await {
+                                if transport.is_fatal(&e) {
+                                    return Ended::Lost(format!("write: {e}"));
+                                }
+                            }
                         }
                     }
                     Err(e) if transport.is_fatal(&e) => return Ended::Lost(format!("read: {e}")),
@@ -387,6 +403,14 @@ impl LinkActor {
                 "link: vehicle system {} is talking",
                 self.config.target_system
             );
+            if let Some(since) = self.lost_since.take() {
+                // A lost link cannot carry the news; its return can (ArduPilot forwards a
+                // companion's STATUSTEXT to the GCS).
+                self.restore_text = Some(format!(
+                    "nfft: link back after {:.1} s",
+                    since.elapsed().as_secs_f64()
+                ));
+            }
             self.set_state(LinkState::Connected);
         }
         saw_heartbeat
