@@ -6,6 +6,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use nfft::link::LinkState;
+
+mod pty_support;
 use nfft::link::{LinkConfig, VehicleRequirements};
 use nfft::model::Vehicle;
 use nfft::run::{connect_and_check, StartupConfig};
@@ -231,4 +233,90 @@ async fn a_vehicle_gone_5_s_and_rebooted_is_found_again_and_streams_resume() {
     bridge.link_task.abort();
     stop_tx.send(true).unwrap();
     server.join().unwrap();
+}
+
+/// Over a serial PTY: the embedded vehicle's UDP port is relayed byte for byte onto a PTY
+/// master, as a USB-serial flight controller would present it, and the bridge opens the slave.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn starts_on_the_embedded_vehicle_over_a_serial_pty() {
+    use std::io::{Read, Write};
+    use std::os::fd::AsRawFd;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let vehicle = Vehicle::load(root.join("params/sitl-octa.toml")).unwrap();
+    let requirements = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+    let motor_count = vehicle.motor_count();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap();
+    let (stop_tx, server) = spawn_embedded(vehicle, motor_count, socket);
+
+    let dir = std::env::temp_dir().join(format!("nfft-embedded-pty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tty = dir.join("ttyFC");
+    let mut pty = pty_support::open_pty(&tty);
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_relay = stop.clone();
+    let relay = std::thread::spawn(move || {
+        let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        udp.set_read_timeout(Some(Duration::from_millis(1)))
+            .unwrap();
+        // SAFETY: plain fcntl on the master fd we own.
+        unsafe {
+            let fd = pty.master.as_raw_fd();
+            let fl = libc::fcntl(fd, libc::F_GETFL);
+            libc::fcntl(fd, libc::F_SETFL, fl | libc::O_NONBLOCK);
+        }
+        let mut buf = [0u8; 4096];
+        let (mut up, mut down) = (0usize, 0usize);
+        while !stop_relay.load(Ordering::SeqCst) {
+            if let Ok(n) = pty.master.read(&mut buf) {
+                if n > 0 {
+                    up += n;
+                    let _ = udp.send_to(&buf[..n], addr);
+                }
+            }
+            if let Ok((n, _)) = udp.recv_from(&mut buf) {
+                down += n;
+                let _ = pty.master.write_all(&buf[..n]);
+            }
+        }
+        (up, down)
+    });
+
+    let mut bridge = connect_and_check(StartupConfig {
+        link: LinkConfig::new(format!("serial:{}:921600", tty.display()).parse().unwrap()),
+        telemetry: TelemetryConfig::default(),
+        requirements,
+        connect_timeout: Duration::from_secs(5),
+        sample_capacity: 4096,
+    })
+    .await
+    .unwrap();
+    assert_eq!(bridge.output.frame_class, 17);
+    let mut imu = 0;
+    let until = tokio::time::Instant::now() + Duration::from_secs(2);
+    while let Ok(Some(s)) = tokio::time::timeout_at(until, bridge.samples.recv()).await {
+        if matches!(s.data, SampleData::Imu(_)) {
+            imu += 1;
+        }
+    }
+    let health = bridge.telemetry_health.borrow().clone();
+    assert_eq!(health.grants.len(), 5, "{health:?}");
+    assert!(imu > 300, "{imu} IMU samples in 2 s over the PTY");
+    let counters = bridge.link_status.borrow().counters;
+    bridge.telemetry_task.abort();
+    bridge.link_task.abort();
+    stop.store(true, Ordering::SeqCst);
+    let (up, down) = relay.join().unwrap();
+    stop_tx.send(true).unwrap();
+    server.join().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    println!("serial: {imu} IMU samples in 2 s; {up} bytes up, {down} down; {counters:?}");
+    assert_eq!(
+        counters.crc_errors + counters.garbage_bytes,
+        0,
+        "{counters:?}"
+    );
 }
