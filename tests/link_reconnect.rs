@@ -346,3 +346,33 @@ async fn serial_unplugged_for_5_s_and_replugged_resumes() {
         "the vehicle never saw the bridge's heartbeat"
     );
 }
+
+/// With no vehicle there, what is queued is dropped and counted, never left to block the
+/// sender or to reach the vehicle late.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn messages_sent_while_there_is_no_link_are_dropped_and_counted() {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    drop(listener);
+    let (link, task) =
+        link::spawn(LinkConfig::new(format!("tcp:{addr}").parse().unwrap())).unwrap();
+    let status = link.status();
+    let sent = timeout(Duration::from_secs(3), async {
+        for _ in 0..500 {
+            link.send(vehicle_heartbeat()).await.unwrap();
+        }
+    })
+    .await;
+    assert!(
+        sent.is_ok(),
+        "sending blocked on a dead link: {:?}",
+        *status.borrow()
+    );
+    drop(link);
+    task.await.unwrap();
+    let s = status.borrow().clone();
+    assert_eq!(s.frames_unsent, 500, "{s:?}");
+    assert_eq!(s.frames_sent, 0);
+    assert_eq!(s.state, LinkState::Closed);
+    assert!(s.last_error.unwrap().contains("Connection refused"));
+}

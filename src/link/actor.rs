@@ -232,11 +232,10 @@ impl LinkActor {
         let mut backoff = self.config.backoff_initial;
         loop {
             self.set_state(LinkState::Connecting);
-            let opened = timeout(
-                self.config.open_timeout,
-                super::transport::Transport::open(&self.config.address),
-            )
-            .await;
+            let opened = match self.open_draining().await {
+                Some(r) => r,
+                None => break,
+            };
             let transport = match opened {
                 Ok(Ok(t)) => t,
                 Ok(Err(e)) => {
@@ -280,6 +279,28 @@ impl LinkActor {
             let _ = t.flush();
         }
         self.set_state(LinkState::Closed);
+    }
+
+    /// Opens the transport (bounded by `open_timeout`) while dropping, and counting, what is
+    /// queued meanwhile, so senders never wait on a link that is not there. `None`: shut down.
+    async fn open_draining(
+        &mut self,
+    ) -> Option<Result<std::io::Result<super::transport::Transport>, tokio::time::error::Elapsed>>
+    {
+        let open = timeout(
+            self.config.open_timeout,
+            super::transport::Transport::open(&self.config.address),
+        );
+        tokio::pin!(open);
+        loop {
+            tokio::select! {
+                r = &mut open => return Some(r),
+                m = self.outbound.recv() => match m {
+                    None => return None,
+                    Some(_) => self.status.frames_unsent += 1,
+                },
+            }
+        }
     }
 
     /// Sleeps out the backoff (dropping, and counting, what is queued meanwhile). Returns true
