@@ -1,4 +1,5 @@
 //! The subcommands: each parses its arguments and calls into the library.
 
 pub mod assets;
+pub mod link_args;
 pub mod sim;
