@@ -457,6 +457,50 @@ mod tests {
         assert_eq!(off.counters().signed_rejected, 1);
     }
 
+    /// Frames with a valid CRC around random payloads of every known message id and random
+    /// lengths: decoded or counted as parse errors, never a panic.
+    #[test]
+    fn well_framed_random_payloads_never_panic() {
+        let mut state = 0x9E37_79B9_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        };
+        let ids: Vec<u32> = (0..65536u32)
+            .filter(|id| MavMessage::default_message_from_id(*id).is_some())
+            .collect();
+        let mut dec = FrameDecoder::new(None);
+        let mut decoded = 0u64;
+        for n in 0..20_000u32 {
+            let id = ids[next() as usize % ids.len()];
+            let len = (next() % 256) as usize;
+            let mut frame = vec![
+                STX_V2,
+                len as u8,
+                0,
+                0,
+                n as u8,
+                1,
+                1,
+                id as u8,
+                (id >> 8) as u8,
+                (id >> 16) as u8,
+            ];
+            frame.extend((0..len).map(|_| next() as u8));
+            let crc = mavlink::calculate_crc(&frame[1..], MavMessage::extra_crc(id));
+            frame.extend_from_slice(&crc.to_le_bytes());
+            dec.push(&frame);
+            while dec.next_frame().is_some() {
+                decoded += 1;
+            }
+        }
+        let c = dec.counters();
+        assert_eq!(decoded + c.parse_errors, 20_000, "{c:?}");
+        assert!(decoded > 0 && c.parse_errors > 0, "{c:?}");
+    }
+
     #[test]
     fn random_bytes_never_panic_and_all_are_counted() {
         let mut state = 0x1234_5678_u32;

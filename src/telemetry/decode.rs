@@ -141,9 +141,11 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
             ]) {
                 return None;
             }
-            let q = Quaternion::new(m.q1.into(), m.q2.into(), m.q3.into(), m.q4.into());
-            // A zero quaternion (an uninitialised EKF) has no attitude to give.
-            if q.norm() < 0.5 {
+            let q: Quaternion<f64> =
+                Quaternion::new(m.q1.into(), m.q2.into(), m.q3.into(), m.q4.into());
+            // ArduPilot sends unit quaternions; a zero one (an uninitialised EKF) or one far from
+            // unit length (corrupt, or overflowing when squared) has no attitude to give.
+            if !((q.norm() - 1.0).abs() <= 0.1) {
                 return None;
             }
             (
@@ -253,6 +255,62 @@ fn esc(first_motor: u8, rpm: &[u16; 4]) -> SampleData {
 mod tests {
     use super::*;
     use mavlink::dialects::ardupilotmega::*;
+
+    /// Random payloads of every telemetry message (NaN, infinities, zero quaternions included):
+    /// what decodes is finite, nothing panics.
+    #[test]
+    fn random_payloads_decode_to_finite_samples_or_nothing() {
+        use mavlink::{MavlinkVersion, Message, MessageData};
+        let ids = [
+            HIGHRES_IMU_DATA::ID,
+            RAW_IMU_DATA::ID,
+            SCALED_IMU_DATA::ID,
+            ATTITUDE_DATA::ID,
+            ATTITUDE_QUATERNION_DATA::ID,
+            LOCAL_POSITION_NED_DATA::ID,
+            SERVO_OUTPUT_RAW_DATA::ID,
+            ESC_TELEMETRY_1_TO_4_DATA::ID,
+        ];
+        let mut state = 0x2545_F491_u32;
+        let (mut some, mut none) = (0, 0);
+        for n in 0..20_000usize {
+            let mut payload = [0u8; 64];
+            for b in payload.iter_mut() {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                *b = state as u8;
+            }
+            let Ok(m) = MavMessage::parse(MavlinkVersion::V2, ids[n % ids.len()], &payload) else {
+                continue;
+            };
+            match decode(&m) {
+                Some(s) => {
+                    some += 1;
+                    let finite = match s.data {
+                        SampleData::Imu(i) => {
+                            i.specific_force_body_mps2.iter().all(|v| v.is_finite())
+                                && i.gyro_body_radps.iter().all(|v| v.is_finite())
+                        }
+                        SampleData::Attitude(a) => {
+                            (a.attitude.norm() - 1.0).abs() < 1e-9
+                                && a.attitude.coords.iter().all(|v| v.is_finite())
+                                && a.rate_body_radps.iter().all(|v| v.is_finite())
+                        }
+                        SampleData::Position(p) => p
+                            .position_ned_m
+                            .iter()
+                            .chain(p.velocity_ned_mps.iter())
+                            .all(|v| v.is_finite()),
+                        _ => true,
+                    };
+                    assert!(finite, "{m:?} → {s:?}");
+                }
+                None => none += 1,
+            }
+        }
+        assert!(some > 1000 && none > 100, "{some} decoded, {none} refused");
+    }
 
     #[test]
     fn raw_imu_milli_units_become_si() {
