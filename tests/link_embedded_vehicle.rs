@@ -53,6 +53,7 @@ fn spawn_embedded(
                 RunnerConfig::default(),
                 stop_rx,
                 None,
+                None,
             )
             .await
             .1
