@@ -1,5 +1,7 @@
 //! The subcommands: each parses its arguments and calls into the library.
 
 pub mod assets;
+pub mod demo;
 pub mod link_args;
+pub mod replay;
 pub mod sim;

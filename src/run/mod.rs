@@ -3,6 +3,7 @@
 //! channels and watches.
 
 pub mod pipeline;
+pub mod bridge;
 pub mod replay;
 pub mod startup;
 
