@@ -2,8 +2,8 @@
 //! Data flows one way: link → telemetry → estimator → allocation → uplink, through bounded
 //! channels and watches.
 
-pub mod pipeline;
 pub mod bridge;
+pub mod pipeline;
 pub mod replay;
 pub mod startup;
 
