@@ -58,10 +58,11 @@ pub async fn read_params(
     let mut inbound = link.subscribe();
     let mut readout = ParamReadout::default();
     let mut wanted: Vec<String> = names.to_vec();
-    for _ in 0..target.rounds.max(1) {
+    for round in 0..target.rounds.max(1) {
         if wanted.is_empty() {
             break;
         }
+        let before = wanted.len();
         for chunk in wanted.chunks(IN_FLIGHT) {
             for name in chunk {
                 link.send(messages::param_request_read(
@@ -96,6 +97,11 @@ pub async fn read_params(
             }
         }
         wanted.retain(|n| !readout.values.contains_key(n));
+        // A repeat round that brings nothing: the vehicle does not have these (ArduPilot stays
+        // silent on unknown names), and asking again only delays the start.
+        if round >= 1 && wanted.len() == before {
+            break;
+        }
     }
     readout.missing = wanted;
     Ok(readout)
