@@ -12,6 +12,9 @@ use nfft::link::{self, FrameDecoder, FrameEncoder, LinkConfig, LinkHandle, LinkS
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::time::{sleep, timeout, Instant};
 
+mod pty_support;
+use pty_support::open_pty;
+
 const OUTAGE: Duration = Duration::from_secs(5);
 
 fn vehicle_heartbeat() -> MavMessage {
@@ -140,10 +143,13 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
     drop(socket);
     let present = Arc::new(AtomicBool::new(true));
     let flag = present.clone();
+    let texts_seen = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let texts = texts_seen.clone();
     // A vehicle that replies to whoever spoke last (SITL's UDP ports behave so), and that
     // closes its socket while absent.
     let vehicle = tokio::spawn(async move {
         let mut enc = FrameEncoder::new(1, 1);
+        let mut dec = FrameDecoder::new(None);
         let mut out = Vec::new();
         let mut buf = vec![0u8; 4096];
         let mut tick = 0u64;
@@ -151,10 +157,19 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
             let socket = tokio::net::UdpSocket::bind(addr).await.unwrap();
             let mut peer = None;
             while flag.load(Ordering::SeqCst) {
-                if let Ok(Ok((_, from))) =
+                if let Ok(Ok((n, from))) =
                     timeout(Duration::from_millis(20), socket.recv_from(&mut buf)).await
                 {
                     peer = Some(from);
+                    dec.push(&buf[..n]);
+                    while let Some(f) = dec.next_frame() {
+                        if let MavMessage::STATUSTEXT(t) = &f.message {
+                            texts
+                                .lock()
+                                .unwrap()
+                                .push(t.text.to_str().unwrap_or("").to_string());
+                        }
+                    }
                     continue;
                 }
                 if let Some(p) = peer {
@@ -188,6 +203,13 @@ async fn udp_peer_vanishes_for_5_s_and_the_link_resumes() {
     task.await.unwrap();
     vehicle.abort();
     assert!(reason.vehicle_heartbeats >= 2, "{reason:?}");
+    // The GCS hears that the link came back, and how long it was gone.
+    let texts = texts_seen.lock().unwrap().clone();
+    println!("STATUSTEXT seen by the vehicle: {texts:?}");
+    assert!(
+        texts.iter().any(|t| t.starts_with("nfft: link back after")),
+        "{texts:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -242,53 +264,6 @@ async fn tcp_peer_vanishes_for_5_s_and_the_link_reconnects_with_backoff() {
     drop(link);
     task.await.unwrap();
     vehicle.abort();
-}
-
-/// A PTY standing in for a USB serial adapter, behind a stable symlink as /dev/serial/by-id/
-/// gives one: unplugging closes the master (the bridge's reads fail with EIO) and removes the
-/// link; plugging in makes a new PTY behind the same name.
-struct Pty {
-    master: std::fs::File,
-    _slave: std::fs::File,
-}
-
-fn open_pty(link_path: &std::path::Path) -> Pty {
-    use std::os::fd::FromRawFd;
-    let (mut master, mut slave) = (0, 0);
-    let mut name = [0 as libc::c_char; 128];
-    // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers we own.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            name.as_mut_ptr(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(rc, 0, "openpty failed");
-    for fd in [master, slave] {
-        // SAFETY: fd is ours; termios is plain data filled by tcgetattr.
-        unsafe {
-            let mut t: libc::termios = std::mem::zeroed();
-            libc::tcgetattr(fd, &mut t);
-            libc::cfmakeraw(&mut t);
-            libc::tcsetattr(fd, libc::TCSANOW, &t);
-        }
-    }
-    // SAFETY: name was NUL-terminated by openpty.
-    let name = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
-        .to_string_lossy()
-        .into_owned();
-    let _ = std::fs::remove_file(link_path);
-    std::os::unix::fs::symlink(&name, link_path).unwrap();
-    // SAFETY: the fds came from openpty and are owned by nothing else.
-    unsafe {
-        Pty {
-            master: std::fs::File::from_raw_fd(master),
-            _slave: std::fs::File::from_raw_fd(slave),
-        }
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -370,4 +345,34 @@ async fn serial_unplugged_for_5_s_and_replugged_resumes() {
         saw_bridge.load(Ordering::Relaxed) >= 2,
         "the vehicle never saw the bridge's heartbeat"
     );
+}
+
+/// With no vehicle there, what is queued is dropped and counted, never left to block the
+/// sender or to reach the vehicle late.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn messages_sent_while_there_is_no_link_are_dropped_and_counted() {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    drop(listener);
+    let (link, task) =
+        link::spawn(LinkConfig::new(format!("tcp:{addr}").parse().unwrap())).unwrap();
+    let status = link.status();
+    let sent = timeout(Duration::from_secs(3), async {
+        for _ in 0..500 {
+            link.send(vehicle_heartbeat()).await.unwrap();
+        }
+    })
+    .await;
+    assert!(
+        sent.is_ok(),
+        "sending blocked on a dead link: {:?}",
+        *status.borrow()
+    );
+    drop(link);
+    task.await.unwrap();
+    let s = status.borrow().clone();
+    assert_eq!(s.frames_unsent, 500, "{s:?}");
+    assert_eq!(s.frames_sent, 0);
+    assert_eq!(s.state, LinkState::Closed);
+    assert!(s.last_error.unwrap().contains("Connection refused"));
 }

@@ -6,14 +6,14 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage};
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage, MavSeverity};
 use mavlink::MavHeader;
 use tokio::sync::{broadcast, mpsc, watch};
 use tokio::task::JoinHandle;
 use tokio::time::{interval, timeout, Instant, MissedTickBehavior};
 
 use super::address::LinkAddress;
-use super::frame::{FrameCounters, FrameDecoder, FrameEncoder};
+use super::frame::{FrameCounters, FrameDecoder, FrameEncoder, Signing};
 use super::messages;
 use super::tlog_writer::{unix_time_us, TlogWriteError, TlogWriter};
 
@@ -48,6 +48,8 @@ pub struct LinkConfig {
     pub tlog: Option<PathBuf>,
     pub inbound_capacity: usize,
     pub outbound_capacity: usize,
+    /// MAVLink 2 signing, off by default (ArduPilot: MAV_SIGNING / `signing setup` in MAVProxy).
+    pub signing: Option<Signing>,
 }
 
 impl LinkConfig {
@@ -65,6 +67,7 @@ impl LinkConfig {
             tlog: None,
             inbound_capacity: 2048,
             outbound_capacity: 64,
+            signing: None,
         }
     }
 }
@@ -175,8 +178,11 @@ pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkErro
     };
     let mut decoder = FrameDecoder::new(Some(config.target_system));
     decoder.ignore_own(config.system_id, config.component_id);
+    decoder.set_signing(config.signing.clone());
+    let mut encoder = FrameEncoder::new(config.system_id, config.component_id);
+    encoder.set_signing(config.signing.clone());
     let actor = LinkActor {
-        encoder: FrameEncoder::new(config.system_id, config.component_id),
+        encoder,
         config,
         decoder,
         tlog,
@@ -184,6 +190,8 @@ pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkErro
         outbound: out_rx,
         status_tx,
         status: LinkStatus::default(),
+        lost_since: None,
+        restore_text: None,
     };
     Ok((handle, PendingLink(actor)))
 }
@@ -206,6 +214,10 @@ struct LinkActor {
     outbound: mpsc::Receiver<MavMessage>,
     status_tx: watch::Sender<LinkStatus>,
     status: LinkStatus,
+    /// When the link was lost, while it is; used to tell the GCS how long it was gone.
+    lost_since: Option<Instant>,
+    /// A STATUSTEXT to send once the vehicle is back.
+    restore_text: Option<String>,
 }
 
 /// Why one connection ended.
@@ -220,11 +232,10 @@ impl LinkActor {
         let mut backoff = self.config.backoff_initial;
         loop {
             self.set_state(LinkState::Connecting);
-            let opened = timeout(
-                self.config.open_timeout,
-                super::transport::Transport::open(&self.config.address),
-            )
-            .await;
+            let opened = match self.open_draining().await {
+                Some(r) => r,
+                None => break,
+            };
             let transport = match opened {
                 Ok(Ok(t)) => t,
                 Ok(Err(e)) => {
@@ -254,6 +265,7 @@ impl LinkActor {
                     tracing::warn!("link lost ({}): {why}", self.config.address);
                     if self.status.state == LinkState::Connected {
                         self.status.losses += 1;
+                        self.lost_since = Some(Instant::now());
                     }
                     self.status.last_error = Some(why);
                     self.set_state(LinkState::Lost);
@@ -267,6 +279,28 @@ impl LinkActor {
             let _ = t.flush();
         }
         self.set_state(LinkState::Closed);
+    }
+
+    /// Opens the transport (bounded by `open_timeout`) while dropping, and counting, what is
+    /// queued meanwhile, so senders never wait on a link that is not there. `None`: shut down.
+    async fn open_draining(
+        &mut self,
+    ) -> Option<Result<std::io::Result<super::transport::Transport>, tokio::time::error::Elapsed>>
+    {
+        let open = timeout(
+            self.config.open_timeout,
+            super::transport::Transport::open(&self.config.address),
+        );
+        tokio::pin!(open);
+        loop {
+            tokio::select! {
+                r = &mut open => return Some(r),
+                m = self.outbound.recv() => match m {
+                    None => return None,
+                    Some(_) => self.status.frames_unsent += 1,
+                },
+            }
+        }
     }
 
     /// Sleeps out the backoff (dropping, and counting, what is queued meanwhile). Returns true
@@ -305,6 +339,15 @@ impl LinkActor {
                         if self.take_bytes(&read_buf[..n]) {
                             last_vehicle_heartbeat = Instant::now();
                             *backoff = self.config.backoff_initial;
+                        }
+                        if let Some(text) = self.restore_text.take() {
+                            tracing::warn!("{text}");
+                            let msg = messages::statustext(MavSeverity::MAV_SEVERITY_WARNING, &text);
+                            if let Err(e) = self.write(&mut transport, &msg).await {
+                                if transport.is_fatal(&e) {
+                                    return Ended::Lost(format!("write: {e}"));
+                                }
+                            }
                         }
                     }
                     Err(e) if transport.is_fatal(&e) => return Ended::Lost(format!("read: {e}")),
@@ -381,6 +424,14 @@ impl LinkActor {
                 "link: vehicle system {} is talking",
                 self.config.target_system
             );
+            if let Some(since) = self.lost_since.take() {
+                // A lost link cannot carry the news; its return can (ArduPilot forwards a
+                // companion's STATUSTEXT to the GCS).
+                self.restore_text = Some(format!(
+                    "nfft: link back after {:.1} s",
+                    since.elapsed().as_secs_f64()
+                ));
+            }
             self.set_state(LinkState::Connected);
         }
         saw_heartbeat
