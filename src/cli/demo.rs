@@ -132,6 +132,11 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
             let address: LinkAddress = format!("udpout:127.0.0.1:{port}")
                 .parse()
                 .expect("well-formed address");
+            let requirements = VehicleRequirements::for_vehicle(
+                &vehicle,
+                &args.vehicle.display().to_string(),
+                false,
+            );
             let cfg = BridgeConfig {
                 link: LinkConfig::new(address),
                 telemetry: TelemetryConfig::default(),
@@ -140,10 +145,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 pipeline: PipelineConfig::default(),
                 uplink: Default::default(),
                 shadow: false,
-                preflight: Some(VehicleRequirements {
-                    script_params: vec!["NFFT_ENABLE".into()],
-                    ..VehicleRequirements::conventional(8)
-                }),
+                requirements,
             };
             tokio::spawn(run_bridge(cfg, bridge_stop_rx, report_tx))
         });

@@ -16,17 +16,15 @@ use tokio::sync::{mpsc, watch};
 
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
 use super::replay::{EventKind, FailureEvent};
+use super::startup::{connect_and_check, StartupConfig};
 use crate::channel::uplink::{Uplink, UplinkConfig, UplinkStats};
 use crate::channel::{decode, tunnel};
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::Estimate;
 use crate::link::messages::statustext;
-use crate::link::preflight::check;
-use crate::link::{
-    read_params, LinkConfig, LinkHandle, LinkStatus, ParamTarget, VehicleRequirements,
-};
+use crate::link::{LinkConfig, LinkHandle, LinkStatus, VehicleRequirements};
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
-use crate::telemetry::{spawn_telemetry, Sample, TelemetryConfig, TelemetryHealth};
+use crate::telemetry::{Sample, TelemetryConfig, TelemetryHealth};
 
 pub struct BridgeConfig {
     pub link: LinkConfig,
@@ -37,33 +35,12 @@ pub struct BridgeConfig {
     pub uplink: UplinkConfig,
     /// Estimate, allocate and report, but send nothing that changes the vehicle.
     pub shadow: bool,
-    /// Checked against the vehicle's parameters before anything starts; `None` skips the check.
-    pub preflight: Option<VehicleRequirements>,
+    /// Checked against the vehicle's parameters before anything starts (`run::startup`).
+    pub requirements: VehicleRequirements,
 }
 
 /// How long the bridge waits for the vehicle's first HEARTBEAT before it gives up.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(15);
-
-/// Reads the parameters `req` names and refuses, with every reason, a vehicle not set up.
-async fn preflight(
-    link: &LinkHandle,
-    target_system: u8,
-    req: &VehicleRequirements,
-) -> anyhow::Result<()> {
-    if !link.wait_connected(CONNECT_TIMEOUT).await {
-        anyhow::bail!(
-            "no HEARTBEAT from the vehicle within {} s",
-            CONNECT_TIMEOUT.as_secs()
-        );
-    }
-    let target = ParamTarget {
-        system: target_system,
-        ..ParamTarget::default()
-    };
-    let readout = read_params(link, target, &req.param_names()).await?;
-    check(&readout, req)?;
-    Ok(())
-}
 
 /// A failed motor isolated: its shaped η̂ at 0 with every other at 1 (eq. 24).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -102,20 +79,28 @@ pub async fn run_bridge(
     report_tx: watch::Sender<BridgeReport>,
 ) -> anyhow::Result<BridgeReport> {
     let target = cfg.link.target_system;
-    let (link, link_task) = crate::link::spawn(cfg.link)?;
-    if let Some(req) = &cfg.preflight {
-        preflight(&link, target, req).await?;
-        let _ = link.try_send(statustext(
-            MavSeverity::MAV_SEVERITY_INFO,
-            if cfg.shadow {
-                "NFFT: bridge up (shadow)"
-            } else {
-                "NFFT: bridge up"
-            },
-        ));
-    }
-    let (samples_tx, samples_rx) = mpsc::channel::<Sample>(1024);
-    let (telemetry_health, telemetry_task) = spawn_telemetry(&link, cfg.telemetry, samples_tx);
+    let connected = connect_and_check(StartupConfig {
+        link: cfg.link,
+        telemetry: cfg.telemetry,
+        requirements: cfg.requirements,
+        connect_timeout: CONNECT_TIMEOUT,
+        sample_capacity: 1024,
+    })
+    .await?;
+    let (link, link_task) = (connected.link, connected.link_task);
+    let (samples_rx, telemetry_health, telemetry_task) = (
+        connected.samples,
+        connected.telemetry_health,
+        connected.telemetry_task,
+    );
+    let _ = link.try_send(statustext(
+        MavSeverity::MAV_SEVERITY_INFO,
+        if cfg.shadow {
+            "NFFT: bridge up (shadow)"
+        } else {
+            "NFFT: bridge up"
+        },
+    ));
     let pipeline = Pipeline::new(&cfg.vehicle, cfg.estimator.clone(), cfg.pipeline)?;
     let nominal = *pipeline.nominal_table();
 
