@@ -2,7 +2,7 @@
 
 use nfft::allocate::reference_frames::{hexa_x, paper_octocopter, quad_x, with_effectiveness};
 use nfft::allocate::{
-    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Axis, Decision, MaxAuthority, Method, ProgramSettings,
+    ActuationMatrix, AllocationMatrix, Allocator, Deviation, AllocatorSettings, Axis, Decision, MaxAuthority, Method, ProgramSettings,
     Rejection,
 };
 
@@ -10,8 +10,12 @@ use nfft::allocate::{
 const OCTO_H: f64 = 9.4 * 9.80665 / 240.0;
 
 fn octo_allocator() -> Allocator<MaxAuthority> {
+    octo_allocator_with(Deviation::L1)
+}
+
+fn octo_allocator_with(deviation: Deviation) -> Allocator<MaxAuthority> {
     let b0 = paper_octocopter();
-    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: OCTO_H, ..ProgramSettings::default() }).unwrap();
+    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: OCTO_H, deviation, ..ProgramSettings::default() }).unwrap();
     let nominal = program.nominal().clone();
     Allocator::new(program, Some(nominal), AllocatorSettings::default())
 }
@@ -80,6 +84,18 @@ fn nominal_octocopter_equals_sign_of_b_transpose_up_to_eq33_scaling() {
 
 #[test]
 fn every_single_and_double_octocopter_failure_is_checked_or_drops_an_axis() {
+    all_single_and_double_failures(Deviation::L1);
+}
+
+#[test]
+fn the_squared_frobenius_variant_passes_the_same_acceptance() {
+    all_single_and_double_failures(Deviation::SquaredFrobenius);
+    let b0 = paper_octocopter();
+    let mut alloc = octo_allocator_with(Deviation::SquaredFrobenius);
+    assert_eq!(alloc.step(&b0), Decision::Applied);
+}
+
+fn all_single_and_double_failures(deviation: Deviation) {
     let b0 = paper_octocopter();
     let mut cases = Vec::new();
     for i in 0..8 {
@@ -93,7 +109,7 @@ fn every_single_and_double_octocopter_failure_is_checked_or_drops_an_axis() {
     assert_eq!(cases.len(), 36);
     let (mut applied, mut dropped, mut refused) = (0, 0, 0);
     for failed in &cases {
-        let mut alloc = octo_allocator();
+        let mut alloc = octo_allocator_with(deviation);
         let mut eta = [1.0; 8];
         for &f in failed {
             eta[f] = 0.0;

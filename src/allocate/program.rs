@@ -20,6 +20,15 @@ use super::controllability::{axis_to_drop, row_scales};
 use super::envelope::Envelope;
 use super::{validate_input, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
 
+/// The −‖Ā − Ā0‖ term of eq. 32.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Deviation {
+    /// λ·Σ|Ā − Ā0| through slacks: the program stays a linear program.
+    L1,
+    /// ½λ·‖Ā − Ā0‖²_F: a QP with a diagonal P and no slacks, about half the size.
+    SquaredFrobenius,
+}
+
 /// Settings of the program. `hover_throttle` is the paper's h.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProgramSettings {
@@ -27,6 +36,7 @@ pub struct ProgramSettings {
     pub hover_throttle: f64,
     /// λ of the ℓ1 deviation term, relative to the normalised authority terms.
     pub deviation_weight: f64,
+    pub deviation: Deviation,
     /// Solver wall-clock limit per solve (s); past it the solve reports `Timeout`.
     pub time_limit_s: f64,
     pub max_iterations: u32,
@@ -41,6 +51,7 @@ impl Default for ProgramSettings {
         ProgramSettings {
             hover_throttle: 0.5,
             deviation_weight: 1e-3,
+            deviation: Deviation::L1,
             time_limit_s: 0.05,
             max_iterations: 100,
             max_condition: 1e4,
@@ -119,6 +130,9 @@ struct ColumnProgram {
     m: usize,
     h: f64,
     lambda: f64,
+    deviation: Deviation,
+    /// Ā0 column-stacked over the kept columns (enters q for the squared penalty).
+    target: Vec<f64>,
     solver: DefaultSolver<f64>,
     a_values: Vec<f64>,
     /// (index into `a_values`, row of B, motor) for each constraint entry that is a B entry.
@@ -138,7 +152,8 @@ impl ColumnProgram {
         let m = b0.ncols();
         let k = cols.len();
         let h = s.hover_throttle;
-        let n = 2 * k * m;
+        let slacks = s.deviation == Deviation::L1;
+        let n = if slacks { 2 * k * m } else { k * m };
         let a_var = |ci: usize, i: usize| ci * m + i;
         let t_var = |ci: usize, i: usize| k * m + ci * m + i;
         let mut t = Triplets { rows: 0, i: vec![], j: vec![], v: vec![], b_tag: vec![], rhs: vec![] };
@@ -178,7 +193,7 @@ impl ColumnProgram {
         }
         // t ≥ Ā − Ā0 and t ≥ Ā0 − Ā.
         let mut target_slots = Vec::with_capacity(2 * k * m);
-        for (ci, &c) in cols.iter().enumerate() {
+        for (ci, &c) in cols.iter().enumerate().filter(|_| slacks) {
             for i in 0..m {
                 t.push(a_var(ci, i), 1.0, None);
                 t.push(t_var(ci, i), -1.0, None);
@@ -205,7 +220,17 @@ impl ColumnProgram {
             }
         }
         let a_values = a.nzval.clone();
-        let p = CscMatrix::<f64>::zeros((n, n));
+        let p = if slacks {
+            CscMatrix::<f64>::zeros((n, n))
+        } else {
+            CscMatrix::new_from_triplets(n, n, (0..n).collect(), (0..n).collect(), vec![s.deviation_weight; n])
+        };
+        let mut target_vec = vec![0.0; k * m];
+        for (ci, &c) in cols.iter().enumerate() {
+            for i in 0..m {
+                target_vec[ci * m + i] = target[(i, c)];
+            }
+        }
         let q = vec![0.0; n];
         let cones = [SupportedConeT::ZeroConeT(zero_rows), SupportedConeT::NonnegativeConeT(rows - zero_rows)];
         let settings = DefaultSettings::<f64> {
@@ -214,6 +239,12 @@ impl ColumnProgram {
             input_sparse_dropzeros: false,
             time_limit: s.time_limit_s,
             max_iter: s.max_iterations,
+            // One thread and qdldl: the KKT system has a few hundred rows, far below where
+            // threads or a supernodal factorisation pay. Iterative refinement off: it was half
+            // of the solve time, and eq. 33's full inverse restores B·A = I to round-off anyway.
+            max_threads: 1,
+            direct_solve_method: "qdldl".to_string(),
+            iterative_refinement_enable: false,
             ..DefaultSettings::default()
         };
         let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings).map_err(|_| ProgramError::Setup)?;
@@ -225,6 +256,8 @@ impl ColumnProgram {
             m,
             h,
             lambda: s.deviation_weight,
+            deviation: s.deviation,
+            target: target_vec,
             solver,
             a_values,
             b_slots,
@@ -245,6 +278,14 @@ impl ColumnProgram {
         for &(row, ci, i, sign) in &self.target_slots {
             self.rhs[row] = sign * target[(i, self.cols[ci])];
         }
+        for ci in 0..self.k {
+            for i in 0..self.m {
+                self.target[ci * self.m + i] = target[(i, self.cols[ci])];
+            }
+        }
+        if self.deviation == Deviation::SquaredFrobenius {
+            return Ok(());
+        }
         self.solver.update_b(&self.rhs).map_err(|_| ProgramError::DataUpdate)
     }
 
@@ -260,7 +301,10 @@ impl ColumnProgram {
             for i in 0..m {
                 let var = self.a_var(ci, i);
                 self.q[var] = -weight * b[(c, i)] / scales[c];
-                self.q[self.k * m + var] = self.lambda;
+                match self.deviation {
+                    Deviation::L1 => self.q[self.k * m + var] = self.lambda,
+                    Deviation::SquaredFrobenius => self.q[var] -= self.lambda * self.target[var],
+                }
             }
         }
         self.solver.update_A(&self.a_values).map_err(|_| ProgramError::DataUpdate)?;
