@@ -2,8 +2,8 @@
 
 use nfft::allocate::reference_frames::{hexa_x, paper_octocopter, quad_x, with_effectiveness};
 use nfft::allocate::{
-    ActuationMatrix, AllocationMatrix, Allocator, Deviation, AllocatorSettings, Axis, Decision, MaxAuthority, Method, ProgramSettings,
-    Rejection,
+    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Axis, Decision, Deviation,
+    MaxAuthority, Method, ProgramSettings, Rejection,
 };
 
 /// Hover thrust fraction of the paper's 9.4 kg octocopter on 8 × 30 N motors.
@@ -15,7 +15,15 @@ fn octo_allocator() -> Allocator<MaxAuthority> {
 
 fn octo_allocator_with(deviation: Deviation) -> Allocator<MaxAuthority> {
     let b0 = paper_octocopter();
-    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: OCTO_H, deviation, ..ProgramSettings::default() }).unwrap();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: OCTO_H,
+            deviation,
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
     let nominal = program.nominal().clone();
     Allocator::new(program, Some(nominal), AllocatorSettings::default())
 }
@@ -36,7 +44,11 @@ fn max_residual(b: &ActuationMatrix, a: &AllocationMatrix, skip: Option<Axis>) -
 }
 
 /// Independent of `checks`: the u's at every vertex of the envelope, recomputed here.
-fn envelope_u_range(a: &AllocationMatrix, env: &nfft::allocate::Envelope, skip: Option<Axis>) -> (f64, f64) {
+fn envelope_u_range(
+    a: &AllocationMatrix,
+    env: &nfft::allocate::Envelope,
+    skip: Option<Axis>,
+) -> (f64, f64) {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
     let mut wrenches = vec![[env.thrust_max_n, 0.0, 0.0, 0.0]];
@@ -70,13 +82,24 @@ fn nominal_octocopter_equals_sign_of_b_transpose_up_to_eq33_scaling() {
         // The eq. 33 scale of column c is 1 / (B0·sign(B0ᵀ))_cc.
         let mut scale = 0.0;
         for i in 0..8 {
-            scale += b0[(c, i)] * b0[(c, i)].signum() * if b0[(c, i)].abs() > 1e-12 { 1.0 } else { 0.0 };
+            scale +=
+                b0[(c, i)] * b0[(c, i)].signum() * if b0[(c, i)].abs() > 1e-12 { 1.0 } else { 0.0 };
         }
         for i in 0..8 {
-            let sign = if b0[(c, i)].abs() > 1e-12 { b0[(c, i)].signum() } else { 0.0 };
+            let sign = if b0[(c, i)].abs() > 1e-12 {
+                b0[(c, i)].signum()
+            } else {
+                0.0
+            };
             let expected = sign / scale;
             let rel = (a[(i, c)] - expected).abs() * scale;
-            assert!(rel < 1e-6, "motor {} column {c}: {} vs sign/scale {} (rel {rel:e})", i + 1, a[(i, c)], expected);
+            assert!(
+                rel < 1e-6,
+                "motor {} column {c}: {} vs sign/scale {} (rel {rel:e})",
+                i + 1,
+                a[(i, c)],
+                expected
+            );
         }
     }
     assert!(max_residual(&b0, a, None) <= 1e-6);
@@ -124,7 +147,10 @@ fn all_single_and_double_failures(deviation: Deviation) {
                 let r = max_residual(&b, &cur.a, skip);
                 let (lo, hi) = envelope_u_range(&cur.a, &cur.envelope, skip);
                 assert!(r <= 1e-6, "motors {motors:?}: max |B·A − I| = {r:e}");
-                assert!(lo >= -1e-6 && hi <= 1.0 + 1e-6, "motors {motors:?}: u over envelope in [{lo}, {hi}]");
+                assert!(
+                    lo >= -1e-6 && hi <= 1.0 + 1e-6,
+                    "motors {motors:?}: u over envelope in [{lo}, {hi}]"
+                );
                 assert!(cur.a.iter().all(|v| v.is_finite()));
                 if matches!(decision, Decision::Applied) {
                     applied += 1;
@@ -139,10 +165,15 @@ fn all_single_and_double_failures(deviation: Deviation) {
                     cur.envelope.thrust_max_n, cur.envelope.torque_nm[0], cur.envelope.torque_nm[1], cur.envelope.torque_nm[2]
                 );
             }
-            Decision::KeptLastGood(_) => unreachable!("a fresh allocator has no last good allocation"),
+            Decision::KeptLastGood(_) => {
+                unreachable!("a fresh allocator has no last good allocation")
+            }
             Decision::NoAllocation(r) => {
                 // Only an explicit loss of control may refuse.
-                assert!(matches!(r, Rejection::Uncontrollable { .. }), "motors {motors:?}: {r}");
+                assert!(
+                    matches!(r, Rejection::Uncontrollable { .. }),
+                    "motors {motors:?}: {r}"
+                );
                 refused += 1;
                 println!("failed {motors:?}: refused: {r}");
             }
@@ -161,14 +192,26 @@ fn single_failures_keep_all_axes_on_the_octocopter() {
         let mut alloc = octo_allocator();
         let mut eta = [1.0; 8];
         eta[f] = 0.0;
-        assert_eq!(alloc.step(&with_effectiveness(&b0, &eta)), Decision::Applied, "motor {}", f + 1);
+        assert_eq!(
+            alloc.step(&with_effectiveness(&b0, &eta)),
+            Decision::Applied,
+            "motor {}",
+            f + 1
+        );
     }
 }
 
 #[test]
 fn quad_x_with_one_motor_out_reports_yaw_not_controllable() {
     let b0 = quad_x();
-    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: 0.5, ..ProgramSettings::default() }).unwrap();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: 0.5,
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
     let nominal = program.nominal().clone();
     let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
     assert_eq!(alloc.step(&b0), Decision::Applied);
@@ -185,13 +228,20 @@ fn quad_x_with_one_motor_out_reports_yaw_not_controllable() {
                 assert!(max_residual(&b, &cur.a, Some(Axis::Yaw)) <= 1e-6);
                 let (lo, hi) = envelope_u_range(&cur.a, &cur.envelope, Some(Axis::Yaw));
                 assert!(lo >= -1e-6 && hi <= 1.0 + 1e-6);
-                println!("quad motor {} out: yaw dropped, yaw coupling {:.4} N·m per unit", f + 1, cur.report.yaw_coupling);
+                println!(
+                    "quad motor {} out: yaw dropped, yaw coupling {:.4} N·m per unit",
+                    f + 1,
+                    cur.report.yaw_coupling
+                );
             }
             Decision::KeptLastGood(Rejection::Uncontrollable { .. }) => {
                 // Also acceptable: refused, and the matrix in force is still the last good one.
                 assert_eq!(alloc.current().unwrap().dropped, None);
             }
-            other => panic!("quad motor {} out: expected yaw dropped, got {other:?}", f + 1),
+            other => panic!(
+                "quad motor {} out: expected yaw dropped, got {other:?}",
+                f + 1
+            ),
         }
     }
 }
@@ -199,7 +249,14 @@ fn quad_x_with_one_motor_out_reports_yaw_not_controllable() {
 #[test]
 fn hexa_x_single_failures_give_checked_allocations() {
     let b0 = hexa_x();
-    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: 0.5, ..ProgramSettings::default() }).unwrap();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: 0.5,
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
     let nominal = program.nominal().clone();
     let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
     for f in 0..6 {
@@ -224,33 +281,53 @@ fn bad_input_keeps_the_last_good_allocation_and_says_why() {
     let mut nan = b0.clone();
     nan[(2, 5)] = f64::NAN;
     match alloc.step(&nan) {
-        Decision::KeptLastGood(Rejection::NonFiniteInput { row: 2, motor: 5, .. }) => {}
+        Decision::KeptLastGood(Rejection::NonFiniteInput {
+            row: 2, motor: 5, ..
+        }) => {}
         d => panic!("NaN input: {d:?}"),
     }
     assert_eq!(alloc.current().unwrap().a, good);
 
     let wrong = ActuationMatrix::zeros(6);
-    assert!(matches!(alloc.step(&wrong), Decision::KeptLastGood(Rejection::WrongMotorCount { expected: 8, got: 6 })));
+    assert!(matches!(
+        alloc.step(&wrong),
+        Decision::KeptLastGood(Rejection::WrongMotorCount {
+            expected: 8,
+            got: 6
+        })
+    ));
 
     let dead = ActuationMatrix::zeros(8);
-    assert!(matches!(alloc.step(&dead), Decision::KeptLastGood(Rejection::Uncontrollable { .. })));
+    assert!(matches!(
+        alloc.step(&dead),
+        Decision::KeptLastGood(Rejection::Uncontrollable { .. })
+    ));
     assert_eq!(alloc.current().unwrap().a, good);
 }
 
 #[test]
 fn solver_timeout_keeps_the_last_good_allocation() {
     let b0 = paper_octocopter();
-    let settings = ProgramSettings { hover_throttle: OCTO_H, ..ProgramSettings::default() };
+    let settings = ProgramSettings {
+        hover_throttle: OCTO_H,
+        ..ProgramSettings::default()
+    };
     let mut program = MaxAuthority::new(&b0, settings).unwrap();
     let mut out = AllocationMatrix::zeros(8);
     program.solve(&b0, &mut out).unwrap();
     // A one-iteration limit cannot converge: the solver's own stop must come back as a reason.
-    let tight = ProgramSettings { max_iterations: 1, ..settings };
+    let tight = ProgramSettings {
+        max_iterations: 1,
+        ..settings
+    };
     let starved = MaxAuthority::new(&b0, settings).unwrap();
     let nominal = starved.nominal().clone();
     let mut alloc = Allocator::new(starved, Some(nominal), AllocatorSettings::default());
     assert_eq!(alloc.step(&b0), Decision::Applied);
-    alloc.method_mut().set_limits(tight.max_iterations, tight.time_limit_s).unwrap();
+    alloc
+        .method_mut()
+        .set_limits(tight.max_iterations, tight.time_limit_s)
+        .unwrap();
     let mut eta = [1.0; 8];
     eta[2] = 0.0;
     match alloc.step(&with_effectiveness(&b0, &eta)) {

@@ -3,14 +3,18 @@
 
 use nfft::allocate::reference_frames::{paper_octocopter, quad_x};
 use nfft::allocate::{
-    ActuationMatrix, Allocator, BaselineSettings, AllocatorSettings, Decision, MaxAuthority, Method, ProgramSettings, PseudoInverse, Px4Reinvert,
-    SignTranspose,
+    ActuationMatrix, Allocator, AllocatorSettings, BaselineSettings, Decision, MaxAuthority,
+    Method, ProgramSettings, PseudoInverse, Px4Reinvert, SignTranspose,
 };
 use proptest::prelude::*;
 
 fn assert_sane<M: Method>(alloc: &Allocator<M>, decision: Decision) {
     if let Some(cur) = alloc.current() {
-        assert!(cur.a.iter().all(|v| v.is_finite()), "{}: non-finite matrix in force after {decision:?}", alloc.method().name());
+        assert!(
+            cur.a.iter().all(|v| v.is_finite()),
+            "{}: non-finite matrix in force after {decision:?}",
+            alloc.method().name()
+        );
         assert!(cur.report.max_residual <= 1e-6);
     }
     if decision.is_new() {
@@ -22,7 +26,8 @@ fn perturbed(b0: &ActuationMatrix, eta: &[f64], noise: &[f64], gain: f64) -> Act
     let mut b = b0.clone();
     for i in 0..b.ncols() {
         for r in 0..4 {
-            b[(r, i)] = gain * (b0[(r, i)] * eta[i] + noise[r * b.ncols() + i] * b0[(r, i)].abs().max(1e-3));
+            b[(r, i)] = gain
+                * (b0[(r, i)] * eta[i] + noise[r * b.ncols() + i] * b0[(r, i)].abs().max(1e-3));
         }
     }
     b

@@ -68,7 +68,14 @@ impl<M: Method> Allocator<M> {
 
     fn try_step(&mut self, b: &ActuationMatrix) -> Result<Option<Axis>, Rejection> {
         let solved = self.method.solve(b, &mut self.candidate)?;
-        let report = check(b, &self.candidate, &solved, self.nominal.as_ref(), &self.settings.checks).map_err(Rejection::Check)?;
+        let report = check(
+            b,
+            &self.candidate,
+            &solved,
+            self.nominal.as_ref(),
+            &self.settings.checks,
+        )
+        .map_err(Rejection::Check)?;
         self.current.a.copy_from(&self.candidate);
         self.current.dropped = solved.dropped;
         self.current.envelope = solved.envelope;

@@ -41,11 +41,19 @@ fn measured_envelope(a: &AllocationMatrix, dropped: Option<Axis>, hover_thrust_n
             torque_nm[axis.index() - 1] = reach.symmetric_nm(axis);
         }
     }
-    Envelope { thrust_max_n, hover_thrust_n, torque_nm }
+    Envelope {
+        thrust_max_n,
+        hover_thrust_n,
+        torque_nm,
+    }
 }
 
 /// A = Bᵀ(B·Bᵀ)⁻¹ on the kept rows; a dropped axis gets a zero column. No heap allocation.
-fn right_pseudo_inverse(b: &ActuationMatrix, dropped: Option<Axis>, out: &mut AllocationMatrix) -> Result<(), Rejection> {
+fn right_pseudo_inverse(
+    b: &ActuationMatrix,
+    dropped: Option<Axis>,
+    out: &mut AllocationMatrix,
+) -> Result<(), Rejection> {
     let m = b.ncols();
     let keep = |r: usize| dropped.map(Axis::index) != Some(r);
     let mut g = Matrix4::<f64>::zeros();
@@ -59,10 +67,20 @@ fn right_pseudo_inverse(b: &ActuationMatrix, dropped: Option<Axis>, out: &mut Al
     if let Some(axis) = dropped {
         g[(axis.index(), axis.index())] = 1.0;
     }
-    let inv = g.try_inverse().ok_or(Rejection::Uncontrollable { axis: Axis::Roll, detail: "B·Bᵀ is singular" })?;
+    let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
+        axis: Axis::Roll,
+        detail: "B·Bᵀ is singular",
+    })?;
     for i in 0..m {
         for c in 0..4 {
-            out[(i, c)] = if keep(c) { (0..4).filter(|&k| keep(k)).map(|k| b[(k, i)] * inv[(k, c)]).sum() } else { 0.0 };
+            out[(i, c)] = if keep(c) {
+                (0..4)
+                    .filter(|&k| keep(k))
+                    .map(|k| b[(k, i)] * inv[(k, c)])
+                    .sum()
+            } else {
+                0.0
+            };
         }
     }
     Ok(())
@@ -77,7 +95,11 @@ pub struct PseudoInverse {
 
 impl PseudoInverse {
     pub fn new(b0: &ActuationMatrix, settings: BaselineSettings) -> Self {
-        PseudoInverse { m: b0.ncols(), scales: row_scales(b0), settings }
+        PseudoInverse {
+            m: b0.ncols(),
+            scales: row_scales(b0),
+            settings,
+        }
     }
 }
 
@@ -88,11 +110,18 @@ impl Method for PseudoInverse {
     fn motors(&self) -> usize {
         self.m
     }
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         right_pseudo_inverse(b, dropped, out)?;
-        Ok(Solved { dropped, envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n) })
+        Ok(Solved {
+            dropped,
+            envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n),
+        })
     }
 }
 
@@ -106,7 +135,11 @@ pub struct SignTranspose {
 
 impl SignTranspose {
     pub fn new(b0: &ActuationMatrix, settings: BaselineSettings) -> Self {
-        SignTranspose { m: b0.ncols(), scales: row_scales(b0), settings }
+        SignTranspose {
+            m: b0.ncols(),
+            scales: row_scales(b0),
+            settings,
+        }
     }
 }
 
@@ -117,7 +150,11 @@ impl Method for SignTranspose {
     fn motors(&self) -> usize {
         self.m
     }
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         for c in 0..4 {
@@ -125,7 +162,13 @@ impl Method for SignTranspose {
             let mut diag = 0.0;
             for i in 0..self.m {
                 let v = b[(c, i)];
-                let s = if v > tiny { 1.0 } else if v < -tiny { -1.0 } else { 0.0 };
+                let s = if v > tiny {
+                    1.0
+                } else if v < -tiny {
+                    -1.0
+                } else {
+                    0.0
+                };
                 out[(i, c)] = s;
                 diag += v * s;
             }
@@ -134,11 +177,17 @@ impl Method for SignTranspose {
                 continue;
             }
             if !(diag > 0.0) {
-                return Err(Rejection::Uncontrollable { axis: Axis::ALL[c], detail: "sign(Bᵀ) gives no authority" });
+                return Err(Rejection::Uncontrollable {
+                    axis: Axis::ALL[c],
+                    detail: "sign(Bᵀ) gives no authority",
+                });
             }
             out.column_mut(c).scale_mut(1.0 / diag);
         }
-        Ok(Solved { dropped, envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n) })
+        Ok(Solved {
+            dropped,
+            envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n),
+        })
     }
 }
 
@@ -157,15 +206,25 @@ impl Px4Reinvert {
     pub fn new(b0: &ActuationMatrix, settings: BaselineSettings, failed_below: f64) -> Self {
         let scales = row_scales(b0);
         let mut b0_column_norm = [0.0; crate::model::MAX_MOTORS];
-        for i in 0..b0.ncols().min(crate::model::MAX_MOTORS) {
-            b0_column_norm[i] = scaled_norm(b0, &scales, i);
+        for (i, norm) in b0_column_norm.iter_mut().enumerate().take(b0.ncols()) {
+            *norm = scaled_norm(b0, &scales, i);
         }
-        Px4Reinvert { m: b0.ncols(), scales, settings, failed_below, b0_column_norm, masked: b0.clone() }
+        Px4Reinvert {
+            m: b0.ncols(),
+            scales,
+            settings,
+            failed_below,
+            b0_column_norm,
+            masked: b0.clone(),
+        }
     }
 }
 
 fn scaled_norm(b: &ActuationMatrix, scales: &[f64; 4], i: usize) -> f64 {
-    (0..4).map(|r| (b[(r, i)] / scales[r]).powi(2)).sum::<f64>().sqrt()
+    (0..4)
+        .map(|r| (b[(r, i)] / scales[r]).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 impl Method for Px4Reinvert {
@@ -175,10 +234,17 @@ impl Method for Px4Reinvert {
     fn motors(&self) -> usize {
         self.m
     }
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
         if self.m > crate::model::MAX_MOTORS {
-            return Err(Rejection::WrongMotorCount { expected: crate::model::MAX_MOTORS, got: self.m });
+            return Err(Rejection::WrongMotorCount {
+                expected: crate::model::MAX_MOTORS,
+                got: self.m,
+            });
         }
         self.masked.copy_from(b);
         for i in 0..self.m {
@@ -188,6 +254,9 @@ impl Method for Px4Reinvert {
         }
         let dropped = axis_to_drop(&self.masked, &self.scales, self.settings.max_condition)?;
         right_pseudo_inverse(&self.masked, dropped, out)?;
-        Ok(Solved { dropped, envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n) })
+        Ok(Solved {
+            dropped,
+            envelope: measured_envelope(out, dropped, self.settings.hover_thrust_n),
+        })
     }
 }

@@ -20,7 +20,11 @@ pub struct CheckSettings {
 
 impl Default for CheckSettings {
     fn default() -> Self {
-        CheckSettings { residual_tolerance: 1e-6, bound_tolerance: 1e-6, max_gain_ratio: 25.0 }
+        CheckSettings {
+            residual_tolerance: 1e-6,
+            bound_tolerance: 1e-6,
+            max_gain_ratio: 25.0,
+        }
     }
 }
 
@@ -42,14 +46,31 @@ pub struct CheckReport {
 /// Why a check failed.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum CheckFailure {
-    #[error("allocation entry (motor {motor}, column {axis}) is {value}, expected a finite number")]
-    NonFinite { motor: usize, axis: Axis, value: f64 },
+    #[error(
+        "allocation entry (motor {motor}, column {axis}) is {value}, expected a finite number"
+    )]
+    NonFinite {
+        motor: usize,
+        axis: Axis,
+        value: f64,
+    },
     #[error("B·A differs from I by {residual:e} at ({row}, {column}), tolerance {tolerance:e}")]
-    Residual { row: Axis, column: Axis, residual: f64, tolerance: f64 },
+    Residual {
+        row: Axis,
+        column: Axis,
+        residual: f64,
+        tolerance: f64,
+    },
     #[error("dropped axis {axis} has a non-zero column in A")]
     DroppedAxisNotZero { axis: Axis },
-    #[error("motor {motor} would be commanded {value} at an envelope vertex of {axis}, expected 0..=1")]
-    Bounds { motor: usize, axis: Axis, value: f64 },
+    #[error(
+        "motor {motor} would be commanded {value} at an envelope vertex of {axis}, expected 0..=1"
+    )]
+    Bounds {
+        motor: usize,
+        axis: Axis,
+        value: f64,
+    },
     #[error("envelope is not usable: {detail}")]
     Envelope { detail: &'static str },
     #[error("{axis} gain is {ratio:.1}× nominal, limit {limit:.1}×")]
@@ -69,13 +90,21 @@ pub fn check(
     settings: &CheckSettings,
 ) -> Result<CheckReport, CheckFailure> {
     let m = a.nrows();
-    let mut report = CheckReport { min_u: f64::INFINITY, max_u: f64::NEG_INFINITY, ..CheckReport::default() };
+    let mut report = CheckReport {
+        min_u: f64::INFINITY,
+        max_u: f64::NEG_INFINITY,
+        ..CheckReport::default()
+    };
 
     for axis in Axis::ALL {
         for motor in 0..m {
             let value = a[(motor, axis.index())];
             if !value.is_finite() {
-                return Err(CheckFailure::NonFinite { motor: motor + 1, axis, value });
+                return Err(CheckFailure::NonFinite {
+                    motor: motor + 1,
+                    axis,
+                    value,
+                });
             }
         }
     }
@@ -100,7 +129,12 @@ pub fn check(
             }
             let residual = (ba - if row == column { 1.0 } else { 0.0 }).abs();
             if !(residual <= settings.residual_tolerance) {
-                return Err(CheckFailure::Residual { row, column, residual, tolerance: settings.residual_tolerance });
+                return Err(CheckFailure::Residual {
+                    row,
+                    column,
+                    residual,
+                    tolerance: settings.residual_tolerance,
+                });
             }
             report.max_residual = report.max_residual.max(residual);
         }
@@ -108,13 +142,22 @@ pub fn check(
 
     let env = &solved.envelope;
     if !(env.thrust_max_n.is_finite() && env.thrust_max_n > 0.0) {
-        return Err(CheckFailure::Envelope { detail: "maximum thrust is not a positive number" });
+        return Err(CheckFailure::Envelope {
+            detail: "maximum thrust is not a positive number",
+        });
     }
-    if !(env.hover_thrust_n.is_finite() && env.hover_thrust_n >= 0.0 && env.hover_thrust_n <= env.thrust_max_n) {
-        return Err(CheckFailure::Envelope { detail: "hover thrust is outside 0..=maximum thrust" });
+    if !(env.hover_thrust_n.is_finite()
+        && env.hover_thrust_n >= 0.0
+        && env.hover_thrust_n <= env.thrust_max_n)
+    {
+        return Err(CheckFailure::Envelope {
+            detail: "hover thrust is outside 0..=maximum thrust",
+        });
     }
     if env.torque_nm.iter().any(|t| !(t.is_finite() && *t >= 0.0)) {
-        return Err(CheckFailure::Envelope { detail: "a torque bound is negative or not finite" });
+        return Err(CheckFailure::Envelope {
+            detail: "a torque bound is negative or not finite",
+        });
     }
     let lo = -settings.bound_tolerance;
     let hi = 1.0 + settings.bound_tolerance;
@@ -125,7 +168,11 @@ pub fn check(
                 u += a[(motor, axis.index())] * torque_nm;
             }
             if !(lo..=hi).contains(&u) {
-                return Err(CheckFailure::Bounds { motor: motor + 1, axis, value: u });
+                return Err(CheckFailure::Bounds {
+                    motor: motor + 1,
+                    axis,
+                    value: u,
+                });
             }
             report.min_u = report.min_u.min(u);
             report.max_u = report.max_u.max(u);
@@ -153,7 +200,11 @@ pub fn check(
             if peak0 > 0.0 {
                 let ratio = peak / peak0;
                 if !(ratio <= settings.max_gain_ratio) {
-                    return Err(CheckFailure::GainRatio { axis, ratio, limit: settings.max_gain_ratio });
+                    return Err(CheckFailure::GainRatio {
+                        axis,
+                        ratio,
+                        limit: settings.max_gain_ratio,
+                    });
                 }
                 report.max_gain_ratio = report.max_gain_ratio.max(ratio);
             }

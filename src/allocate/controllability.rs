@@ -33,11 +33,17 @@ pub fn conditions(b: &ActuationMatrix, scales: &[f64; 4]) -> (f64, f64) {
         }
     }
     let g3: Matrix3<f64> = g.fixed_view::<3, 3>(0, 0).into_owned();
-    (condition(SymmetricEigen::new(g).eigenvalues.as_slice()), condition(SymmetricEigen::new(g3).eigenvalues.as_slice()))
+    (
+        condition(SymmetricEigen::new(g).eigenvalues.as_slice()),
+        condition(SymmetricEigen::new(g3).eigenvalues.as_slice()),
+    )
 }
 
 fn condition(eigenvalues: &[f64]) -> f64 {
-    let max = eigenvalues.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let max = eigenvalues
+        .iter()
+        .cloned()
+        .fold(f64::NEG_INFINITY, f64::max);
     let min = eigenvalues.iter().cloned().fold(f64::INFINITY, f64::min);
     if !(min > 0.0) || !max.is_finite() {
         return f64::INFINITY;
@@ -46,7 +52,11 @@ fn condition(eigenvalues: &[f64]) -> f64 {
 }
 
 /// The axis to drop, if any, given the largest condition number accepted.
-pub fn axis_to_drop(b: &ActuationMatrix, scales: &[f64; 4], max_condition: f64) -> Result<Option<Axis>, Rejection> {
+pub fn axis_to_drop(
+    b: &ActuationMatrix,
+    scales: &[f64; 4],
+    max_condition: f64,
+) -> Result<Option<Axis>, Rejection> {
     if scales.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
         return Err(Rejection::Uncontrollable {
             axis: Axis::Thrust,

@@ -52,7 +52,10 @@ pub fn attainable(a: &AllocationMatrix, thrust_n: f64, tolerance: f64) -> Attain
     let m = a.nrows();
     let lo = -tolerance;
     let hi = 1.0 + tolerance;
-    let mut out = Attainable { thrust_feasible: true, ..Attainable::default() };
+    let mut out = Attainable {
+        thrust_feasible: true,
+        ..Attainable::default()
+    };
     for i in 0..m {
         let u0 = a[(i, 0)] * thrust_n;
         if !(lo..=hi).contains(&u0) {

@@ -26,7 +26,11 @@ pub enum FactorError {
     #[error("actuation matrix has {b} motors but the table has {table}")]
     Mismatch { b: usize, table: usize },
     #[error("factor of motor {motor} on {axis} is {value}, expected a finite number")]
-    NonFinite { motor: usize, axis: Axis, value: f64 },
+    NonFinite {
+        motor: usize,
+        axis: Axis,
+        value: f64,
+    },
     #[error("nominal table gives {axis} a gain of {gain}, expected a positive number")]
     NoAuthority { axis: Axis, gain: f64 },
 }
@@ -53,12 +57,20 @@ impl AxisGains {
     /// k_c = (B0·F0)_cc for the nominal table F0.
     pub fn of(b0: &ActuationMatrix, nominal: &FactorTable) -> Result<Self, FactorError> {
         if b0.ncols() != nominal.len() {
-            return Err(FactorError::Mismatch { b: b0.ncols(), table: nominal.len() });
+            return Err(FactorError::Mismatch {
+                b: b0.ncols(),
+                table: nominal.len(),
+            });
         }
         let mut bf = [[0.0f64; 4]; 4];
         for (r, bf_row) in bf.iter_mut().enumerate() {
             for c in Axis::ALL {
-                bf_row[c.index()] = nominal.rows().iter().enumerate().map(|(i, row)| b0[(r, i)] * f64::from(factor(row, c))).sum();
+                bf_row[c.index()] = nominal
+                    .rows()
+                    .iter()
+                    .enumerate()
+                    .map(|(i, row)| b0[(r, i)] * f64::from(factor(row, c)))
+                    .sum();
             }
         }
         let mut per_unit = [0.0; 4];
@@ -77,13 +89,19 @@ impl AxisGains {
                 }
             }
         }
-        Ok(AxisGains { per_unit, nominal_coupling })
+        Ok(AxisGains {
+            per_unit,
+            nominal_coupling,
+        })
     }
 }
 
 fn check_len(m: usize) -> Result<(), FactorError> {
     if m == 0 || m > MAX_MOTORS {
-        return Err(FactorError::MotorCount { got: m, max: MAX_MOTORS });
+        return Err(FactorError::MotorCount {
+            got: m,
+            max: MAX_MOTORS,
+        });
     }
     Ok(())
 }
@@ -91,7 +109,11 @@ fn check_len(m: usize) -> Result<(), FactorError> {
 fn to_f32(value: f64, motor: usize, axis: Axis) -> Result<f32, FactorError> {
     let v = value as f32;
     if !v.is_finite() {
-        return Err(FactorError::NonFinite { motor: motor + 1, axis, value });
+        return Err(FactorError::NonFinite {
+            motor: motor + 1,
+            axis,
+            value,
+        });
     }
     Ok(v)
 }
@@ -116,13 +138,22 @@ pub fn normalised_table(a0: &AllocationMatrix) -> Result<FactorTable, FactorErro
     }
     let mut rows = [MotorFactors::default(); MAX_MOTORS];
     for (i, row) in rows.iter_mut().enumerate().take(m) {
-        let scaled = |c: usize, full: f64| if peak[c] > 0.0 { full * a0[(i, c)] / peak[c] } else { 0.0 };
+        let scaled = |c: usize, full: f64| {
+            if peak[c] > 0.0 {
+                full * a0[(i, c)] / peak[c]
+            } else {
+                0.0
+            }
+        };
         row.throttle = to_f32(scaled(0, 1.0).max(0.0), i, Axis::Thrust)?;
         row.roll = to_f32(scaled(1, 0.5), i, Axis::Roll)?;
         row.pitch = to_f32(scaled(2, 0.5), i, Axis::Pitch)?;
         row.yaw = to_f32(scaled(3, 0.5), i, Axis::Yaw)?;
     }
-    FactorTable::new(&rows[..m]).ok_or(FactorError::MotorCount { got: m, max: MAX_MOTORS })
+    FactorTable::new(&rows[..m]).ok_or(FactorError::MotorCount {
+        got: m,
+        max: MAX_MOTORS,
+    })
 }
 
 /// F = A·diag(k): the table that gives each axis the nominal gain k under the new B.
@@ -137,16 +168,26 @@ pub fn table_for(a: &AllocationMatrix, gains: &AxisGains) -> Result<FactorTable,
         row.pitch = to_f32(a[(i, 2)] * gains.per_unit[2], i, Axis::Pitch)?;
         row.yaw = to_f32(a[(i, 3)] * gains.per_unit[3], i, Axis::Yaw)?;
     }
-    FactorTable::new(&rows[..m]).ok_or(FactorError::MotorCount { got: m, max: MAX_MOTORS })
+    FactorTable::new(&rows[..m]).ok_or(FactorError::MotorCount {
+        got: m,
+        max: MAX_MOTORS,
+    })
 }
 
 /// The paper's option (§IV-A): the rows of the motors in `failed_mask` (bit i = motor i+1)
 /// are put back to their nominal factors, so the failed motor keeps being commanded and the
 /// ℓ1 failure identification keeps seeing it (persistent excitation). With η_i = 0 its column
 /// of B is zero, so this changes nothing in B·F.
-pub fn keep_failed_rows_nominal(table: &mut FactorTable, nominal: &FactorTable, failed_mask: u16) -> Result<(), FactorError> {
+pub fn keep_failed_rows_nominal(
+    table: &mut FactorTable,
+    nominal: &FactorTable,
+    failed_mask: u16,
+) -> Result<(), FactorError> {
     if table.len() != nominal.len() {
-        return Err(FactorError::Mismatch { b: nominal.len(), table: table.len() });
+        return Err(FactorError::Mismatch {
+            b: nominal.len(),
+            table: table.len(),
+        });
     }
     for (i, row) in table.rows_mut().iter_mut().enumerate() {
         if failed_mask & (1 << i) != 0 {

@@ -5,6 +5,10 @@
 //! from: the nominal B0, or B0·diag(η̂) from the estimator (eq. 4). Every method implements
 //! [`Method`]; [`Allocator`] runs one, checks the result and keeps the last good allocation.
 
+// `!(x <= limit)` is on purpose throughout: a NaN must fail the test, and `x > limit` would
+// let it through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod allocator;
 pub mod baselines;
 pub mod checks;
@@ -73,8 +77,14 @@ impl std::fmt::Display for Axis {
 pub enum Rejection {
     #[error("actuation matrix has {got} motor columns, expected {expected}")]
     WrongMotorCount { expected: usize, got: usize },
-    #[error("actuation matrix entry (row {row}, motor {motor}) is {value}, expected a finite number")]
-    NonFiniteInput { row: usize, motor: usize, value: f64 },
+    #[error(
+        "actuation matrix entry (row {row}, motor {motor}) is {value}, expected a finite number"
+    )]
+    NonFiniteInput {
+        row: usize,
+        motor: usize,
+        value: f64,
+    },
     #[error("{axis} is not controllable with the remaining motors ({detail})")]
     Uncontrollable { axis: Axis, detail: &'static str },
     #[error("solver stopped without a solution: {0}")]
@@ -101,7 +111,11 @@ pub trait Method {
     fn motors(&self) -> usize;
 
     /// Writes A for `b` into `out` (m × 4). A dropped axis has a zero column.
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection>;
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection>;
 }
 
 /// A checked allocation: the matrix together with what it is good for.
@@ -127,7 +141,10 @@ impl Allocation {
 /// Validates the shape and the entries of B. No allocation.
 pub fn validate_input(b: &ActuationMatrix, motors: usize) -> Result<(), Rejection> {
     if b.ncols() != motors {
-        return Err(Rejection::WrongMotorCount { expected: motors, got: b.ncols() });
+        return Err(Rejection::WrongMotorCount {
+            expected: motors,
+            got: b.ncols(),
+        });
     }
     for motor in 0..b.ncols() {
         for row in 0..4 {

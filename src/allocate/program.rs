@@ -88,8 +88,12 @@ pub enum ProgramError {
 fn status_error(status: SolverStatus) -> Option<ProgramError> {
     Some(match status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => return None,
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => ProgramError::Infeasible,
-        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => ProgramError::Unbounded,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            ProgramError::Infeasible
+        }
+        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
+            ProgramError::Unbounded
+        }
         SolverStatus::MaxTime => ProgramError::Timeout,
         SolverStatus::MaxIterations => ProgramError::MaxIterations,
         SolverStatus::NumericalError => ProgramError::Numerical,
@@ -148,7 +152,12 @@ impl ColumnProgram {
         ci * self.m + motor
     }
 
-    fn new(b0: &ActuationMatrix, cols: &[usize], target: &AllocationMatrix, s: &ProgramSettings) -> Result<Self, ProgramError> {
+    fn new(
+        b0: &ActuationMatrix,
+        cols: &[usize],
+        target: &AllocationMatrix,
+        s: &ProgramSettings,
+    ) -> Result<Self, ProgramError> {
         let m = b0.ncols();
         let k = cols.len();
         let h = s.hover_throttle;
@@ -156,7 +165,14 @@ impl ColumnProgram {
         let n = if slacks { 2 * k * m } else { k * m };
         let a_var = |ci: usize, i: usize| ci * m + i;
         let t_var = |ci: usize, i: usize| k * m + ci * m + i;
-        let mut t = Triplets { rows: 0, i: vec![], j: vec![], v: vec![], b_tag: vec![], rhs: vec![] };
+        let mut t = Triplets {
+            rows: 0,
+            i: vec![],
+            j: vec![],
+            v: vec![],
+            b_tag: vec![],
+            rhs: vec![],
+        };
 
         // Equalities: each column acts on its own axis only (B_{others}·Ā_c = 0).
         for (ci, &c) in cols.iter().enumerate() {
@@ -215,7 +231,10 @@ impl ColumnProgram {
             if let Some((r, i)) = *tag {
                 let (row, col) = (ti[idx], tj[idx]);
                 let range = a.colptr[col]..a.colptr[col + 1];
-                let pos = range.clone().find(|&p| a.rowval[p] == row).ok_or(ProgramError::Setup)?;
+                let pos = range
+                    .clone()
+                    .find(|&p| a.rowval[p] == row)
+                    .ok_or(ProgramError::Setup)?;
                 b_slots.push((pos, r, i));
             }
         }
@@ -223,7 +242,13 @@ impl ColumnProgram {
         let p = if slacks {
             CscMatrix::<f64>::zeros((n, n))
         } else {
-            CscMatrix::new_from_triplets(n, n, (0..n).collect(), (0..n).collect(), vec![s.deviation_weight; n])
+            CscMatrix::new_from_triplets(
+                n,
+                n,
+                (0..n).collect(),
+                (0..n).collect(),
+                vec![s.deviation_weight; n],
+            )
         };
         let mut target_vec = vec![0.0; k * m];
         for (ci, &c) in cols.iter().enumerate() {
@@ -232,7 +257,10 @@ impl ColumnProgram {
             }
         }
         let q = vec![0.0; n];
-        let cones = [SupportedConeT::ZeroConeT(zero_rows), SupportedConeT::NonnegativeConeT(rows - zero_rows)];
+        let cones = [
+            SupportedConeT::ZeroConeT(zero_rows),
+            SupportedConeT::NonnegativeConeT(rows - zero_rows),
+        ];
         let settings = DefaultSettings::<f64> {
             verbose: false,
             presolve_enable: false,
@@ -247,7 +275,8 @@ impl ColumnProgram {
             iterative_refinement_enable: false,
             ..DefaultSettings::default()
         };
-        let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings).map_err(|_| ProgramError::Setup)?;
+        let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings)
+            .map_err(|_| ProgramError::Setup)?;
         let mut cols_arr = [0usize; 4];
         cols_arr[..k].copy_from_slice(cols);
         Ok(ColumnProgram {
@@ -271,7 +300,9 @@ impl ColumnProgram {
         let mut settings = self.solver.settings().clone();
         settings.max_iter = max_iterations;
         settings.time_limit = time_limit_s;
-        self.solver.update_settings(settings).map_err(|_| ProgramError::Settings("iteration or time limit rejected by the solver"))
+        self.solver
+            .update_settings(settings)
+            .map_err(|_| ProgramError::Settings("iteration or time limit rejected by the solver"))
     }
 
     fn set_target(&mut self, target: &AllocationMatrix) -> Result<(), ProgramError> {
@@ -286,11 +317,18 @@ impl ColumnProgram {
         if self.deviation == Deviation::SquaredFrobenius {
             return Ok(());
         }
-        self.solver.update_b(&self.rhs).map_err(|_| ProgramError::DataUpdate)
+        self.solver
+            .update_b(&self.rhs)
+            .map_err(|_| ProgramError::DataUpdate)
     }
 
     /// Solves for `b`; on success Ā's kept columns are in `abar` (other columns untouched).
-    fn solve(&mut self, b: &ActuationMatrix, scales: &[f64; 4], abar: &mut AllocationMatrix) -> Result<u32, ProgramError> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        scales: &[f64; 4],
+        abar: &mut AllocationMatrix,
+    ) -> Result<u32, ProgramError> {
         for &(pos, r, i) in &self.b_slots {
             self.a_values[pos] = b[(r, i)];
         }
@@ -307,8 +345,12 @@ impl ColumnProgram {
                 }
             }
         }
-        self.solver.update_A(&self.a_values).map_err(|_| ProgramError::DataUpdate)?;
-        self.solver.update_q(&self.q).map_err(|_| ProgramError::DataUpdate)?;
+        self.solver
+            .update_A(&self.a_values)
+            .map_err(|_| ProgramError::DataUpdate)?;
+        self.solver
+            .update_q(&self.q)
+            .map_err(|_| ProgramError::DataUpdate)?;
         self.solver.solve();
         let sol = &self.solver.solution;
         if let Some(e) = status_error(sol.status) {
@@ -345,19 +387,29 @@ impl MaxAuthority {
     pub fn new(b0: &ActuationMatrix, settings: ProgramSettings) -> Result<Self, Rejection> {
         let m = b0.ncols();
         if m == 0 || m > crate::model::MAX_MOTORS {
-            return Err(Rejection::WrongMotorCount { expected: crate::model::MAX_MOTORS, got: m });
+            return Err(Rejection::WrongMotorCount {
+                expected: crate::model::MAX_MOTORS,
+                got: m,
+            });
         }
         validate_input(b0, m)?;
         let h = settings.hover_throttle;
         if !(h > 0.0 && h < 1.0) {
-            return Err(Rejection::Solver(ProgramError::Settings("hover_throttle must lie strictly between 0 and 1")));
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "hover_throttle must lie strictly between 0 and 1",
+            )));
         }
         if !(settings.deviation_weight > 0.0 && settings.deviation_weight.is_finite()) {
-            return Err(Rejection::Solver(ProgramError::Settings("deviation_weight must be positive")));
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "deviation_weight must be positive",
+            )));
         }
         let scales = row_scales(b0);
         if scales.iter().any(|s| !(*s > 0.0)) {
-            return Err(Rejection::Uncontrollable { axis: Axis::Thrust, detail: "the nominal actuation matrix has an all-zero row" });
+            return Err(Rejection::Uncontrollable {
+                axis: Axis::Thrust,
+                detail: "the nominal actuation matrix has an all-zero row",
+            });
         }
         // First target: the paper's nominal answer, thrust 1 and min(h, 1−h)·sign(B0ᵀ).
         let mut guess = AllocationMatrix::zeros(m);
@@ -367,11 +419,19 @@ impl MaxAuthority {
             for c in 1..4 {
                 let v = b0[(c, i)];
                 let tiny = 1e-9 * scales[c];
-                guess[(i, c)] = if v > tiny { half_range } else if v < -tiny { -half_range } else { 0.0 };
+                guess[(i, c)] = if v > tiny {
+                    half_range
+                } else if v < -tiny {
+                    -half_range
+                } else {
+                    0.0
+                };
             }
         }
-        let full = ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
-        let no_yaw = ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
+        let full =
+            ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
+        let no_yaw =
+            ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
         let mut me = MaxAuthority {
             settings,
             m,
@@ -385,7 +445,9 @@ impl MaxAuthority {
             last_authority: [0.0; 4],
             last_iterations: 0,
         };
-        me.full.solve(b0, &me.scales, &mut me.abar).map_err(Rejection::Solver)?;
+        me.full
+            .solve(b0, &me.scales, &mut me.abar)
+            .map_err(Rejection::Solver)?;
         let target = me.abar.clone();
         me.full.set_target(&target).map_err(Rejection::Solver)?;
         me.no_yaw.set_target(&target).map_err(Rejection::Solver)?;
@@ -393,14 +455,20 @@ impl MaxAuthority {
         let g0 = me.gram(b0, None);
         for c in 0..4 {
             if !(g0[(c, c)] > 0.0) {
-                return Err(Rejection::Uncontrollable { axis: Axis::ALL[c], detail: "the nominal vehicle has no authority on this axis" });
+                return Err(Rejection::Uncontrollable {
+                    axis: Axis::ALL[c],
+                    detail: "the nominal vehicle has no authority on this axis",
+                });
             }
             me.nominal_authority[c] = g0[(c, c)];
         }
         let mut nominal = AllocationMatrix::zeros(m);
         let solved = me.solve(b0, &mut nominal)?;
         if solved.dropped.is_some() {
-            return Err(Rejection::Uncontrollable { axis: Axis::Yaw, detail: "the nominal vehicle cannot control yaw" });
+            return Err(Rejection::Uncontrollable {
+                axis: Axis::Yaw,
+                detail: "the nominal vehicle cannot control yaw",
+            });
         }
         me.nominal = nominal;
         Ok(me)
@@ -424,8 +492,8 @@ impl MaxAuthority {
     /// diag(B·Ā) of the last solve over diag(B0·Ā0): each axis' authority as a fraction of nominal.
     pub fn authority_fractions(&self) -> [f64; 4] {
         let mut f = [0.0; 4];
-        for c in 0..4 {
-            f[c] = self.last_authority[c] / self.nominal_authority[c];
+        for (c, f) in f.iter_mut().enumerate() {
+            *f = self.last_authority[c] / self.nominal_authority[c];
         }
         f
     }
@@ -436,7 +504,11 @@ impl MaxAuthority {
     }
 
     /// Changes the solver's iteration and time limits (e.g. to fit a control period).
-    pub fn set_limits(&mut self, max_iterations: u32, time_limit_s: f64) -> Result<(), ProgramError> {
+    pub fn set_limits(
+        &mut self,
+        max_iterations: u32,
+        time_limit_s: f64,
+    ) -> Result<(), ProgramError> {
         self.full.set_limits(max_iterations, time_limit_s)?;
         self.no_yaw.set_limits(max_iterations, time_limit_s)?;
         self.settings.max_iterations = max_iterations;
@@ -480,20 +552,37 @@ impl Method for MaxAuthority {
         self.m
     }
 
-    fn solve(&mut self, b: &ActuationMatrix, out: &mut AllocationMatrix) -> Result<Solved, Rejection> {
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
         if out.nrows() != self.m {
-            return Err(Rejection::WrongMotorCount { expected: self.m, got: out.nrows() });
+            return Err(Rejection::WrongMotorCount {
+                expected: self.m,
+                got: out.nrows(),
+            });
         }
         let mut dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         let mut g;
         loop {
             self.abar.fill(0.0);
-            let program = if dropped == Some(Axis::Yaw) { &mut self.no_yaw } else { &mut self.full };
-            self.last_iterations = program.solve(b, &self.scales, &mut self.abar).map_err(Rejection::Solver)?;
+            let program = if dropped == Some(Axis::Yaw) {
+                &mut self.no_yaw
+            } else {
+                &mut self.full
+            };
+            self.last_iterations = program
+                .solve(b, &self.scales, &mut self.abar)
+                .map_err(Rejection::Solver)?;
             g = self.gram(b, dropped);
             for c in 0..4 {
-                self.last_authority[c] = if dropped.map(Axis::index) == Some(c) { 0.0 } else { g[(c, c)] };
+                self.last_authority[c] = if dropped.map(Axis::index) == Some(c) {
+                    0.0
+                } else {
+                    g[(c, c)]
+                };
             }
             let fractions = self.authority_fractions();
             if dropped.is_none() && fractions[3] < self.settings.min_authority_fraction {
@@ -502,14 +591,20 @@ impl Method for MaxAuthority {
             }
             for axis in [Axis::Thrust, Axis::Roll, Axis::Pitch] {
                 if !(fractions[axis.index()] >= self.settings.min_authority_fraction) {
-                    return Err(Rejection::Uncontrollable { axis, detail: "authority below the minimum fraction of nominal" });
+                    return Err(Rejection::Uncontrollable {
+                        axis,
+                        detail: "authority below the minimum fraction of nominal",
+                    });
                 }
             }
             break;
         }
         // Eq. 33: A = Ā·(B·Ā)⁻¹. The full inverse, not only the diagonal, so that the solver's
         // equality round-off does not survive as cross-coupling.
-        let inv = g.try_inverse().ok_or(Rejection::Uncontrollable { axis: Axis::Roll, detail: "B·Ā is singular" })?;
+        let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
+            axis: Axis::Roll,
+            detail: "B·Ā is singular",
+        })?;
         for i in 0..self.m {
             for c in 0..4 {
                 let mut acc = 0.0;
@@ -526,7 +621,11 @@ impl Method for MaxAuthority {
         let envelope = Envelope {
             thrust_max_n,
             hover_thrust_n: self.settings.hover_throttle * thrust_max_n,
-            torque_nm: [self.last_authority[1], self.last_authority[2], self.last_authority[3]],
+            torque_nm: [
+                self.last_authority[1],
+                self.last_authority[2],
+                self.last_authority[3],
+            ],
         };
         Ok(Solved { dropped, envelope })
     }

@@ -31,7 +31,11 @@ pub fn actuation(rotors: &[Rotor], max_thrust_n: f64, k_q_m: f64) -> ActuationMa
 }
 
 const fn rotor(angle_deg: f64, arm_m: f64, ccw: bool) -> Rotor {
-    Rotor { angle_deg, arm_m, ccw }
+    Rotor {
+        angle_deg,
+        arm_m,
+        ccw,
+    }
 }
 
 /// The paper's octocopter as the team assumes it: ArduPilot plus-octa numbering, motors 3–6
@@ -53,7 +57,12 @@ pub fn paper_octocopter() -> ActuationMatrix {
 
 /// ArduPilot quad-X (FRAME_CLASS 1, FRAME_TYPE 1), 0.25 m arms, 10 N motors.
 pub fn quad_x() -> ActuationMatrix {
-    let rotors = [rotor(45.0, 0.25, true), rotor(-135.0, 0.25, true), rotor(-45.0, 0.25, false), rotor(135.0, 0.25, false)];
+    let rotors = [
+        rotor(45.0, 0.25, true),
+        rotor(-135.0, 0.25, true),
+        rotor(-45.0, 0.25, false),
+        rotor(135.0, 0.25, false),
+    ];
     actuation(&rotors, 10.0, 0.016)
 }
 

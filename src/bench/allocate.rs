@@ -7,7 +7,10 @@ use crate::allocate::{Allocator, AllocatorSettings, MaxAuthority, ProgramSetting
 
 pub fn run(report: &mut Report) {
     let b0 = paper_octocopter();
-    let settings = ProgramSettings { hover_throttle: 9.4 * 9.80665 / 240.0, ..ProgramSettings::default() };
+    let settings = ProgramSettings {
+        hover_throttle: 9.4 * 9.80665 / 240.0,
+        ..ProgramSettings::default()
+    };
     let program = match MaxAuthority::new(&b0, settings) {
         Ok(p) => p,
         Err(e) => {

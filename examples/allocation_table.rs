@@ -1,0 +1,81 @@
+//! Prints the table of docs/allocation.md: for the paper's octocopter, the largest roll, pitch
+//! and yaw moment each allocation can command at hover thrust, nominal and under each single
+//! motor failure, for the max-authority LP (eq. 32–33), the pseudo-inverse and PX4's
+//! zero-and-reinvert. Run: `cargo run --release --example allocation_table`.
+
+use nfft::allocate::reference_frames::{paper_octocopter, with_effectiveness};
+use nfft::allocate::{
+    attainable, AllocationMatrix, Axis, BaselineSettings, CheckSettings, MaxAuthority, Method,
+    ProgramSettings, PseudoInverse, Px4Reinvert,
+};
+
+const MASS_KG: f64 = 9.4;
+const G: f64 = 9.80665;
+
+fn cell(method: &mut dyn Method, b: &nfft::allocate::ActuationMatrix, hover_n: f64) -> String {
+    let mut a = AllocationMatrix::zeros(b.ncols());
+    match method.solve(b, &mut a) {
+        Err(e) => format!("refused: {e} | | "),
+        Ok(solved) => {
+            let reach = attainable(&a, hover_n, CheckSettings::default().bound_tolerance);
+            if !reach.thrust_feasible {
+                let worst = (0..a.nrows())
+                    .map(|i| a[(i, 0)] * hover_n)
+                    .fold(
+                        f64::NAN,
+                        |m, u| if !(0.0..=1.0).contains(&u) { u } else { m },
+                    );
+                return format!("hover infeasible (u = {worst:.2}) | | ");
+            }
+            let f = |axis: Axis| {
+                if solved.dropped == Some(axis) {
+                    "dropped".to_string()
+                } else {
+                    format!("{:.2}", reach.symmetric_nm(axis))
+                }
+            };
+            format!("{} | {} | {}", f(Axis::Roll), f(Axis::Pitch), f(Axis::Yaw))
+        }
+    }
+}
+
+fn main() {
+    let b0 = paper_octocopter();
+    let total_n: f64 = b0.row(0).iter().sum();
+    let hover_n = MASS_KG * G;
+    let h = hover_n / total_n;
+    let mut lp = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: h,
+            ..ProgramSettings::default()
+        },
+    )
+    .expect("nominal program");
+    let baseline = BaselineSettings {
+        hover_thrust_n: hover_n,
+        max_condition: ProgramSettings::default().max_condition,
+    };
+    let mut pinv = PseudoInverse::new(&b0, baseline);
+    let mut px4 = Px4Reinvert::new(&b0, baseline, 0.5);
+
+    println!("Hover thrust {hover_n:.1} N (9.4 kg), h = {h:.3}; moments in N·m, the smaller of ±, with every u in [0, 1].");
+    println!();
+    println!("| failed motor | LP roll | LP pitch | LP yaw | pinv roll | pinv pitch | pinv yaw | PX4 roll | PX4 pitch | PX4 yaw |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for failed in 0..=8 {
+        let (label, b) = if failed == 0 {
+            ("none".to_string(), b0.clone())
+        } else {
+            let mut eta = [1.0; 8];
+            eta[failed - 1] = 0.0;
+            (format!("{failed}"), with_effectiveness(&b0, &eta))
+        };
+        println!(
+            "| {label} | {} | {} | {} |",
+            cell(&mut lp, &b, hover_n),
+            cell(&mut pinv, &b, hover_n),
+            cell(&mut px4, &b, hover_n)
+        );
+    }
+}
