@@ -52,9 +52,9 @@ fn mix(table: &FactorTable, throttle: f32, roll: f32, pitch: f32, yaw: f32) -> V
     high *= scale;
     let best = -low;
     let mut adj = throttle - best;
-    if scale < 1.0 {
-        adj = 0.0;
-    } else if adj < 0.0 {
+    // Saturated (scale < 1): the throttle stays where roll/pitch/yaw fit best. Below the
+    // best throttle: it cannot go lower without clipping a motor.
+    if scale < 1.0 || adj < 0.0 {
         adj = 0.0;
     } else if adj > 1.0 - (best + high) {
         adj = 1.0 - (best + high);
