@@ -5,8 +5,8 @@
 
 use nfft::allocate::reference_frames::{paper_octocopter, with_effectiveness};
 use nfft::allocate::{
-    attainable, AllocationMatrix, Axis, BaselineSettings, CheckSettings, MaxAuthority, Method,
-    ProgramSettings, PseudoInverse, Px4Reinvert,
+    attainable, AllocationMatrix, Anchor, Axis, BaselineSettings, CheckSettings, MaxAuthority,
+    Method, ProgramSettings, PseudoInverse, Px4Reinvert,
 };
 
 const MASS_KG: f64 = 9.4;
@@ -15,17 +15,11 @@ const G: f64 = 9.80665;
 fn cell(method: &mut dyn Method, b: &nfft::allocate::ActuationMatrix, hover_n: f64) -> String {
     let mut a = AllocationMatrix::zeros(b.ncols());
     match method.solve(b, &mut a) {
-        Err(e) => format!("refused: {e} | | "),
+        Err(e) => format!("refused: {e}"),
         Ok(solved) => {
             let reach = attainable(&a, hover_n, CheckSettings::default().bound_tolerance);
             if !reach.thrust_feasible {
-                let worst = (0..a.nrows())
-                    .map(|i| a[(i, 0)] * hover_n)
-                    .fold(
-                        f64::NAN,
-                        |m, u| if !(0.0..=1.0).contains(&u) { u } else { m },
-                    );
-                return format!("hover infeasible (u = {worst:.2}) | | ");
+                return "hover thrust out of [0,1]".to_string();
             }
             let f = |axis: Axis| {
                 if solved.dropped == Some(axis) {
@@ -34,7 +28,7 @@ fn cell(method: &mut dyn Method, b: &nfft::allocate::ActuationMatrix, hover_n: f
                     format!("{:.2}", reach.symmetric_nm(axis))
                 }
             };
-            format!("{} | {} | {}", f(Axis::Roll), f(Axis::Pitch), f(Axis::Yaw))
+            format!("{} / {} / {}", f(Axis::Roll), f(Axis::Pitch), f(Axis::Yaw))
         }
     }
 }
@@ -44,11 +38,16 @@ fn main() {
     let total_n: f64 = b0.row(0).iter().sum();
     let hover_n = MASS_KG * G;
     let h = hover_n / total_n;
-    let mut lp = MaxAuthority::new(
+    let settings = ProgramSettings {
+        hover_throttle: h,
+        ..ProgramSettings::default()
+    };
+    let mut lp = MaxAuthority::new(&b0, settings).expect("nominal program");
+    let mut anchored = MaxAuthority::new(
         &b0,
         ProgramSettings {
-            hover_throttle: h,
-            ..ProgramSettings::default()
+            anchor: Anchor::HoverThrust,
+            ..settings
         },
     )
     .expect("nominal program");
@@ -59,10 +58,11 @@ fn main() {
     let mut pinv = PseudoInverse::new(&b0, baseline);
     let mut px4 = Px4Reinvert::new(&b0, baseline, 0.5);
 
-    println!("Hover thrust {hover_n:.1} N (9.4 kg), h = {h:.3}; moments in N·m, the smaller of ±, with every u in [0, 1].");
+    println!("Hover thrust {hover_n:.1} N (9.4 kg), h = {h:.3}. Each cell: roll / pitch / yaw moment in N·m,");
+    println!("the smaller of the two signs, with every motor command in [0, 1] at hover thrust.");
     println!();
-    println!("| failed motor | LP roll | LP pitch | LP yaw | pinv roll | pinv pitch | pinv yaw | PX4 roll | PX4 pitch | PX4 yaw |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| failed motor | LP, eq. 32 as written | LP anchored at hover thrust | pseudo-inverse | PX4 zero-and-reinvert |");
+    println!("|---|---|---|---|---|");
     for failed in 0..=8 {
         let (label, b) = if failed == 0 {
             ("none".to_string(), b0.clone())
@@ -72,8 +72,9 @@ fn main() {
             (format!("{failed}"), with_effectiveness(&b0, &eta))
         };
         println!(
-            "| {label} | {} | {} | {} |",
+            "| {label} | {} | {} | {} | {} |",
             cell(&mut lp, &b, hover_n),
+            cell(&mut anchored, &b, hover_n),
             cell(&mut pinv, &b, hover_n),
             cell(&mut px4, &b, hover_n)
         );

@@ -2,8 +2,8 @@
 
 use nfft::allocate::reference_frames::{hexa_x, paper_octocopter, quad_x, with_effectiveness};
 use nfft::allocate::{
-    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Axis, Decision, Deviation,
-    MaxAuthority, Method, ProgramSettings, Rejection,
+    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Anchor, Axis, Decision,
+    Deviation, MaxAuthority, Method, ProgramSettings, Rejection,
 };
 
 /// Hover thrust fraction of the paper's 9.4 kg octocopter on 8 × 30 N motors.
@@ -14,12 +14,17 @@ fn octo_allocator() -> Allocator<MaxAuthority> {
 }
 
 fn octo_allocator_with(deviation: Deviation) -> Allocator<MaxAuthority> {
+    octo_allocator_anchored(deviation, Anchor::Throttle)
+}
+
+fn octo_allocator_anchored(deviation: Deviation, anchor: Anchor) -> Allocator<MaxAuthority> {
     let b0 = paper_octocopter();
     let program = MaxAuthority::new(
         &b0,
         ProgramSettings {
             hover_throttle: OCTO_H,
             deviation,
+            anchor,
             ..ProgramSettings::default()
         },
     )
@@ -118,7 +123,39 @@ fn the_squared_frobenius_variant_passes_the_same_acceptance() {
     assert_eq!(alloc.step(&b0), Decision::Applied);
 }
 
+#[test]
+fn the_hover_thrust_anchor_passes_the_same_acceptance() {
+    all_single_and_double_failures_anchored(Deviation::L1, Anchor::HoverThrust);
+    // Nominal: identical to the paper's form, so again sign(Bᵀ) up to scaling.
+    let b0 = paper_octocopter();
+    let mut paper = octo_allocator();
+    let mut anchored = octo_allocator_anchored(Deviation::L1, Anchor::HoverThrust);
+    assert_eq!(paper.step(&b0), Decision::Applied);
+    assert_eq!(anchored.step(&b0), Decision::Applied);
+    let d = (&paper.current().unwrap().a - &anchored.current().unwrap().a)
+        .abs()
+        .max();
+    assert!(d < 1e-8, "nominal differs by {d:e}");
+    // Outboard failure: every torque vertex sits at the nominal hover thrust.
+    let mut eta = [1.0; 8];
+    eta[2] = 0.0;
+    assert_eq!(
+        anchored.step(&with_effectiveness(&b0, &eta)),
+        Decision::Applied
+    );
+    assert_eq!(anchored.method().last_anchor(), Anchor::HoverThrust);
+    let hover = anchored.current().unwrap().envelope.hover_thrust_n;
+    assert!(
+        (hover - OCTO_H * 240.0).abs() < 1e-6,
+        "hover vertex at {hover} N"
+    );
+}
+
 fn all_single_and_double_failures(deviation: Deviation) {
+    all_single_and_double_failures_anchored(deviation, Anchor::Throttle);
+}
+
+fn all_single_and_double_failures_anchored(deviation: Deviation, anchor: Anchor) {
     let b0 = paper_octocopter();
     let mut cases = Vec::new();
     for i in 0..8 {
@@ -132,7 +169,7 @@ fn all_single_and_double_failures(deviation: Deviation) {
     assert_eq!(cases.len(), 36);
     let (mut applied, mut dropped, mut refused) = (0, 0, 0);
     for failed in &cases {
-        let mut alloc = octo_allocator_with(deviation);
+        let mut alloc = octo_allocator_anchored(deviation, anchor);
         let mut eta = [1.0; 8];
         for &f in failed {
             eta[f] = 0.0;

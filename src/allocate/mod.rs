@@ -23,7 +23,7 @@ pub use baselines::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose}
 pub use checks::{CheckFailure, CheckReport, CheckSettings};
 pub use envelope::{attainable, Attainable, Envelope};
 pub use factors::{AxisGains, FactorError};
-pub use program::{Deviation, MaxAuthority, ProgramError, ProgramSettings};
+pub use program::{Anchor, Deviation, MaxAuthority, ProgramError, ProgramSettings};
 
 use nalgebra::{Dyn, Matrix4xX, OMatrix, U4};
 

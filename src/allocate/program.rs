@@ -29,6 +29,18 @@ pub enum Deviation {
     SquaredFrobenius,
 }
 
+/// Where the torque vertices of eq. 32 sit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Anchor {
+    /// As the paper writes it: at h·Ā_T with 0 ≤ Ā_T ≤ 1 and B_T·Ā_T maximised. After a
+    /// failure B_T·Ā_T shrinks, so the vertices sit below the thrust the vehicle hovers at.
+    Throttle,
+    /// At the nominal hover thrust: h·B_T·Ā_T = h·Σ B0_T (and h·Ā_T ≤ 1 in place of Ā_T ≤ 1),
+    /// so the authority is maximised where the vehicle actually flies. Falls back to
+    /// `Throttle` when the remaining motors cannot hold hover thrust with zero torque.
+    HoverThrust,
+}
+
 /// Settings of the program. `hover_throttle` is the paper's h.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProgramSettings {
@@ -37,6 +49,7 @@ pub struct ProgramSettings {
     /// λ of the ℓ1 deviation term, relative to the normalised authority terms.
     pub deviation_weight: f64,
     pub deviation: Deviation,
+    pub anchor: Anchor,
     /// Solver wall-clock limit per solve (s); past it the solve reports `Timeout`.
     pub time_limit_s: f64,
     pub max_iterations: u32,
@@ -52,6 +65,7 @@ impl Default for ProgramSettings {
             hover_throttle: 0.5,
             deviation_weight: 1e-3,
             deviation: Deviation::L1,
+            anchor: Anchor::HoverThrust,
             time_limit_s: 0.05,
             max_iterations: 100,
             max_condition: 1e4,
@@ -132,8 +146,9 @@ struct ColumnProgram {
     cols: [usize; 4],
     k: usize,
     m: usize,
-    h: f64,
     lambda: f64,
+    /// Weight of B_T·Ā_T in the objective: h, or 0 when it is pinned by the hover anchor.
+    thrust_weight: f64,
     deviation: Deviation,
     /// Ā0 column-stacked over the kept columns (enters q for the squared penalty).
     target: Vec<f64>,
@@ -157,8 +172,10 @@ impl ColumnProgram {
         cols: &[usize],
         target: &AllocationMatrix,
         s: &ProgramSettings,
+        anchor: Anchor,
     ) -> Result<Self, ProgramError> {
         let m = b0.ncols();
+        let anchored = anchor == Anchor::HoverThrust;
         let k = cols.len();
         let h = s.hover_throttle;
         let slacks = s.deviation == Deviation::L1;
@@ -174,6 +191,13 @@ impl ColumnProgram {
             rhs: vec![],
         };
 
+        // Anchored at hover thrust: B_T·Ā_T = Σ B0_T, so that h·Ā_T gives h·Σ B0_T newtons.
+        if anchored {
+            for i in 0..m {
+                t.push(a_var(0, i), b0[(0, i)], Some((0, i)));
+            }
+            t.end_row(b0.row(0).iter().sum());
+        }
         // Equalities: each column acts on its own axis only (B_{others}·Ā_c = 0).
         for (ci, &c) in cols.iter().enumerate() {
             for &r in cols.iter() {
@@ -187,9 +211,9 @@ impl ColumnProgram {
             }
         }
         let zero_rows = t.rows;
-        // 0 ≤ Ā_T ≤ 1.
+        // 0 ≤ Ā_T ≤ 1 (the thrust vertex), or 0 ≤ h·Ā_T ≤ 1 when anchored at hover thrust.
         for i in 0..m {
-            t.push(a_var(0, i), 1.0, None);
+            t.push(a_var(0, i), if anchored { h } else { 1.0 }, None);
             t.end_row(1.0);
             t.push(a_var(0, i), -1.0, None);
             t.end_row(0.0);
@@ -283,8 +307,8 @@ impl ColumnProgram {
             cols: cols_arr,
             k,
             m,
-            h,
             lambda: s.deviation_weight,
+            thrust_weight: if anchored { 0.0 } else { h },
             deviation: s.deviation,
             target: target_vec,
             solver,
@@ -335,7 +359,7 @@ impl ColumnProgram {
         let m = self.m;
         for ci in 0..self.k {
             let c = self.cols[ci];
-            let weight = if ci == 0 { self.h } else { 2.0 };
+            let weight = if ci == 0 { self.thrust_weight } else { 2.0 };
             for i in 0..m {
                 let var = self.a_var(ci, i);
                 self.q[var] = -weight * b[(c, i)] / scales[c];
@@ -372,6 +396,9 @@ pub struct MaxAuthority {
     scales: [f64; 4],
     full: ColumnProgram,
     no_yaw: ColumnProgram,
+    /// The same two set-ups anchored at hover thrust, when `Anchor::HoverThrust` is chosen.
+    anchored: Option<(ColumnProgram, ColumnProgram)>,
+    last_anchor: Anchor,
     abar: AllocationMatrix,
     nominal_abar: AllocationMatrix,
     nominal: AllocationMatrix,
@@ -428,16 +455,26 @@ impl MaxAuthority {
                 };
             }
         }
-        let full =
-            ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
-        let no_yaw =
-            ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
+        let setup = |cols: &[usize], anchor| {
+            ColumnProgram::new(b0, cols, &guess, &settings, anchor).map_err(Rejection::Solver)
+        };
+        let full = setup(&[0, 1, 2, 3], Anchor::Throttle)?;
+        let no_yaw = setup(&[0, 1, 2], Anchor::Throttle)?;
+        let anchored = match settings.anchor {
+            Anchor::Throttle => None,
+            Anchor::HoverThrust => Some((
+                setup(&[0, 1, 2, 3], Anchor::HoverThrust)?,
+                setup(&[0, 1, 2], Anchor::HoverThrust)?,
+            )),
+        };
         let mut me = MaxAuthority {
             settings,
             m,
             scales,
             full,
             no_yaw,
+            anchored,
+            last_anchor: Anchor::Throttle,
             abar: AllocationMatrix::zeros(m),
             nominal_abar: AllocationMatrix::zeros(m),
             nominal: AllocationMatrix::zeros(m),
@@ -451,6 +488,10 @@ impl MaxAuthority {
         let target = me.abar.clone();
         me.full.set_target(&target).map_err(Rejection::Solver)?;
         me.no_yaw.set_target(&target).map_err(Rejection::Solver)?;
+        if let Some((full, no_yaw)) = me.anchored.as_mut() {
+            full.set_target(&target).map_err(Rejection::Solver)?;
+            no_yaw.set_target(&target).map_err(Rejection::Solver)?;
+        }
         me.nominal_abar.copy_from(&target);
         let g0 = me.gram(b0, None);
         for c in 0..4 {
@@ -498,6 +539,11 @@ impl MaxAuthority {
         f
     }
 
+    /// Which form the last solve used (a hover-thrust anchor falls back to `Throttle`).
+    pub fn last_anchor(&self) -> Anchor {
+        self.last_anchor
+    }
+
     /// Interior-point iterations of the last solve.
     pub fn iterations(&self) -> u32 {
         self.last_iterations
@@ -511,6 +557,10 @@ impl MaxAuthority {
     ) -> Result<(), ProgramError> {
         self.full.set_limits(max_iterations, time_limit_s)?;
         self.no_yaw.set_limits(max_iterations, time_limit_s)?;
+        if let Some((full, no_yaw)) = self.anchored.as_mut() {
+            full.set_limits(max_iterations, time_limit_s)?;
+            no_yaw.set_limits(max_iterations, time_limit_s)?;
+        }
         self.settings.max_iterations = max_iterations;
         self.settings.time_limit_s = time_limit_s;
         Ok(())
@@ -568,14 +618,32 @@ impl Method for MaxAuthority {
         let mut g;
         loop {
             self.abar.fill(0.0);
-            let program = if dropped == Some(Axis::Yaw) {
-                &mut self.no_yaw
-            } else {
-                &mut self.full
+            let no_yaw = dropped == Some(Axis::Yaw);
+            let mut anchored_result = None;
+            if let Some((full, reduced)) = self.anchored.as_mut() {
+                let program = if no_yaw { reduced } else { full };
+                anchored_result = Some(program.solve(b, &self.scales, &mut self.abar));
+            }
+            self.last_iterations = match anchored_result {
+                Some(Ok(iterations)) => {
+                    self.last_anchor = Anchor::HoverThrust;
+                    iterations
+                }
+                // Hover thrust out of reach with zero torque (or no anchored set-up): the
+                // paper's form still gives the best the motors can do.
+                _ => {
+                    self.abar.fill(0.0);
+                    self.last_anchor = Anchor::Throttle;
+                    let program = if no_yaw {
+                        &mut self.no_yaw
+                    } else {
+                        &mut self.full
+                    };
+                    program
+                        .solve(b, &self.scales, &mut self.abar)
+                        .map_err(Rejection::Solver)?
+                }
             };
-            self.last_iterations = program
-                .solve(b, &self.scales, &mut self.abar)
-                .map_err(Rejection::Solver)?;
             g = self.gram(b, dropped);
             for c in 0..4 {
                 self.last_authority[c] = if dropped.map(Axis::index) == Some(c) {
@@ -617,10 +685,18 @@ impl Method for MaxAuthority {
         if let Some(axis) = dropped {
             out.column_mut(axis.index()).fill(0.0);
         }
-        let thrust_max_n = g[(0, 0)];
+        // The thrust vertex: Ā_T itself in the paper's form (Ā_T ≤ 1); when anchored, Ā_T
+        // scaled until its largest entry reaches 1.
+        let thrust_max_n = match self.last_anchor {
+            Anchor::Throttle => g[(0, 0)],
+            Anchor::HoverThrust => {
+                let peak = (0..self.m).fold(0.0f64, |p, i| p.max(self.abar[(i, 0)]));
+                g[(0, 0)] / peak.max(1.0)
+            }
+        };
         let envelope = Envelope {
             thrust_max_n,
-            hover_thrust_n: self.settings.hover_throttle * thrust_max_n,
+            hover_thrust_n: self.settings.hover_throttle * g[(0, 0)],
             torque_nm: [
                 self.last_authority[1],
                 self.last_authority[2],
