@@ -5,10 +5,6 @@
 //! from: the nominal B0, or B0·diag(η̂) from the estimator (eq. 4). Every method implements
 //! [`Method`]; [`Allocator`] runs one, checks the result and keeps the last good allocation.
 
-// `!(x <= limit)` is on purpose throughout: a NaN must fail the test, and `x > limit` would
-// let it through.
-#![allow(clippy::neg_cmp_op_on_partial_ord)]
-
 pub mod allocator;
 pub mod baselines;
 pub mod checks;
