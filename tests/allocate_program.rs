@@ -271,9 +271,17 @@ fn quad_x_with_one_motor_out_reports_yaw_not_controllable() {
                     cur.report.yaw_coupling
                 );
             }
-            Decision::KeptLastGood(Rejection::Uncontrollable { .. }) => {
-                // Also acceptable: refused, and the matrix in force is still the last good one.
+            Decision::KeptLastGood(
+                r @ Rejection::Uncontrollable {
+                    yaw_given_up: true, ..
+                },
+            ) => {
+                // Yaw lost first, and then no static hover with two-sided roll and pitch is
+                // left (u ≥ 0 pins the motor opposite the failed one to zero): refused, and
+                // the matrix in force is still the last good one.
                 assert_eq!(alloc.current().unwrap().dropped, None);
+                assert!(r.to_string().contains("yaw is not controllable"), "{r}");
+                println!("quad motor {} out: refused: {r}", f + 1);
             }
             other => panic!(
                 "quad motor {} out: expected yaw dropped, got {other:?}",

@@ -70,6 +70,7 @@ fn right_pseudo_inverse(
     let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
         axis: Axis::Roll,
         detail: "B·Bᵀ is singular",
+        yaw_given_up: dropped.is_some(),
     })?;
     for i in 0..m {
         for c in 0..4 {
@@ -180,6 +181,7 @@ impl Method for SignTranspose {
                 return Err(Rejection::Uncontrollable {
                     axis: Axis::ALL[c],
                     detail: "sign(Bᵀ) gives no authority",
+                    yaw_given_up: dropped.is_some(),
                 });
             }
             out.column_mut(c).scale_mut(1.0 / diag);

@@ -61,6 +61,7 @@ pub fn axis_to_drop(
         return Err(Rejection::Uncontrollable {
             axis: Axis::Thrust,
             detail: "the nominal actuation matrix has an all-zero row",
+            yaw_given_up: false,
         });
     }
     let (all, without_yaw) = conditions(b, scales);
@@ -72,6 +73,7 @@ pub fn axis_to_drop(
         Err(Rejection::Uncontrollable {
             axis: Axis::Roll,
             detail: "thrust, roll and pitch are not independent even with yaw given up",
+            yaw_given_up: true,
         })
     }
 }

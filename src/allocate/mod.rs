@@ -81,12 +81,26 @@ pub enum Rejection {
         motor: usize,
         value: f64,
     },
-    #[error("{axis} is not controllable with the remaining motors ({detail})")]
-    Uncontrollable { axis: Axis, detail: &'static str },
+    /// `yaw_given_up`: yaw was found not controllable and dropped first, and then `axis` failed
+    /// too (a quad-X with one motor out: no static hover with two-sided roll and pitch).
+    #[error("{axis} is not controllable with the remaining motors ({detail}){}", yaw_note(*.yaw_given_up))]
+    Uncontrollable {
+        axis: Axis,
+        detail: &'static str,
+        yaw_given_up: bool,
+    },
     #[error("solver stopped without a solution: {0}")]
     Solver(program::ProgramError),
     #[error("allocation failed its check: {0}")]
     Check(checks::CheckFailure),
+}
+
+fn yaw_note(yaw_given_up: bool) -> &'static str {
+    if yaw_given_up {
+        "; yaw is not controllable either and was given up first"
+    } else {
+        ""
+    }
 }
 
 /// What a method produced before checking: which axes it kept and the envelope it promises.

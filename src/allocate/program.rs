@@ -436,6 +436,7 @@ impl MaxAuthority {
             return Err(Rejection::Uncontrollable {
                 axis: Axis::Thrust,
                 detail: "the nominal actuation matrix has an all-zero row",
+                yaw_given_up: false,
             });
         }
         // First target: the paper's nominal answer, thrust 1 and min(h, 1−h)·sign(B0ᵀ).
@@ -499,6 +500,7 @@ impl MaxAuthority {
                 return Err(Rejection::Uncontrollable {
                     axis: Axis::ALL[c],
                     detail: "the nominal vehicle has no authority on this axis",
+                    yaw_given_up: false,
                 });
             }
             me.nominal_authority[c] = g0[(c, c)];
@@ -509,6 +511,7 @@ impl MaxAuthority {
             return Err(Rejection::Uncontrollable {
                 axis: Axis::Yaw,
                 detail: "the nominal vehicle cannot control yaw",
+                yaw_given_up: false,
             });
         }
         me.nominal = nominal;
@@ -662,6 +665,7 @@ impl Method for MaxAuthority {
                     return Err(Rejection::Uncontrollable {
                         axis,
                         detail: "authority below the minimum fraction of nominal",
+                        yaw_given_up: dropped.is_some(),
                     });
                 }
             }
@@ -672,6 +676,7 @@ impl Method for MaxAuthority {
         let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
             axis: Axis::Roll,
             detail: "B·Ā is singular",
+            yaw_given_up: dropped.is_some(),
         })?;
         for i in 0..self.m {
             for c in 0..4 {
