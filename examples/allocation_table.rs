@@ -28,7 +28,13 @@ fn cell(method: &mut dyn Method, b: &nfft::allocate::ActuationMatrix, hover_n: f
                     format!("{:.2}", reach.symmetric_nm(axis))
                 }
             };
-            format!("{} / {} / {}", f(Axis::Roll), f(Axis::Pitch), f(Axis::Yaw))
+            format!(
+                "{} / {} / {}; {:.0} N",
+                f(Axis::Roll),
+                f(Axis::Pitch),
+                f(Axis::Yaw),
+                solved.envelope.thrust_max_n
+            )
         }
     }
 }
@@ -40,6 +46,7 @@ fn main() {
     let h = hover_n / total_n;
     let settings = ProgramSettings {
         hover_throttle: h,
+        anchor: Anchor::Throttle,
         ..ProgramSettings::default()
     };
     let mut lp = MaxAuthority::new(&b0, settings).expect("nominal program");
@@ -59,7 +66,8 @@ fn main() {
     let mut px4 = Px4Reinvert::new(&b0, baseline, 0.5);
 
     println!("Hover thrust {hover_n:.1} N (9.4 kg), h = {h:.3}. Each cell: roll / pitch / yaw moment in N·m,");
-    println!("the smaller of the two signs, with every motor command in [0, 1] at hover thrust.");
+    println!("the smaller of the two signs, with every motor command in [0, 1] at hover thrust; then the");
+    println!("largest collective thrust the allocation reaches with zero torque.");
     println!();
     println!("| failed motor | LP, eq. 32 as written | LP anchored at hover thrust | pseudo-inverse | PX4 zero-and-reinvert |");
     println!("|---|---|---|---|---|");
