@@ -13,6 +13,7 @@ pub mod envelope;
 pub mod factors;
 pub mod program;
 pub mod reference_frames;
+pub mod stage;
 
 pub use allocator::{Allocator, AllocatorSettings, Decision};
 pub use baselines::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
@@ -20,6 +21,7 @@ pub use checks::{CheckFailure, CheckReport, CheckSettings};
 pub use envelope::{attainable, Attainable, Envelope};
 pub use factors::{AxisGains, FactorError};
 pub use program::{Anchor, Deviation, MaxAuthority, ProgramError, ProgramSettings};
+pub use stage::{AllocationStage, StageError, StageOutput, StageSettings};
 
 use nalgebra::{Dyn, Matrix4xX, OMatrix, U4};
 
@@ -93,6 +95,8 @@ pub enum Rejection {
     Solver(program::ProgramError),
     #[error("allocation failed its check: {0}")]
     Check(checks::CheckFailure),
+    #[error("allocation cannot become a factor table: {0}")]
+    Factors(factors::FactorError),
 }
 
 fn yaw_note(yaw_given_up: bool) -> &'static str {
