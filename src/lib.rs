@@ -13,9 +13,11 @@
 pub mod allocate;
 pub mod bench;
 pub mod channel;
+pub mod cli;
 pub mod estimate;
 pub mod link;
 pub mod model;
 pub mod scripting;
+pub mod sim;
 pub mod sitl;
 pub mod telemetry;
