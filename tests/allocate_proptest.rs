@@ -78,3 +78,28 @@ proptest! {
         let _ = MaxAuthority::new(&b, ProgramSettings::default());
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 100, .. ProptestConfig::default() })]
+
+    /// Whatever the estimator hands over, the table in force is finite and has every motor.
+    #[test]
+    fn stage_tables_stay_finite(
+        etas in prop::collection::vec(
+            prop::collection::vec(prop_oneof![Just(0.0), Just(1.0), -0.5..1.5f64, Just(f64::NAN), Just(f64::NEG_INFINITY)], 8),
+            1..4,
+        ),
+    ) {
+        let b0 = paper_octocopter();
+        let stock = nfft::allocate::factors::normalised_table(&b0.transpose().into_owned().fixed_columns::<4>(0).into_owned()).unwrap();
+        let mut stage = nfft::allocate::AllocationStage::new(&b0, &stock, nfft::allocate::StageSettings {
+            program: ProgramSettings { hover_throttle: 0.384, ..ProgramSettings::default() },
+            ..nfft::allocate::StageSettings::default()
+        }).unwrap();
+        for eta in &etas {
+            let out = stage.step(eta);
+            prop_assert!(out.table.is_finite());
+            prop_assert_eq!(out.table.len(), 8);
+        }
+    }
+}

@@ -79,3 +79,13 @@ fn bad_effectiveness_keeps_the_table_in_force() {
     ));
     assert_eq!(out.table, good.table);
 }
+
+/// The stage is owned by one tokio task; it has to move there.
+#[test]
+fn the_stage_can_move_to_another_thread() {
+    fn assert_send<T: Send>() {}
+    assert_send::<AllocationStage>();
+    let (_, mut s) = stage(true);
+    let handle = std::thread::spawn(move || s.step(&[1.0; 8]).decision);
+    assert_eq!(handle.join().unwrap(), Decision::Applied);
+}
