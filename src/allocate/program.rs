@@ -212,11 +212,10 @@ impl ColumnProgram {
         }
         let zero_rows = t.rows;
         // 0 ≤ Ā_T ≤ 1 (the thrust vertex), or 0 ≤ h·Ā_T ≤ 1 when anchored at hover thrust.
+        // Ā_T ≥ 0 needs no row of its own: 0 ≤ h·Ā_T ± Ā_c below implies it (k ≥ 3 always).
         for i in 0..m {
             t.push(a_var(0, i), if anchored { h } else { 1.0 }, None);
             t.end_row(1.0);
-            t.push(a_var(0, i), -1.0, None);
-            t.end_row(0.0);
         }
         // 0 ≤ h·Ā_T ± Ā_c ≤ 1 for each torque column.
         for ci in 1..k {
