@@ -50,6 +50,9 @@ pub struct ProgramSettings {
     pub deviation_weight: f64,
     pub deviation: Deviation,
     pub anchor: Anchor,
+    /// With `Anchor::HoverThrust`: the thrust reach T_max along Ā_T must be at least this times
+    /// the hover thrust (every motor keeps room to climb), else the paper's form is used.
+    pub min_thrust_margin: f64,
     /// Solver wall-clock limit per solve (s); past it the solve reports `Timeout`.
     pub time_limit_s: f64,
     pub max_iterations: u32,
@@ -66,6 +69,7 @@ impl Default for ProgramSettings {
             deviation_weight: 1e-3,
             deviation: Deviation::L1,
             anchor: Anchor::HoverThrust,
+            min_thrust_margin: 1.15,
             time_limit_s: 0.05,
             max_iterations: 100,
             max_condition: 1e4,
@@ -211,10 +215,16 @@ impl ColumnProgram {
             }
         }
         let zero_rows = t.rows;
-        // 0 ≤ Ā_T ≤ 1 (the thrust vertex), or 0 ≤ h·Ā_T ≤ 1 when anchored at hover thrust.
+        // Ā_T ≤ 1 (the thrust vertex), or h·margin·Ā_T ≤ 1 when anchored at hover thrust, so
+        // that collective thrust along Ā_T reaches margin × hover.
         // Ā_T ≥ 0 needs no row of its own: 0 ≤ h·Ā_T ± Ā_c below implies it (k ≥ 3 always).
         for i in 0..m {
-            t.push(a_var(0, i), if anchored { h } else { 1.0 }, None);
+            let coefficient = if anchored {
+                h * s.min_thrust_margin
+            } else {
+                1.0
+            };
+            t.push(a_var(0, i), coefficient, None);
             t.end_row(1.0);
         }
         // 0 ≤ h·Ā_T ± Ā_c ≤ 1 for each torque column.
@@ -423,6 +433,11 @@ impl MaxAuthority {
         if !(h > 0.0 && h < 1.0) {
             return Err(Rejection::Solver(ProgramError::Settings(
                 "hover_throttle must lie strictly between 0 and 1",
+            )));
+        }
+        if !(settings.min_thrust_margin >= 1.0 && settings.min_thrust_margin * h < 1.0) {
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "min_thrust_margin must be at least 1 and below 1/hover_throttle",
             )));
         }
         if !(settings.deviation_weight > 0.0 && settings.deviation_weight.is_finite()) {
