@@ -351,33 +351,63 @@ fn bad_input_keeps_the_last_good_allocation_and_says_why() {
 }
 
 #[test]
-fn solver_timeout_keeps_the_last_good_allocation() {
+fn solver_iteration_limit_keeps_the_last_good_allocation() {
     let b0 = paper_octocopter();
     let settings = ProgramSettings {
         hover_throttle: OCTO_H,
         ..ProgramSettings::default()
     };
-    let mut program = MaxAuthority::new(&b0, settings).unwrap();
-    let mut out = AllocationMatrix::zeros(8);
-    program.solve(&b0, &mut out).unwrap();
-    // A one-iteration limit cannot converge: the solver's own stop must come back as a reason.
-    let tight = ProgramSettings {
-        max_iterations: 1,
-        ..settings
-    };
-    let starved = MaxAuthority::new(&b0, settings).unwrap();
-    let nominal = starved.nominal().clone();
-    let mut alloc = Allocator::new(starved, Some(nominal), AllocatorSettings::default());
+    // The allocation a fresh program gives at B0: what must stay in force.
+    let mut reference = MaxAuthority::new(&b0, settings).unwrap();
+    let mut nominal_a = AllocationMatrix::zeros(8);
+    reference.solve(&b0, &mut nominal_a).unwrap();
+
+    let program = MaxAuthority::new(&b0, settings).unwrap();
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
     assert_eq!(alloc.step(&b0), Decision::Applied);
+    // One interior-point iteration cannot converge.
     alloc
         .method_mut()
-        .set_limits(tight.max_iterations, tight.time_limit_s)
+        .set_limits(1, settings.time_limit_s)
         .unwrap();
     let mut eta = [1.0; 8];
     eta[2] = 0.0;
     match alloc.step(&with_effectiveness(&b0, &eta)) {
-        Decision::KeptLastGood(Rejection::Solver(e)) => println!("starved solver: {e}"),
-        d => panic!("expected the solver's stop to keep the last good allocation, got {d:?}"),
+        Decision::KeptLastGood(Rejection::Solver(nfft::allocate::ProgramError::MaxIterations)) => {}
+        d => panic!("expected the iteration limit to keep the last good allocation, got {d:?}"),
     }
-    assert_eq!(alloc.current().unwrap().a, out);
+    assert_eq!(alloc.current().unwrap().a, nominal_a);
+}
+
+#[test]
+fn solver_time_limit_keeps_the_last_good_allocation() {
+    let b0 = paper_octocopter();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: OCTO_H,
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
+    assert_eq!(alloc.step(&b0), Decision::Applied);
+    let good = alloc.current().unwrap().a.clone();
+    // A time limit no solve can meet: clarabel stops with MaxTime.
+    alloc.method_mut().set_limits(100, 1e-9).unwrap();
+    let mut eta = [1.0; 8];
+    eta[5] = 0.0;
+    match alloc.step(&with_effectiveness(&b0, &eta)) {
+        Decision::KeptLastGood(Rejection::Solver(nfft::allocate::ProgramError::Timeout)) => {}
+        d => panic!("expected a timeout, got {d:?}"),
+    }
+    assert_eq!(alloc.current().unwrap().a, good);
+    // Limits restored: the next step solves again.
+    alloc.method_mut().set_limits(100, 0.05).unwrap();
+    assert_eq!(
+        alloc.step(&with_effectiveness(&b0, &eta)),
+        Decision::Applied
+    );
 }

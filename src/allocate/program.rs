@@ -646,8 +646,12 @@ impl Method for MaxAuthority {
                     self.last_anchor = Anchor::HoverThrust;
                     iterations
                 }
-                // Hover thrust out of reach with zero torque (or no anchored set-up): the
-                // paper's form still gives the best the motors can do.
+                // Out of time or iterations: the paper's form would not fit either.
+                Some(Err(e @ (ProgramError::Timeout | ProgramError::MaxIterations))) => {
+                    return Err(Rejection::Solver(e));
+                }
+                // Hover thrust out of reach with zero torque and the margin (or no anchored
+                // set-up): the paper's form still gives the best the motors can do.
                 _ => {
                     self.abar.fill(0.0);
                     self.last_anchor = Anchor::Throttle;
