@@ -411,3 +411,30 @@ fn solver_time_limit_keeps_the_last_good_allocation() {
         Decision::Applied
     );
 }
+
+#[test]
+fn a_wrong_sized_output_is_refused_not_a_panic() {
+    use nfft::allocate::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
+    let b0 = paper_octocopter();
+    let s = BaselineSettings {
+        hover_thrust_n: 92.2,
+        max_condition: 1e4,
+    };
+    let mut wrong = AllocationMatrix::zeros(6);
+    let mut lp = MaxAuthority::new(&b0, ProgramSettings::default()).unwrap();
+    let methods: [&mut dyn Method; 4] = [
+        &mut lp,
+        &mut PseudoInverse::new(&b0, s),
+        &mut SignTranspose::new(&b0, s),
+        &mut Px4Reinvert::new(&b0, s, 0.5),
+    ];
+    for m in methods {
+        assert!(matches!(
+            m.solve(&b0, &mut wrong),
+            Err(Rejection::WrongMotorCount {
+                expected: 8,
+                got: 6
+            })
+        ));
+    }
+}

@@ -8,7 +8,10 @@ use nalgebra::Matrix4;
 
 use super::controllability::{axis_to_drop, row_scales};
 use super::envelope::{attainable, Envelope};
-use super::{validate_input, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
+use super::{
+    validate_input, validate_output, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection,
+    Solved,
+};
 
 /// What every baseline needs to know about the vehicle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -117,6 +120,7 @@ impl Method for PseudoInverse {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         right_pseudo_inverse(b, dropped, out)?;
         Ok(Solved {
@@ -157,6 +161,7 @@ impl Method for SignTranspose {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         for c in 0..4 {
             let tiny = 1e-9 * self.scales[c];
@@ -242,6 +247,7 @@ impl Method for Px4Reinvert {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         if self.m > crate::model::MAX_MOTORS {
             return Err(Rejection::WrongMotorCount {
                 expected: crate::model::MAX_MOTORS,

@@ -152,6 +152,17 @@ impl Allocation {
     }
 }
 
+/// Checks that the output matrix has one row per motor.
+pub fn validate_output(out: &AllocationMatrix, motors: usize) -> Result<(), Rejection> {
+    if out.nrows() != motors {
+        return Err(Rejection::WrongMotorCount {
+            expected: motors,
+            got: out.nrows(),
+        });
+    }
+    Ok(())
+}
+
 /// Validates the shape and the entries of B. No allocation.
 pub fn validate_input(b: &ActuationMatrix, motors: usize) -> Result<(), Rejection> {
     if b.ncols() != motors {
