@@ -46,6 +46,8 @@ pub struct CheckReport {
 /// Why a check failed.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum CheckFailure {
+    #[error("allocation has {rows} motor rows but B has {cols} motor columns")]
+    Shape { rows: usize, cols: usize },
     #[error(
         "allocation entry (motor {motor}, column {axis}) is {value}, expected a finite number"
     )]
@@ -90,6 +92,12 @@ pub fn check(
     settings: &CheckSettings,
 ) -> Result<CheckReport, CheckFailure> {
     let m = a.nrows();
+    if b.ncols() != m {
+        return Err(CheckFailure::Shape {
+            rows: m,
+            cols: b.ncols(),
+        });
+    }
     let mut report = CheckReport {
         min_u: f64::INFINITY,
         max_u: f64::NEG_INFINITY,
