@@ -8,6 +8,7 @@
 pub mod allocator;
 pub mod baselines;
 pub mod checks;
+mod column_program;
 pub mod controllability;
 pub mod envelope;
 pub mod factors;
