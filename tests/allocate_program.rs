@@ -2,19 +2,29 @@
 
 use nfft::allocate::reference_frames::{hexa_x, paper_octocopter, quad_x, with_effectiveness};
 use nfft::allocate::{
-    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Axis, Decision, MaxAuthority,
-    Method, ProgramSettings, Rejection,
+    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Anchor, Axis, Decision,
+    Deviation, MaxAuthority, Method, ProgramSettings, Rejection,
 };
 
 /// Hover thrust fraction of the paper's 9.4 kg octocopter on 8 × 30 N motors.
 const OCTO_H: f64 = 9.4 * 9.80665 / 240.0;
 
 fn octo_allocator() -> Allocator<MaxAuthority> {
+    octo_allocator_with(Deviation::L1)
+}
+
+fn octo_allocator_with(deviation: Deviation) -> Allocator<MaxAuthority> {
+    octo_allocator_anchored(deviation, Anchor::Throttle)
+}
+
+fn octo_allocator_anchored(deviation: Deviation, anchor: Anchor) -> Allocator<MaxAuthority> {
     let b0 = paper_octocopter();
     let program = MaxAuthority::new(
         &b0,
         ProgramSettings {
             hover_throttle: OCTO_H,
+            deviation,
+            anchor,
             ..ProgramSettings::default()
         },
     )
@@ -102,6 +112,50 @@ fn nominal_octocopter_equals_sign_of_b_transpose_up_to_eq33_scaling() {
 
 #[test]
 fn every_single_and_double_octocopter_failure_is_checked_or_drops_an_axis() {
+    all_single_and_double_failures(Deviation::L1);
+}
+
+#[test]
+fn the_squared_frobenius_variant_passes_the_same_acceptance() {
+    all_single_and_double_failures(Deviation::SquaredFrobenius);
+    let b0 = paper_octocopter();
+    let mut alloc = octo_allocator_with(Deviation::SquaredFrobenius);
+    assert_eq!(alloc.step(&b0), Decision::Applied);
+}
+
+#[test]
+fn the_hover_thrust_anchor_passes_the_same_acceptance() {
+    all_single_and_double_failures_anchored(Deviation::L1, Anchor::HoverThrust);
+    // Nominal: identical to the paper's form, so again sign(Bᵀ) up to scaling.
+    let b0 = paper_octocopter();
+    let mut paper = octo_allocator();
+    let mut anchored = octo_allocator_anchored(Deviation::L1, Anchor::HoverThrust);
+    assert_eq!(paper.step(&b0), Decision::Applied);
+    assert_eq!(anchored.step(&b0), Decision::Applied);
+    let d = (&paper.current().unwrap().a - &anchored.current().unwrap().a)
+        .abs()
+        .max();
+    assert!(d < 1e-8, "nominal differs by {d:e}");
+    // Outboard failure: every torque vertex sits at the nominal hover thrust.
+    let mut eta = [1.0; 8];
+    eta[2] = 0.0;
+    assert_eq!(
+        anchored.step(&with_effectiveness(&b0, &eta)),
+        Decision::Applied
+    );
+    assert_eq!(anchored.method().last_anchor(), Anchor::HoverThrust);
+    let hover = anchored.current().unwrap().envelope.hover_thrust_n;
+    assert!(
+        (hover - OCTO_H * 240.0).abs() < 1e-6,
+        "hover vertex at {hover} N"
+    );
+}
+
+fn all_single_and_double_failures(deviation: Deviation) {
+    all_single_and_double_failures_anchored(deviation, Anchor::Throttle);
+}
+
+fn all_single_and_double_failures_anchored(deviation: Deviation, anchor: Anchor) {
     let b0 = paper_octocopter();
     let mut cases = Vec::new();
     for i in 0..8 {
@@ -115,7 +169,7 @@ fn every_single_and_double_octocopter_failure_is_checked_or_drops_an_axis() {
     assert_eq!(cases.len(), 36);
     let (mut applied, mut dropped, mut refused) = (0, 0, 0);
     for failed in &cases {
-        let mut alloc = octo_allocator();
+        let mut alloc = octo_allocator_anchored(deviation, anchor);
         let mut eta = [1.0; 8];
         for &f in failed {
             eta[f] = 0.0;
@@ -217,9 +271,17 @@ fn quad_x_with_one_motor_out_reports_yaw_not_controllable() {
                     cur.report.yaw_coupling
                 );
             }
-            Decision::KeptLastGood(Rejection::Uncontrollable { .. }) => {
-                // Also acceptable: refused, and the matrix in force is still the last good one.
+            Decision::KeptLastGood(
+                r @ Rejection::Uncontrollable {
+                    yaw_given_up: true, ..
+                },
+            ) => {
+                // Yaw lost first, and then no static hover with two-sided roll and pitch is
+                // left (u ≥ 0 pins the motor opposite the failed one to zero): refused, and
+                // the matrix in force is still the last good one.
                 assert_eq!(alloc.current().unwrap().dropped, None);
+                assert!(r.to_string().contains("yaw is not controllable"), "{r}");
+                println!("quad motor {} out: refused: {r}", f + 1);
             }
             other => panic!(
                 "quad motor {} out: expected yaw dropped, got {other:?}",
@@ -289,33 +351,90 @@ fn bad_input_keeps_the_last_good_allocation_and_says_why() {
 }
 
 #[test]
-fn solver_timeout_keeps_the_last_good_allocation() {
+fn solver_iteration_limit_keeps_the_last_good_allocation() {
     let b0 = paper_octocopter();
     let settings = ProgramSettings {
         hover_throttle: OCTO_H,
         ..ProgramSettings::default()
     };
-    let mut program = MaxAuthority::new(&b0, settings).unwrap();
-    let mut out = AllocationMatrix::zeros(8);
-    program.solve(&b0, &mut out).unwrap();
-    // A one-iteration limit cannot converge: the solver's own stop must come back as a reason.
-    let tight = ProgramSettings {
-        max_iterations: 1,
-        ..settings
-    };
-    let starved = MaxAuthority::new(&b0, settings).unwrap();
-    let nominal = starved.nominal().clone();
-    let mut alloc = Allocator::new(starved, Some(nominal), AllocatorSettings::default());
+    // The allocation a fresh program gives at B0: what must stay in force.
+    let mut reference = MaxAuthority::new(&b0, settings).unwrap();
+    let mut nominal_a = AllocationMatrix::zeros(8);
+    reference.solve(&b0, &mut nominal_a).unwrap();
+
+    let program = MaxAuthority::new(&b0, settings).unwrap();
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
     assert_eq!(alloc.step(&b0), Decision::Applied);
+    // One interior-point iteration cannot converge.
     alloc
         .method_mut()
-        .set_limits(tight.max_iterations, tight.time_limit_s)
+        .set_limits(1, settings.time_limit_s)
         .unwrap();
     let mut eta = [1.0; 8];
     eta[2] = 0.0;
     match alloc.step(&with_effectiveness(&b0, &eta)) {
-        Decision::KeptLastGood(Rejection::Solver(e)) => println!("starved solver: {e}"),
-        d => panic!("expected the solver's stop to keep the last good allocation, got {d:?}"),
+        Decision::KeptLastGood(Rejection::Solver(nfft::allocate::ProgramError::MaxIterations)) => {}
+        d => panic!("expected the iteration limit to keep the last good allocation, got {d:?}"),
     }
-    assert_eq!(alloc.current().unwrap().a, out);
+    assert_eq!(alloc.current().unwrap().a, nominal_a);
+}
+
+#[test]
+fn solver_time_limit_keeps_the_last_good_allocation() {
+    let b0 = paper_octocopter();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: OCTO_H,
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
+    assert_eq!(alloc.step(&b0), Decision::Applied);
+    let good = alloc.current().unwrap().a.clone();
+    // A time limit no solve can meet: clarabel stops with MaxTime.
+    alloc.method_mut().set_limits(100, 1e-9).unwrap();
+    let mut eta = [1.0; 8];
+    eta[5] = 0.0;
+    match alloc.step(&with_effectiveness(&b0, &eta)) {
+        Decision::KeptLastGood(Rejection::Solver(nfft::allocate::ProgramError::Timeout)) => {}
+        d => panic!("expected a timeout, got {d:?}"),
+    }
+    assert_eq!(alloc.current().unwrap().a, good);
+    // Limits restored: the next step solves again.
+    alloc.method_mut().set_limits(100, 0.05).unwrap();
+    assert_eq!(
+        alloc.step(&with_effectiveness(&b0, &eta)),
+        Decision::Applied
+    );
+}
+
+#[test]
+fn a_wrong_sized_output_is_refused_not_a_panic() {
+    use nfft::allocate::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
+    let b0 = paper_octocopter();
+    let s = BaselineSettings {
+        hover_thrust_n: 92.2,
+        max_condition: 1e4,
+    };
+    let mut wrong = AllocationMatrix::zeros(6);
+    let mut lp = MaxAuthority::new(&b0, ProgramSettings::default()).unwrap();
+    let methods: [&mut dyn Method; 4] = [
+        &mut lp,
+        &mut PseudoInverse::new(&b0, s),
+        &mut SignTranspose::new(&b0, s),
+        &mut Px4Reinvert::new(&b0, s, 0.5),
+    ];
+    for m in methods {
+        assert!(matches!(
+            m.solve(&b0, &mut wrong),
+            Err(Rejection::WrongMotorCount {
+                expected: 8,
+                got: 6
+            })
+        ));
+    }
 }

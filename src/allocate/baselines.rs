@@ -8,7 +8,10 @@ use nalgebra::Matrix4;
 
 use super::controllability::{axis_to_drop, row_scales};
 use super::envelope::{attainable, Envelope};
-use super::{validate_input, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
+use super::{
+    validate_input, validate_output, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection,
+    Solved,
+};
 
 /// What every baseline needs to know about the vehicle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -70,6 +73,7 @@ fn right_pseudo_inverse(
     let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
         axis: Axis::Roll,
         detail: "B·Bᵀ is singular",
+        yaw_given_up: dropped.is_some(),
     })?;
     for i in 0..m {
         for c in 0..4 {
@@ -116,6 +120,7 @@ impl Method for PseudoInverse {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         right_pseudo_inverse(b, dropped, out)?;
         Ok(Solved {
@@ -156,6 +161,7 @@ impl Method for SignTranspose {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         let dropped = axis_to_drop(b, &self.scales, self.settings.max_condition)?;
         for c in 0..4 {
             let tiny = 1e-9 * self.scales[c];
@@ -180,6 +186,7 @@ impl Method for SignTranspose {
                 return Err(Rejection::Uncontrollable {
                     axis: Axis::ALL[c],
                     detail: "sign(Bᵀ) gives no authority",
+                    yaw_given_up: dropped.is_some(),
                 });
             }
             out.column_mut(c).scale_mut(1.0 / diag);
@@ -206,8 +213,8 @@ impl Px4Reinvert {
     pub fn new(b0: &ActuationMatrix, settings: BaselineSettings, failed_below: f64) -> Self {
         let scales = row_scales(b0);
         let mut b0_column_norm = [0.0; crate::model::MAX_MOTORS];
-        for i in 0..b0.ncols().min(crate::model::MAX_MOTORS) {
-            b0_column_norm[i] = scaled_norm(b0, &scales, i);
+        for (i, norm) in b0_column_norm.iter_mut().enumerate().take(b0.ncols()) {
+            *norm = scaled_norm(b0, &scales, i);
         }
         Px4Reinvert {
             m: b0.ncols(),
@@ -240,6 +247,7 @@ impl Method for Px4Reinvert {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         validate_input(b, self.m)?;
+        validate_output(out, self.m)?;
         if self.m > crate::model::MAX_MOTORS {
             return Err(Rejection::WrongMotorCount {
                 expected: crate::model::MAX_MOTORS,

@@ -8,18 +8,21 @@
 pub mod allocator;
 pub mod baselines;
 pub mod checks;
+mod column_program;
 pub mod controllability;
 pub mod envelope;
 pub mod factors;
 pub mod program;
 pub mod reference_frames;
+pub mod stage;
 
 pub use allocator::{Allocator, AllocatorSettings, Decision};
 pub use baselines::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
 pub use checks::{CheckFailure, CheckReport, CheckSettings};
 pub use envelope::{attainable, Attainable, Envelope};
 pub use factors::{AxisGains, FactorError};
-pub use program::{MaxAuthority, ProgramError, ProgramSettings};
+pub use program::{Anchor, Deviation, MaxAuthority, ProgramError, ProgramSettings};
+pub use stage::{AllocationStage, StageError, StageOutput, StageSettings};
 
 use nalgebra::{Dyn, Matrix4xX, OMatrix, U4};
 
@@ -81,12 +84,28 @@ pub enum Rejection {
         motor: usize,
         value: f64,
     },
-    #[error("{axis} is not controllable with the remaining motors ({detail})")]
-    Uncontrollable { axis: Axis, detail: &'static str },
+    /// `yaw_given_up`: yaw was found not controllable and dropped first, and then `axis` failed
+    /// too (a quad-X with one motor out: no static hover with two-sided roll and pitch).
+    #[error("{axis} is not controllable with the remaining motors ({detail}){}", yaw_note(*.yaw_given_up))]
+    Uncontrollable {
+        axis: Axis,
+        detail: &'static str,
+        yaw_given_up: bool,
+    },
     #[error("solver stopped without a solution: {0}")]
     Solver(program::ProgramError),
     #[error("allocation failed its check: {0}")]
     Check(checks::CheckFailure),
+    #[error("allocation cannot become a factor table: {0}")]
+    Factors(factors::FactorError),
+}
+
+fn yaw_note(yaw_given_up: bool) -> &'static str {
+    if yaw_given_up {
+        "; yaw is not controllable either and was given up first"
+    } else {
+        ""
+    }
 }
 
 /// What a method produced before checking: which axes it kept and the envelope it promises.
@@ -132,6 +151,17 @@ impl Allocation {
             report: CheckReport::default(),
         }
     }
+}
+
+/// Checks that the output matrix has one row per motor.
+pub fn validate_output(out: &AllocationMatrix, motors: usize) -> Result<(), Rejection> {
+    if out.nrows() != motors {
+        return Err(Rejection::WrongMotorCount {
+            expected: motors,
+            got: out.nrows(),
+        });
+    }
+    Ok(())
 }
 
 /// Validates the shape and the entries of B. No allocation.

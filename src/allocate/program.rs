@@ -9,16 +9,40 @@
 //! a failed motor), which is what makes the nominal case land exactly on sign(Bᵀ).
 //! docs/allocation.md has the full statement and where it departs from the paper.
 //!
-//! The solver is set up once per motor count (one program with all axes, one with yaw given
-//! up); a solve writes B into the constraint values and the objective, and re-solves.
+//! `Anchor::HoverThrust` (the default) puts the torque vertices at the nominal hover thrust
+//! instead of at h·Ā_T, and falls back to the paper's form when that is infeasible.
+//!
+//! The solver is set up once per motor count (`column_program`: all axes, yaw given up, and the
+//! same two anchored); a solve writes B into the constraint values and the objective, and
+//! re-solves.
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::Matrix4;
 
+use super::column_program::ColumnProgram;
 use super::controllability::{axis_to_drop, row_scales};
 use super::envelope::Envelope;
 use super::{validate_input, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
+
+/// The −‖Ā − Ā0‖ term of eq. 32.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Deviation {
+    /// λ·Σ|Ā − Ā0| through slacks: the program stays a linear program.
+    L1,
+    /// ½λ·‖Ā − Ā0‖²_F: a QP with a diagonal P and no slacks, about half the size.
+    SquaredFrobenius,
+}
+
+/// Where the torque vertices of eq. 32 sit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Anchor {
+    /// As the paper writes it: at h·Ā_T with 0 ≤ Ā_T ≤ 1 and B_T·Ā_T maximised. After a
+    /// failure B_T·Ā_T shrinks, so the vertices sit below the thrust the vehicle hovers at.
+    Throttle,
+    /// At the nominal hover thrust: h·B_T·Ā_T = h·Σ B0_T (and h·Ā_T ≤ 1 in place of Ā_T ≤ 1),
+    /// so the authority is maximised where the vehicle actually flies. Falls back to
+    /// `Throttle` when the remaining motors cannot hold hover thrust with zero torque.
+    HoverThrust,
+}
 
 /// Settings of the program. `hover_throttle` is the paper's h.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,6 +51,11 @@ pub struct ProgramSettings {
     pub hover_throttle: f64,
     /// λ of the ℓ1 deviation term, relative to the normalised authority terms.
     pub deviation_weight: f64,
+    pub deviation: Deviation,
+    pub anchor: Anchor,
+    /// With `Anchor::HoverThrust`: the thrust reach T_max along Ā_T must be at least this times
+    /// the hover thrust (every motor keeps room to climb), else the paper's form is used.
+    pub min_thrust_margin: f64,
     /// Solver wall-clock limit per solve (s); past it the solve reports `Timeout`.
     pub time_limit_s: f64,
     pub max_iterations: u32,
@@ -41,6 +70,9 @@ impl Default for ProgramSettings {
         ProgramSettings {
             hover_throttle: 0.5,
             deviation_weight: 1e-3,
+            deviation: Deviation::L1,
+            anchor: Anchor::HoverThrust,
+            min_thrust_margin: 1.15,
             time_limit_s: 0.05,
             max_iterations: 100,
             max_condition: 1e4,
@@ -74,247 +106,6 @@ pub enum ProgramError {
     Other(&'static str),
 }
 
-fn status_error(status: SolverStatus) -> Option<ProgramError> {
-    Some(match status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => return None,
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-            ProgramError::Infeasible
-        }
-        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
-            ProgramError::Unbounded
-        }
-        SolverStatus::MaxTime => ProgramError::Timeout,
-        SolverStatus::MaxIterations => ProgramError::MaxIterations,
-        SolverStatus::NumericalError => ProgramError::Numerical,
-        SolverStatus::InsufficientProgress => ProgramError::InsufficientProgress,
-        SolverStatus::Unsolved => ProgramError::Other("unsolved"),
-        SolverStatus::CallbackTerminated => ProgramError::Other("callback terminated"),
-    })
-}
-
-/// Triplets of the constraint matrix, with the B entries tagged so they can be updated.
-struct Triplets {
-    rows: usize,
-    i: Vec<usize>,
-    j: Vec<usize>,
-    v: Vec<f64>,
-    b_tag: Vec<Option<(usize, usize)>>,
-    rhs: Vec<f64>,
-}
-
-impl Triplets {
-    fn push(&mut self, var: usize, value: f64, b_tag: Option<(usize, usize)>) {
-        self.i.push(self.rows);
-        self.j.push(var);
-        self.v.push(value);
-        self.b_tag.push(b_tag);
-    }
-    fn end_row(&mut self, rhs: f64) {
-        self.rhs.push(rhs);
-        self.rows += 1;
-    }
-}
-
-/// One clarabel set-up of eq. 32 for a fixed set of columns (all four, or yaw given up).
-struct ColumnProgram {
-    /// Axis index of each kept column, thrust first.
-    cols: [usize; 4],
-    k: usize,
-    m: usize,
-    h: f64,
-    lambda: f64,
-    solver: DefaultSolver<f64>,
-    a_values: Vec<f64>,
-    /// (index into `a_values`, row of B, motor) for each constraint entry that is a B entry.
-    b_slots: Vec<(usize, usize, usize)>,
-    q: Vec<f64>,
-    rhs: Vec<f64>,
-    /// (index into `rhs`, kept column, motor, sign) of the rows that hold Ā0.
-    target_slots: Vec<(usize, usize, usize, f64)>,
-}
-
-impl ColumnProgram {
-    fn a_var(&self, ci: usize, motor: usize) -> usize {
-        ci * self.m + motor
-    }
-
-    fn new(
-        b0: &ActuationMatrix,
-        cols: &[usize],
-        target: &AllocationMatrix,
-        s: &ProgramSettings,
-    ) -> Result<Self, ProgramError> {
-        let m = b0.ncols();
-        let k = cols.len();
-        let h = s.hover_throttle;
-        let n = 2 * k * m;
-        let a_var = |ci: usize, i: usize| ci * m + i;
-        let t_var = |ci: usize, i: usize| k * m + ci * m + i;
-        let mut t = Triplets {
-            rows: 0,
-            i: vec![],
-            j: vec![],
-            v: vec![],
-            b_tag: vec![],
-            rhs: vec![],
-        };
-
-        // Equalities: each column acts on its own axis only (B_{others}·Ā_c = 0).
-        for (ci, &c) in cols.iter().enumerate() {
-            for &r in cols.iter() {
-                if r == c {
-                    continue;
-                }
-                for i in 0..m {
-                    t.push(a_var(ci, i), b0[(r, i)], Some((r, i)));
-                }
-                t.end_row(0.0);
-            }
-        }
-        let zero_rows = t.rows;
-        // 0 ≤ Ā_T ≤ 1.
-        for i in 0..m {
-            t.push(a_var(0, i), 1.0, None);
-            t.end_row(1.0);
-            t.push(a_var(0, i), -1.0, None);
-            t.end_row(0.0);
-        }
-        // 0 ≤ h·Ā_T ± Ā_c ≤ 1 for each torque column.
-        for ci in 1..k {
-            for i in 0..m {
-                for sign in [1.0, -1.0] {
-                    t.push(a_var(0, i), h, None);
-                    t.push(a_var(ci, i), sign, None);
-                    t.end_row(1.0);
-                    t.push(a_var(0, i), -h, None);
-                    t.push(a_var(ci, i), -sign, None);
-                    t.end_row(0.0);
-                }
-            }
-        }
-        // t ≥ Ā − Ā0 and t ≥ Ā0 − Ā.
-        let mut target_slots = Vec::with_capacity(2 * k * m);
-        for (ci, &c) in cols.iter().enumerate() {
-            for i in 0..m {
-                t.push(a_var(ci, i), 1.0, None);
-                t.push(t_var(ci, i), -1.0, None);
-                target_slots.push((t.rows, ci, i, 1.0));
-                t.end_row(target[(i, c)]);
-                t.push(a_var(ci, i), -1.0, None);
-                t.push(t_var(ci, i), -1.0, None);
-                target_slots.push((t.rows, ci, i, -1.0));
-                t.end_row(-target[(i, c)]);
-            }
-        }
-        let rows = t.rows;
-        let b_tag = std::mem::take(&mut t.b_tag);
-        let (ti, tj) = (t.i.clone(), t.j.clone());
-        let a = CscMatrix::new_from_triplets(rows, n, t.i, t.j, t.v);
-        // Locate each B entry in the compressed columns, so a solve can overwrite it in place.
-        let mut b_slots = Vec::new();
-        for (idx, tag) in b_tag.iter().enumerate() {
-            if let Some((r, i)) = *tag {
-                let (row, col) = (ti[idx], tj[idx]);
-                let range = a.colptr[col]..a.colptr[col + 1];
-                let pos = range
-                    .clone()
-                    .find(|&p| a.rowval[p] == row)
-                    .ok_or(ProgramError::Setup)?;
-                b_slots.push((pos, r, i));
-            }
-        }
-        let a_values = a.nzval.clone();
-        let p = CscMatrix::<f64>::zeros((n, n));
-        let q = vec![0.0; n];
-        let cones = [
-            SupportedConeT::ZeroConeT(zero_rows),
-            SupportedConeT::NonnegativeConeT(rows - zero_rows),
-        ];
-        let settings = DefaultSettings::<f64> {
-            verbose: false,
-            presolve_enable: false,
-            input_sparse_dropzeros: false,
-            time_limit: s.time_limit_s,
-            max_iter: s.max_iterations,
-            ..DefaultSettings::default()
-        };
-        let solver = DefaultSolver::new(&p, &q, &a, &t.rhs, &cones, settings)
-            .map_err(|_| ProgramError::Setup)?;
-        let mut cols_arr = [0usize; 4];
-        cols_arr[..k].copy_from_slice(cols);
-        Ok(ColumnProgram {
-            cols: cols_arr,
-            k,
-            m,
-            h,
-            lambda: s.deviation_weight,
-            solver,
-            a_values,
-            b_slots,
-            q,
-            rhs: t.rhs,
-            target_slots,
-        })
-    }
-
-    fn set_limits(&mut self, max_iterations: u32, time_limit_s: f64) -> Result<(), ProgramError> {
-        let mut settings = self.solver.settings().clone();
-        settings.max_iter = max_iterations;
-        settings.time_limit = time_limit_s;
-        self.solver
-            .update_settings(settings)
-            .map_err(|_| ProgramError::Settings("iteration or time limit rejected by the solver"))
-    }
-
-    fn set_target(&mut self, target: &AllocationMatrix) -> Result<(), ProgramError> {
-        for &(row, ci, i, sign) in &self.target_slots {
-            self.rhs[row] = sign * target[(i, self.cols[ci])];
-        }
-        self.solver
-            .update_b(&self.rhs)
-            .map_err(|_| ProgramError::DataUpdate)
-    }
-
-    /// Solves for `b`; on success Ā's kept columns are in `abar` (other columns untouched).
-    fn solve(
-        &mut self,
-        b: &ActuationMatrix,
-        scales: &[f64; 4],
-        abar: &mut AllocationMatrix,
-    ) -> Result<u32, ProgramError> {
-        for &(pos, r, i) in &self.b_slots {
-            self.a_values[pos] = b[(r, i)];
-        }
-        let m = self.m;
-        for ci in 0..self.k {
-            let c = self.cols[ci];
-            let weight = if ci == 0 { self.h } else { 2.0 };
-            for i in 0..m {
-                let var = self.a_var(ci, i);
-                self.q[var] = -weight * b[(c, i)] / scales[c];
-                self.q[self.k * m + var] = self.lambda;
-            }
-        }
-        self.solver
-            .update_A(&self.a_values)
-            .map_err(|_| ProgramError::DataUpdate)?;
-        self.solver
-            .update_q(&self.q)
-            .map_err(|_| ProgramError::DataUpdate)?;
-        self.solver.solve();
-        let sol = &self.solver.solution;
-        if let Some(e) = status_error(sol.status) {
-            return Err(e);
-        }
-        for ci in 0..self.k {
-            for i in 0..m {
-                abar[(i, self.cols[ci])] = sol.x[ci * m + i];
-            }
-        }
-        Ok(sol.iterations)
-    }
-}
-
 /// Eq. 32 + eq. 33 as an allocation [`Method`].
 pub struct MaxAuthority {
     settings: ProgramSettings,
@@ -322,6 +113,9 @@ pub struct MaxAuthority {
     scales: [f64; 4],
     full: ColumnProgram,
     no_yaw: ColumnProgram,
+    /// The same two set-ups anchored at hover thrust, when `Anchor::HoverThrust` is chosen.
+    anchored: Option<(ColumnProgram, ColumnProgram)>,
+    last_anchor: Anchor,
     abar: AllocationMatrix,
     nominal_abar: AllocationMatrix,
     nominal: AllocationMatrix,
@@ -349,6 +143,11 @@ impl MaxAuthority {
                 "hover_throttle must lie strictly between 0 and 1",
             )));
         }
+        if !(settings.min_thrust_margin >= 1.0 && settings.min_thrust_margin * h < 1.0) {
+            return Err(Rejection::Solver(ProgramError::Settings(
+                "min_thrust_margin must be at least 1 and below 1/hover_throttle",
+            )));
+        }
         if !(settings.deviation_weight > 0.0 && settings.deviation_weight.is_finite()) {
             return Err(Rejection::Solver(ProgramError::Settings(
                 "deviation_weight must be positive",
@@ -359,6 +158,7 @@ impl MaxAuthority {
             return Err(Rejection::Uncontrollable {
                 axis: Axis::Thrust,
                 detail: "the nominal actuation matrix has an all-zero row",
+                yaw_given_up: false,
             });
         }
         // First target: the paper's nominal answer, thrust 1 and min(h, 1−h)·sign(B0ᵀ).
@@ -378,16 +178,26 @@ impl MaxAuthority {
                 };
             }
         }
-        let full =
-            ColumnProgram::new(b0, &[0, 1, 2, 3], &guess, &settings).map_err(Rejection::Solver)?;
-        let no_yaw =
-            ColumnProgram::new(b0, &[0, 1, 2], &guess, &settings).map_err(Rejection::Solver)?;
+        let setup = |cols: &[usize], anchor| {
+            ColumnProgram::new(b0, cols, &guess, &settings, anchor).map_err(Rejection::Solver)
+        };
+        let full = setup(&[0, 1, 2, 3], Anchor::Throttle)?;
+        let no_yaw = setup(&[0, 1, 2], Anchor::Throttle)?;
+        let anchored = match settings.anchor {
+            Anchor::Throttle => None,
+            Anchor::HoverThrust => Some((
+                setup(&[0, 1, 2, 3], Anchor::HoverThrust)?,
+                setup(&[0, 1, 2], Anchor::HoverThrust)?,
+            )),
+        };
         let mut me = MaxAuthority {
             settings,
             m,
             scales,
             full,
             no_yaw,
+            anchored,
+            last_anchor: Anchor::Throttle,
             abar: AllocationMatrix::zeros(m),
             nominal_abar: AllocationMatrix::zeros(m),
             nominal: AllocationMatrix::zeros(m),
@@ -401,6 +211,10 @@ impl MaxAuthority {
         let target = me.abar.clone();
         me.full.set_target(&target).map_err(Rejection::Solver)?;
         me.no_yaw.set_target(&target).map_err(Rejection::Solver)?;
+        if let Some((full, no_yaw)) = me.anchored.as_mut() {
+            full.set_target(&target).map_err(Rejection::Solver)?;
+            no_yaw.set_target(&target).map_err(Rejection::Solver)?;
+        }
         me.nominal_abar.copy_from(&target);
         let g0 = me.gram(b0, None);
         for c in 0..4 {
@@ -408,6 +222,7 @@ impl MaxAuthority {
                 return Err(Rejection::Uncontrollable {
                     axis: Axis::ALL[c],
                     detail: "the nominal vehicle has no authority on this axis",
+                    yaw_given_up: false,
                 });
             }
             me.nominal_authority[c] = g0[(c, c)];
@@ -418,6 +233,7 @@ impl MaxAuthority {
             return Err(Rejection::Uncontrollable {
                 axis: Axis::Yaw,
                 detail: "the nominal vehicle cannot control yaw",
+                yaw_given_up: false,
             });
         }
         me.nominal = nominal;
@@ -442,10 +258,15 @@ impl MaxAuthority {
     /// diag(B·Ā) of the last solve over diag(B0·Ā0): each axis' authority as a fraction of nominal.
     pub fn authority_fractions(&self) -> [f64; 4] {
         let mut f = [0.0; 4];
-        for c in 0..4 {
-            f[c] = self.last_authority[c] / self.nominal_authority[c];
+        for (c, f) in f.iter_mut().enumerate() {
+            *f = self.last_authority[c] / self.nominal_authority[c];
         }
         f
+    }
+
+    /// Which form the last solve used (a hover-thrust anchor falls back to `Throttle`).
+    pub fn last_anchor(&self) -> Anchor {
+        self.last_anchor
     }
 
     /// Interior-point iterations of the last solve.
@@ -461,6 +282,10 @@ impl MaxAuthority {
     ) -> Result<(), ProgramError> {
         self.full.set_limits(max_iterations, time_limit_s)?;
         self.no_yaw.set_limits(max_iterations, time_limit_s)?;
+        if let Some((full, no_yaw)) = self.anchored.as_mut() {
+            full.set_limits(max_iterations, time_limit_s)?;
+            no_yaw.set_limits(max_iterations, time_limit_s)?;
+        }
         self.settings.max_iterations = max_iterations;
         self.settings.time_limit_s = time_limit_s;
         Ok(())
@@ -518,14 +343,36 @@ impl Method for MaxAuthority {
         let mut g;
         loop {
             self.abar.fill(0.0);
-            let program = if dropped == Some(Axis::Yaw) {
-                &mut self.no_yaw
-            } else {
-                &mut self.full
+            let no_yaw = dropped == Some(Axis::Yaw);
+            let mut anchored_result = None;
+            if let Some((full, reduced)) = self.anchored.as_mut() {
+                let program = if no_yaw { reduced } else { full };
+                anchored_result = Some(program.solve(b, &self.scales, &mut self.abar));
+            }
+            self.last_iterations = match anchored_result {
+                Some(Ok(iterations)) => {
+                    self.last_anchor = Anchor::HoverThrust;
+                    iterations
+                }
+                // Out of time or iterations: the paper's form would not fit either.
+                Some(Err(e @ (ProgramError::Timeout | ProgramError::MaxIterations))) => {
+                    return Err(Rejection::Solver(e));
+                }
+                // Hover thrust out of reach with zero torque and the margin (or no anchored
+                // set-up): the paper's form still gives the best the motors can do.
+                _ => {
+                    self.abar.fill(0.0);
+                    self.last_anchor = Anchor::Throttle;
+                    let program = if no_yaw {
+                        &mut self.no_yaw
+                    } else {
+                        &mut self.full
+                    };
+                    program
+                        .solve(b, &self.scales, &mut self.abar)
+                        .map_err(Rejection::Solver)?
+                }
             };
-            self.last_iterations = program
-                .solve(b, &self.scales, &mut self.abar)
-                .map_err(Rejection::Solver)?;
             g = self.gram(b, dropped);
             for c in 0..4 {
                 self.last_authority[c] = if dropped.map(Axis::index) == Some(c) {
@@ -544,6 +391,7 @@ impl Method for MaxAuthority {
                     return Err(Rejection::Uncontrollable {
                         axis,
                         detail: "authority below the minimum fraction of nominal",
+                        yaw_given_up: dropped.is_some(),
                     });
                 }
             }
@@ -554,6 +402,7 @@ impl Method for MaxAuthority {
         let inv = g.try_inverse().ok_or(Rejection::Uncontrollable {
             axis: Axis::Roll,
             detail: "B·Ā is singular",
+            yaw_given_up: dropped.is_some(),
         })?;
         for i in 0..self.m {
             for c in 0..4 {
@@ -567,10 +416,18 @@ impl Method for MaxAuthority {
         if let Some(axis) = dropped {
             out.column_mut(axis.index()).fill(0.0);
         }
-        let thrust_max_n = g[(0, 0)];
+        // The thrust vertex: Ā_T itself in the paper's form (Ā_T ≤ 1); when anchored, Ā_T
+        // scaled until its largest entry reaches 1.
+        let thrust_max_n = match self.last_anchor {
+            Anchor::Throttle => g[(0, 0)],
+            Anchor::HoverThrust => {
+                let peak = (0..self.m).fold(0.0f64, |p, i| p.max(self.abar[(i, 0)]));
+                g[(0, 0)] / peak.max(1.0)
+            }
+        };
         let envelope = Envelope {
             thrust_max_n,
-            hover_thrust_n: self.settings.hover_throttle * thrust_max_n,
+            hover_thrust_n: self.settings.hover_throttle * g[(0, 0)],
             torque_nm: [
                 self.last_authority[1],
                 self.last_authority[2],

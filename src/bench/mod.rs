@@ -3,6 +3,7 @@
 //! Each part of the pipeline adds one module here with a `run(&mut Report)` that inserts its
 //! own keys, so the JSON keys stay the ones the issues name.
 
+pub mod allocate;
 pub mod channel;
 pub mod sim;
 pub mod stats;
@@ -32,6 +33,7 @@ impl Report {
 pub fn run_all() -> Report {
     #[allow(unused_mut)]
     let mut report = Report::default();
+    allocate::run(&mut report);
     channel::run(&mut report);
     sim::run(&mut report);
     report
