@@ -46,13 +46,26 @@ pub trait Basis: Send {
     fn frame(&self) -> ForceFrame;
     /// Writes φ(x) (length h) into `out`.
     fn eval(&mut self, x: &BasisInput, out: &mut [f64]);
+    /// The â the adaptation starts from (h rows), when the basis knows one.
+    fn prior(&self) -> Option<Vec<[f64; 3]>> {
+        None
+    }
 }
 
-/// Body-frame aerodynamic drag: φ = [v_b, |v_b|·v_b, 1] (h = 7). With one column of a per force
-/// axis this spans linear (rotor) drag, quadratic (parasitic) drag, their cross-axis couplings
-/// and a constant bias (mass and thrust-curve error).
+/// Body-frame aerodynamic drag: φ = [v_b / v_ref, |v_b|·v_b / v_ref², 1] (h = 7), v_ref = 10 m/s.
+/// With one column of a per force axis this spans linear (rotor) drag, quadratic (parasitic)
+/// drag, their cross-axis couplings and a constant bias (mass and thrust-curve error). The
+/// scaling keeps every feature O(1) in normal flight so that one R and Q suit them all.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct DragBasis;
+pub struct DragBasis {
+    /// Linear drag coefficient per body axis, N/(m/s): the prior for â.
+    pub linear_n_per_mps: [f64; 3],
+    /// Quadratic drag coefficient per body axis, N/(m/s)².
+    pub quadratic_n_per_mps2: [f64; 3],
+}
+
+/// Velocity scale of the drag features, m/s.
+pub const DRAG_V_REF_MPS: f64 = 10.0;
 
 impl Basis for DragBasis {
     fn h(&self) -> usize {
@@ -64,7 +77,7 @@ impl Basis for DragBasis {
     }
 
     fn eval(&mut self, x: &BasisInput, out: &mut [f64]) {
-        let v = x.body_to_ned.inverse_transform_vector(&x.velocity_ned_mps);
+        let v = x.body_to_ned.inverse_transform_vector(&x.velocity_ned_mps) / DRAG_V_REF_MPS;
         let speed = v.norm();
         out[0] = v.x;
         out[1] = v.y;
@@ -73,6 +86,15 @@ impl Basis for DragBasis {
         out[4] = speed * v.y;
         out[5] = speed * v.z;
         out[6] = 1.0;
+    }
+
+    fn prior(&self) -> Option<Vec<[f64; 3]>> {
+        let mut a = vec![[0.0; 3]; 7];
+        for ax in 0..3 {
+            a[ax][ax] = -self.linear_n_per_mps[ax] * DRAG_V_REF_MPS;
+            a[3 + ax][ax] = -self.quadratic_n_per_mps2[ax] * DRAG_V_REF_MPS * DRAG_V_REF_MPS;
+        }
+        Some(a)
     }
 }
 

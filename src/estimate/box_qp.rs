@@ -80,9 +80,35 @@ pub fn solve(
     let mut rhs = [0.0; MAX_N];
     let mut p = [0.0; MAX_N];
 
+    // True right after a full Newton step: x minimises over the current free set, so only the
+    // multipliers remain to be checked (testing ‖p‖ ≈ 0 instead would fail on ill-conditioned H).
+    let mut at_subspace_min = false;
     for iter in 0..max_iter {
         for i in 0..n {
             grad[i] = g[i] + (0..n).map(|j| h[i][j] * x[j]).sum::<f64>();
+        }
+        if at_subspace_min {
+            at_subspace_min = false;
+            let mut worst = None;
+            let mut worst_val = -mult_tol;
+            for i in 0..n {
+                let lambda = match set[i] {
+                    Bound::Free => continue,
+                    Bound::Lo => grad[i],
+                    Bound::Hi => -grad[i],
+                };
+                if lambda < worst_val {
+                    worst_val = lambda;
+                    worst = Some(i);
+                }
+            }
+            match worst {
+                None => return Ok(BoxQpReport { iterations: iter + 1 }),
+                Some(i) => {
+                    set[i] = Bound::Free;
+                    continue;
+                }
+            }
         }
         let mut nf = 0;
         for i in 0..n {
@@ -108,24 +134,7 @@ pub fn solve(
         let p_norm = (0..n).map(|i| p[i].abs()).fold(0.0, f64::max);
         let x_norm = (0..n).map(|i| x[i].abs()).fold(1.0, f64::max);
         if p_norm <= step_tol * x_norm {
-            // Stationary on this working set: check the bound multipliers.
-            let mut worst = None;
-            let mut worst_val = -mult_tol;
-            for i in 0..n {
-                let lambda = match set[i] {
-                    Bound::Free => continue,
-                    Bound::Lo => grad[i],
-                    Bound::Hi => -grad[i],
-                };
-                if lambda < worst_val {
-                    worst_val = lambda;
-                    worst = Some(i);
-                }
-            }
-            match worst {
-                None => return Ok(BoxQpReport { iterations: iter + 1 }),
-                Some(i) => set[i] = Bound::Free,
-            }
+            at_subspace_min = true;
             continue;
         }
         // Longest feasible step along p, up to the full Newton step.
@@ -148,6 +157,9 @@ pub fn solve(
         for a in 0..nf {
             let i = free[a];
             x[i] = (x[i] + alpha * p[i]).clamp(lo[i], hi[i]);
+        }
+        if blocking.is_none() {
+            at_subspace_min = true;
         }
         if let Some((i, at_lo)) = blocking {
             if at_lo {

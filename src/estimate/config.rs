@@ -85,8 +85,8 @@ impl Default for EffectivenessConfig {
         EffectivenessConfig {
             method: EffectivenessMethod::L1Exact,
             forgetting_rate_per_s: 5.0,
-            l1_weight: 0.5,
-            row_weights: [1.0, 4.0, 4.0, 40.0],
+            l1_weight: 8.0,
+            row_weights: [0.3, 4.0, 4.0, 40.0],
             zeta: 0.75,
             xi: 0.35,
             ridge: 1e-6,
@@ -136,11 +136,23 @@ pub struct NeuralFlyConfig {
     /// Trained φ (safetensors, see docs/estimator.md), relative to this file. Empty: the
     /// analytic drag basis.
     pub weights_file: String,
+    /// Prior drag of the analytic basis: linear coefficient per body axis, N/(m/s).
+    pub drag_linear_n_per_mps: [f64; 3],
+    /// Prior drag of the analytic basis: quadratic coefficient per body axis, N/(m/s)².
+    pub drag_quadratic_n_per_mps2: [f64; 3],
 }
 
 impl Default for NeuralFlyConfig {
     fn default() -> Self {
-        NeuralFlyConfig { lambda_per_s: 0.1, r: 2.0, q: 0.5, p0: 1.0, weights_file: String::new() }
+        NeuralFlyConfig {
+            lambda_per_s: 0.1,
+            r: 20.0,
+            q: 0.5,
+            p0: 1.0,
+            weights_file: String::new(),
+            drag_linear_n_per_mps: [0.0; 3],
+            drag_quadratic_n_per_mps2: [0.0; 3],
+        }
     }
 }
 

@@ -118,6 +118,8 @@ pub struct EffectivenessEstimator {
     continuous: ContinuousLaw,
     hess: Hessian,
     lin: [f64; MAX_MOTORS],
+    /// η̄ after debiasing the motors below ζ (equal to eta_bar for the continuous law).
+    debiased: [f64; MAX_MOTORS],
 }
 
 impl EffectivenessEstimator {
@@ -146,6 +148,7 @@ impl EffectivenessEstimator {
             continuous,
             hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             lin: [0.0; MAX_MOTORS],
+            debiased: [0.0; MAX_MOTORS],
         }
     }
 
@@ -158,6 +161,7 @@ impl EffectivenessEstimator {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
         self.eta_bar = [0.0; MAX_MOTORS];
+        self.debiased = [0.0; MAX_MOTORS];
         self.continuous.reset();
     }
 
@@ -177,12 +181,13 @@ impl EffectivenessEstimator {
             EffectivenessMethod::L1Exact => self.solve_exact(rpm)?,
             EffectivenessMethod::Continuous => {
                 self.continuous.step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                self.debiased = self.eta_bar;
                 0
             }
         };
         let mut out = EtaEstimate { raw: [1.0; MAX_MOTORS], shaped: [1.0; MAX_MOTORS], iterations };
         for i in 0..m {
-            let eta = 1.0 + self.eta_bar[i];
+            let eta = 1.0 + self.debiased[i];
             if !eta.is_finite() {
                 return Err(EffectivenessError::NonFinite);
             }
@@ -221,7 +226,35 @@ impl EffectivenessEstimator {
         let hi = [0.0; MAX_MOTORS];
         self.lin = g;
         let report = box_qp::solve(m, &self.hess, &g[..m], &lo[..m], &hi[..m], &mut self.eta_bar[..m])?;
-        Ok(report.iterations)
+        let mut iterations = report.iterations;
+        // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
+        // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
+        // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
+        // held at their ℓ1 value; selection stays the ℓ1 one, the level becomes unbiased.
+        let mut debias = [0.0; MAX_MOTORS];
+        let mut any = false;
+        let mut lo_d = [0.0; MAX_MOTORS];
+        let mut hi_d = [0.0; MAX_MOTORS];
+        for i in 0..m {
+            let selected = 1.0 + self.eta_bar[i] < self.cfg.zeta;
+            any |= selected;
+            debias[i] = self.eta_bar[i];
+            lo_d[i] = if selected { -1.0 } else { self.eta_bar[i] };
+            hi_d[i] = if selected { 0.0 } else { self.eta_bar[i] };
+            g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { self.cfg.l1_weight };
+            if let Some(ev) = rpm {
+                if ev.eta[i].is_finite() {
+                    g[i] -= 2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
+                }
+            }
+        }
+        if any {
+            iterations += box_qp::solve(m, &self.hess, &g[..m], &lo_d[..m], &hi_d[..m], &mut debias[..m])?.iterations;
+            self.debiased = debias;
+        } else {
+            self.debiased = self.eta_bar;
+        }
+        Ok(iterations)
     }
 
     /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a

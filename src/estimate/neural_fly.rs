@@ -32,6 +32,8 @@ pub struct CompositeAdaptation {
     p: [[f64; MAX_H]; MAX_H],
     /// a[k][axis]
     a: [[f64; 3]; MAX_H],
+    /// What â starts from and what −λâ forgets towards (zero in the paper; see set_prior).
+    prior: [[f64; 3]; MAX_H],
     tmp: [[f64; MAX_H]; MAX_H],
 }
 
@@ -46,6 +48,7 @@ impl CompositeAdaptation {
             p0: cfg.p0.min(cfg.q / (2.0 * cfg.lambda_per_s)),
             p: [[0.0; MAX_H]; MAX_H],
             a: [[0.0; 3]; MAX_H],
+            prior: [[0.0; 3]; MAX_H],
             tmp: [[0.0; MAX_H]; MAX_H],
         };
         f.reset();
@@ -61,7 +64,17 @@ impl CompositeAdaptation {
         for i in 0..self.h {
             self.p[i][i] = self.p0;
         }
-        self.a = [[0.0; 3]; MAX_H];
+        self.a = self.prior;
+    }
+
+    /// Sets the prior â and restarts from it. The paper's −λâ forgets towards 0, which suits a
+    /// DAIML-trained φ whose â is small; an analytic basis needs its physical drag coefficients
+    /// as the point to forget towards (docs/estimator.md).
+    pub fn set_prior(&mut self, prior: &[[f64; 3]]) {
+        let n = prior.len().min(self.h);
+        self.prior = [[0.0; 3]; MAX_H];
+        self.prior[..n].copy_from_slice(&prior[..n]);
+        self.reset();
     }
 
     /// Theorem 3's bound on P's eigenvalues.
@@ -98,7 +111,7 @@ impl CompositeAdaptation {
         let q_gain = self.q * (1.0 - decay2) / (2.0 * self.lambda);
         for i in 0..h {
             for ax in 0..3 {
-                self.a[i][ax] *= decay;
+                self.a[i][ax] = self.prior[i][ax] + decay * (self.a[i][ax] - self.prior[i][ax]);
             }
             for j in 0..h {
                 self.p[i][j] *= decay2;

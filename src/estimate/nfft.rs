@@ -117,7 +117,10 @@ impl Estimator {
     /// φ from `cfg.neural_fly.weights_file` when set, else the analytic drag basis.
     pub fn new(vehicle: VehicleParams, cfg: EstimatorConfig) -> Result<Self, EstimatorError> {
         let basis: Box<dyn Basis> = if cfg.neural_fly.weights_file.is_empty() {
-            Box::new(DragBasis)
+            Box::new(DragBasis {
+                linear_n_per_mps: cfg.neural_fly.drag_linear_n_per_mps,
+                quadratic_n_per_mps2: cfg.neural_fly.drag_quadratic_n_per_mps2,
+            })
         } else {
             Box::new(MlpBasis::load(Path::new(&cfg.neural_fly.weights_file), vehicle.motor_count())?)
         };
@@ -133,10 +136,14 @@ impl Estimator {
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
+        let mut adaptation = CompositeAdaptation::new(&cfg.neural_fly, h);
+        if let Some(prior) = basis.prior() {
+            adaptation.set_prior(&prior);
+        }
         Ok(Estimator {
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols),
             rpm: RpmModel::new(cfg.rpm.clone(), m),
-            adaptation: CompositeAdaptation::new(&cfg.neural_fly, h),
+            adaptation,
             basis,
             phi: [0.0; MAX_H],
             last: Estimate::healthy(0, m),
