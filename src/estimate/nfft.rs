@@ -215,6 +215,7 @@ impl Estimator {
             }
             Err(e) => {
                 self.effectiveness.reset();
+                self.residual.restart_filters();
                 self.counters.resets += 1;
                 est.eta = [1.0; MAX_MOTORS];
                 est.eta_raw = [1.0; MAX_MOTORS];
@@ -240,6 +241,7 @@ impl Estimator {
             est.residual_force_ned_n = z.body_to_ned.transform_vector(&body);
         } else {
             self.adaptation.reset();
+            self.residual.restart_filters();
             self.counters.resets += 1;
             est.residual_force_body_n = Vector3::zeros();
             est.residual_force_ned_n = Vector3::zeros();

@@ -320,6 +320,12 @@ impl ResidualMeter {
         let moment = self.inertia * self.gyro_dot_b + w.cross(&(self.inertia * w));
         let measured = Vector4::new(-self.mass_kg * self.force_b.z, moment.x, moment.y, moment.z);
         let force_body_n = self.mass_kg * self.force_b + Vector3::new(0.0, 0.0, nominal[0]);
+        let wrench = measured - nominal;
+        if !(wrench.iter().all(|v| v.is_finite()) && force_body_n.iter().all(|v| v.is_finite())) {
+            // Finite but absurd inputs overflowed: drop the poisoned filter history.
+            self.primed = false;
+            return Err(Skip::NonFinite(Stream::Imu));
+        }
 
         let rpm = self
             .rpm
@@ -332,7 +338,7 @@ impl ResidualMeter {
         Ok(ResidualMeasurement {
             time_us: t,
             dt_s: dt,
-            wrench: measured - nominal,
+            wrench,
             force_body_n,
             u_filtered: self.u_b,
             u_lagged: self.u_lag,
