@@ -276,3 +276,23 @@ fn survey_pairs() {
         }
     }
 }
+
+#[test]
+fn continuous_law_identifies_single_failures_in_hover() {
+    // Eq. 13 and 15 instead of solving eq. 23: the paper's alternative. It does not enforce
+    // sparsity exactly (§III-A.2), so it is slower than the exact solve.
+    let mut times = Vec::new();
+    for motor in [0, 2, 3, 6] {
+        let mut sc = Scenario::hover(700 + motor as u64).with_failure(6.0013, motor, 0.0);
+        sc.duration_s = 9.0;
+        let mut cfg = config();
+        cfg.effectiveness.method = nfft::estimate::config::EffectivenessMethod::Continuous;
+        let o = run(sc, cfg, &[]);
+        assert_eq!(o.false_before_failure, 0, "motor {}", motor + 1);
+        let t = o.isolation_s.unwrap_or_else(|| panic!("motor {} never isolated; η̂ {:?}", motor + 1, &o.last.eta_raw[..M]));
+        println!("continuous law, motor {}: isolated in {:.3} s", motor + 1, t);
+        assert!(o.held_at_end, "motor {}: lost by the end; η̂ {:?}", motor + 1, &o.last.eta_raw[..M]);
+        times.push(t);
+    }
+    assert!(times.iter().all(|&t| t <= 1.0), "{times:?}");
+}

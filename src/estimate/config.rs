@@ -74,6 +74,8 @@ pub struct EffectivenessConfig {
     pub xi: f64,
     /// Relative Tikhonov term that makes the QP strictly convex (see docs/estimator.md).
     pub ridge: f64,
+    /// γ of eq. 13 and 15 (continuous law only; its G term weighs differently from eq. 23's).
+    pub continuous_l1_weight: f64,
     /// ε of the smoothed ℓ1 norm (continuous law only).
     pub epsilon: f64,
     /// Initial P_η of the continuous law, times identity.
@@ -90,6 +92,7 @@ impl Default for EffectivenessConfig {
             zeta: 0.75,
             xi: 0.35,
             ridge: 1e-6,
+            continuous_l1_weight: 0.1,
             epsilon: 1e-2,
             p0: 0.05,
         }
@@ -225,6 +228,7 @@ impl EstimatorConfig {
             return Err(("effectiveness.zeta", format!("expected 0 <= xi < zeta <= 1, got xi {} and zeta {}", e.xi, e.zeta)));
         }
         positive("effectiveness.ridge", e.ridge)?;
+        non_negative("effectiveness.continuous_l1_weight", e.continuous_l1_weight)?;
         positive("effectiveness.epsilon", e.epsilon)?;
         positive("effectiveness.p0", e.p0)?;
         let p = &self.rpm;

@@ -34,7 +34,7 @@ impl ContinuousLaw {
         let mut law = ContinuousLaw {
             m,
             omega_f: cfg.forgetting_rate_per_s,
-            gamma: cfg.l1_weight,
+            gamma: cfg.continuous_l1_weight,
             epsilon: cfg.epsilon,
             p0: cfg.p0,
             p: [[0.0; MAX_MOTORS]; MAX_MOTORS],

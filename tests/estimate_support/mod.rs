@@ -70,6 +70,11 @@ pub fn config() -> nfft::estimate::EstimatorConfig {
         e.forgetting_rate_per_s = v[3];
         e.zeta = v[4];
         e.xi = v[5];
+        if v.len() > 6 {
+            e.continuous_l1_weight = v[6];
+            e.epsilon = v[7];
+            e.p0 = v[8];
+        }
     }
     cfg
 }
