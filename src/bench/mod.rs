@@ -3,6 +3,7 @@
 //! Each part of the pipeline adds one module here with a `run(&mut Report)` that inserts its
 //! own keys, so the JSON keys stay the ones the issues name.
 
+pub mod estimate;
 pub mod stats;
 
 pub use stats::{time_us, Stats};
@@ -29,5 +30,6 @@ impl Report {
 pub fn run_all() -> Report {
     #[allow(unused_mut)]
     let mut report = Report::default();
+    estimate::run(&mut report);
     report
 }
