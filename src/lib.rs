@@ -3,6 +3,6 @@
 //! Data flows one way: link → telemetry → estimate → allocate → channel → link.
 //! `model` is below all of them; `sim` is the embedded vehicle that stands in for a real one.
 
-pub mod model;
 pub mod bench;
 pub mod estimate;
+pub mod model;

@@ -15,11 +15,22 @@ fn features(t: f64) -> [f64; H] {
 }
 
 fn cfg() -> NeuralFlyConfig {
-    NeuralFlyConfig { lambda_per_s: 0.1, r: 0.5, q: 0.4, p0: 1.5, ..NeuralFlyConfig::default() }
+    NeuralFlyConfig {
+        lambda_per_s: 0.1,
+        r: 0.5,
+        q: 0.4,
+        p0: 1.5,
+        ..NeuralFlyConfig::default()
+    }
 }
 
 /// Explicit Euler of eq. 26–27 with a fine step, one axis at a time (they share P).
-fn continuous(t_end: f64, dt: f64, a_true: &[[f64; 3]; H], s: Vector3<f64>) -> ([[f64; 3]; H], [[f64; H]; H]) {
+fn continuous(
+    t_end: f64,
+    dt: f64,
+    a_true: &[[f64; 3]; H],
+    s: Vector3<f64>,
+) -> ([[f64; 3]; H], [[f64; H]; H]) {
     let c = cfg();
     let mut a = [[0.0; 3]; H];
     let mut p = [[0.0; H]; H];
@@ -30,18 +41,22 @@ fn continuous(t_end: f64, dt: f64, a_true: &[[f64; 3]; H], s: Vector3<f64>) -> (
     for k in 0..steps {
         let t = k as f64 * dt;
         let phi = features(t);
-        let pphi: Vec<f64> = (0..H).map(|i| (0..H).map(|j| p[i][j] * phi[j]).sum()).collect();
+        let pphi: Vec<f64> = (0..H)
+            .map(|i| (0..H).map(|j| p[i][j] * phi[j]).sum())
+            .collect();
         for ax in 0..3 {
             let y: f64 = (0..H).map(|i| phi[i] * a_true[i][ax]).sum();
             let pred: f64 = (0..H).map(|i| phi[i] * a[i][ax]).sum();
             for i in 0..H {
-                a[i][ax] += dt * (-c.lambda_per_s * a[i][ax] - pphi[i] * (pred - y) / c.r + pphi[i] * s[ax]);
+                a[i][ax] += dt
+                    * (-c.lambda_per_s * a[i][ax] - pphi[i] * (pred - y) / c.r + pphi[i] * s[ax]);
             }
         }
         let mut dp = [[0.0; H]; H];
         for i in 0..H {
             for j in 0..H {
-                dp[i][j] = -2.0 * c.lambda_per_s * p[i][j] + if i == j { c.q } else { 0.0 } - pphi[i] * pphi[j] / c.r;
+                dp[i][j] = -2.0 * c.lambda_per_s * p[i][j] + if i == j { c.q } else { 0.0 }
+                    - pphi[i] * pphi[j] / c.r;
             }
         }
         for i in 0..H {
@@ -89,7 +104,10 @@ fn discrete_filter_follows_the_continuous_equations() {
                 }
             }
             println!("s {s:?}, Δt {dt}: max |â − â_cont| {da:.2e}, max |P − P_cont| {dp:.2e}");
-            assert!(da <= tol && dp <= tol, "Δt {dt}: â off by {da}, P off by {dp}");
+            assert!(
+                da <= tol && dp <= tol,
+                "Δt {dt}: â off by {da}, P off by {dp}"
+            );
         }
     }
 }
@@ -97,7 +115,13 @@ fn discrete_filter_follows_the_continuous_equations() {
 #[test]
 fn p_stays_below_q_over_two_lambda() {
     // Theorem 3: P(0) ≤ Q/(2λ) keeps P ≤ Q/(2λ), whatever φ does.
-    let c = NeuralFlyConfig { lambda_per_s: 0.5, r: 0.1, q: 2.0, p0: 2.0, ..NeuralFlyConfig::default() };
+    let c = NeuralFlyConfig {
+        lambda_per_s: 0.5,
+        r: 0.1,
+        q: 2.0,
+        p0: 2.0,
+        ..NeuralFlyConfig::default()
+    };
     let h = 7;
     let mut f = CompositeAdaptation::new(&c, h);
     let bound = f.p_bound();

@@ -39,7 +39,10 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn updates_allocate_nothing() {
-    for method in [EffectivenessMethod::L1Exact, EffectivenessMethod::Continuous] {
+    for method in [
+        EffectivenessMethod::L1Exact,
+        EffectivenessMethod::Continuous,
+    ] {
         let mut cfg = config();
         cfg.effectiveness.method = method;
         let mut est = Estimator::new(vehicle(), cfg).unwrap();
@@ -55,6 +58,11 @@ fn updates_allocate_nothing() {
         }
         COUNTING.store(false, Ordering::Relaxed);
         let n = ALLOCATIONS.load(Ordering::Relaxed);
-        assert_eq!(n, 0, "{method:?}: {n} allocations over {} samples", samples.len());
+        assert_eq!(
+            n,
+            0,
+            "{method:?}: {n} allocations over {} samples",
+            samples.len()
+        );
     }
 }

@@ -20,14 +20,35 @@ pub struct Outcome {
 }
 
 fn identified(e: &Estimate, failed: &[usize]) -> bool {
-    (0..M).all(|i| if failed.contains(&i) { e.eta[i] <= 0.0 } else { e.eta[i] >= 1.0 })
+    (0..M).all(|i| {
+        if failed.contains(&i) {
+            e.eta[i] <= 0.0
+        } else {
+            e.eta[i] >= 1.0
+        }
+    })
 }
 
 pub fn run(sc: Scenario, cfg: EstimatorConfig, probes_s: &[f64]) -> Outcome {
-    let failed: Vec<usize> = sc.failures.iter().filter(|f| f.eta == 0.0).map(|f| f.motor).collect();
-    let t_fail = sc.failures.iter().map(|f| f.time_s).fold(f64::INFINITY, f64::min);
+    let failed: Vec<usize> = sc
+        .failures
+        .iter()
+        .filter(|f| f.eta == 0.0)
+        .map(|f| f.motor)
+        .collect();
+    let t_fail = sc
+        .failures
+        .iter()
+        .map(|f| f.time_s)
+        .fold(f64::INFINITY, f64::min);
     let mut est = Estimator::new(vehicle(), cfg).expect("estimator");
-    let mut out = Outcome { isolation_s: None, held_at_end: false, false_before_failure: 0, last: *est.last(), probes: Vec::new() };
+    let mut out = Outcome {
+        isolation_s: None,
+        held_at_end: false,
+        false_before_failure: 0,
+        last: *est.last(),
+        probes: Vec::new(),
+    };
     let mut next_probe = 0;
     for e in Flight::new(sc) {
         let is_imu = matches!(e.sample, Sample::Imu(_));
@@ -35,11 +56,21 @@ pub fn run(sc: Scenario, cfg: EstimatorConfig, probes_s: &[f64]) -> Outcome {
         if !is_imu {
             continue;
         }
-        assert!(!matches!(r.status, Status::Reset(_)), "reset at {}: {:?}", e.t_s, r.status);
+        assert!(
+            !matches!(r.status, Status::Reset(_)),
+            "reset at {}: {:?}",
+            e.t_s,
+            r.status
+        );
         if e.t_s < t_fail {
             if r.eta[..M].iter().any(|&x| x < 1.0) {
                 if out.false_before_failure == 0 {
-                    println!("first false identification at {:.3} s: η̂ {:.2?} y {:.2?}", e.t_s, &r.eta_raw[..M], r.residual_wrench.as_slice());
+                    println!(
+                        "first false identification at {:.3} s: η̂ {:.2?} y {:.2?}",
+                        e.t_s,
+                        &r.eta_raw[..M],
+                        r.residual_wrench.as_slice()
+                    );
                 }
                 out.false_before_failure += 1;
             }
@@ -69,9 +100,25 @@ fn isolation_table(make: fn(u64) -> Scenario, rpm: bool) -> Vec<f64> {
         sc.duration_s = 8.5;
         sc.rpm = rpm;
         let o = run(sc, config(), &[]);
-        assert_eq!(o.false_before_failure, 0, "motor {}: false identification before the failure", motor + 1);
-        let t = o.isolation_s.unwrap_or_else(|| panic!("motor {} never isolated; last η̂ {:?}", motor + 1, &o.last.eta_raw[..M]));
-        assert!(o.held_at_end, "motor {}: identification lost by the end; η̂ {:?}", motor + 1, &o.last.eta_raw[..M]);
+        assert_eq!(
+            o.false_before_failure,
+            0,
+            "motor {}: false identification before the failure",
+            motor + 1
+        );
+        let t = o.isolation_s.unwrap_or_else(|| {
+            panic!(
+                "motor {} never isolated; last η̂ {:?}",
+                motor + 1,
+                &o.last.eta_raw[..M]
+            )
+        });
+        assert!(
+            o.held_at_end,
+            "motor {}: identification lost by the end; η̂ {:?}",
+            motor + 1,
+            &o.last.eta_raw[..M]
+        );
         println!("motor {}: isolated in {:.3} s", motor + 1, t);
         times.push(t);
     }
@@ -107,7 +154,14 @@ fn trace_forward() {
         if matches!(e.sample, Sample::Imu(_)) {
             k += 1;
             if k % 20 == 0 && e.t_s > 2.0 && e.t_s < 3.5 {
-                println!("{:.3} y {:6.2?} aero {:6.2?} est {:6.2?} {:?}", e.t_s, r.residual_wrench.as_slice(), e.aero_body_n.as_slice(), r.residual_force_body_n.as_slice(), r.status);
+                println!(
+                    "{:.3} y {:6.2?} aero {:6.2?} est {:6.2?} {:?}",
+                    e.t_s,
+                    r.residual_wrench.as_slice(),
+                    e.aero_body_n.as_slice(),
+                    r.residual_force_body_n.as_slice(),
+                    r.status
+                );
             }
         }
     }
@@ -135,10 +189,22 @@ fn partial_failure(make: fn(u64) -> Scenario, name: &str) {
             motor + 1,
             eta[motor],
             t - 6.0,
-            (0..M).filter(|&i| i != motor).map(|i| eta[i]).fold(1.0, f64::min)
+            (0..M)
+                .filter(|&i| i != motor)
+                .map(|i| eta[i])
+                .fold(1.0, f64::min)
         );
-        assert!((eta[motor] - 0.5).abs() <= 0.15, "{name} motor {}: η̂ {}", motor + 1, eta[motor]);
-        assert!((0..M).filter(|&i| i != motor).all(|i| o.last.eta[i] >= 1.0), "{name}: a healthy motor was flagged: {:?}", &o.last.eta[..M]);
+        assert!(
+            (eta[motor] - 0.5).abs() <= 0.15,
+            "{name} motor {}: η̂ {}",
+            motor + 1,
+            eta[motor]
+        );
+        assert!(
+            (0..M).filter(|&i| i != motor).all(|i| o.last.eta[i] >= 1.0),
+            "{name}: a healthy motor was flagged: {:?}",
+            &o.last.eta[..M]
+        );
     }
 }
 
@@ -176,7 +242,11 @@ fn recovered_motor_returns_above_zeta_within_2_s() {
         }
         assert!(failed_seen, "motor {} was never identified", motor + 1);
         let t = back_at.unwrap_or_else(|| panic!("motor {} never came back", motor + 1));
-        println!("motor {}: back above ζ {:.3} s after recovery", motor + 1, t);
+        println!(
+            "motor {}: back above ζ {:.3} s after recovery",
+            motor + 1,
+            t
+        );
         assert!(t <= 2.0);
     }
 }
@@ -200,14 +270,21 @@ fn no_false_identification_in_ten_minutes_of_aggressive_flight_with_gusts() {
             min_raw = r.eta_raw[..M].iter().cloned().fold(min_raw, f64::min);
             if r.eta[..M].iter().any(|&x| x < 1.0) {
                 if false_ids == 0 {
-                    println!("first false identification at {:.2} s: η̂ {:.2?}", e.t_s, &r.eta_raw[..M]);
+                    println!(
+                        "first false identification at {:.2} s: η̂ {:.2?}",
+                        e.t_s,
+                        &r.eta_raw[..M]
+                    );
                 }
                 false_ids += 1;
             }
         }
     }
     println!("{updates} updates over 600 s, peak tilt {max_tilt:.1}°, lowest raw η̂ {min_raw:.3}, false identifications {false_ids}");
-    assert!(max_tilt > 20.0, "the flight was not aggressive: peak tilt {max_tilt}");
+    assert!(
+        max_tilt > 20.0,
+        "the flight was not aggressive: peak tilt {max_tilt}"
+    );
     assert_eq!(false_ids, 0);
 }
 
@@ -231,12 +308,27 @@ fn double_failures_of_neighbouring_rotors_are_both_identified() {
             if separation_deg(a, b) > 90.0 {
                 continue;
             }
-            let mut sc = Scenario::hover(600 + (a * 8 + b) as u64).with_failure(6.0013, a, 0.0).with_failure(6.0013, b, 0.0);
+            let mut sc = Scenario::hover(600 + (a * 8 + b) as u64)
+                .with_failure(6.0013, a, 0.0)
+                .with_failure(6.0013, b, 0.0);
             sc.duration_s = 8.0;
             let o = run(sc, config(), &[]);
-            let t = o.isolation_s.unwrap_or_else(|| panic!("motors {} and {} never isolated; η̂ {:?}", a + 1, b + 1, &o.last.eta_raw[..M]));
+            let t = o.isolation_s.unwrap_or_else(|| {
+                panic!(
+                    "motors {} and {} never isolated; η̂ {:?}",
+                    a + 1,
+                    b + 1,
+                    &o.last.eta_raw[..M]
+                )
+            });
             println!("motors {} + {}: isolated in {:.3} s", a + 1, b + 1, t);
-            assert!(o.held_at_end, "motors {} + {}: identification lost; η̂ {:?}", a + 1, b + 1, &o.last.eta_raw[..M]);
+            assert!(
+                o.held_at_end,
+                "motors {} + {}: identification lost; η̂ {:?}",
+                a + 1,
+                b + 1,
+                &o.last.eta_raw[..M]
+            );
             worst = worst.max(t);
         }
     }
@@ -247,7 +339,9 @@ fn double_failures_of_neighbouring_rotors_are_both_identified() {
 #[test]
 #[ignore = "diagnostic trace"]
 fn trace_double() {
-    let sc = Scenario::hover(501).with_failure(6.0, 1, 0.0).with_failure(6.0, 4, 0.0);
+    let sc = Scenario::hover(501)
+        .with_failure(6.0, 1, 0.0)
+        .with_failure(6.0, 4, 0.0);
     let mut est = Estimator::new(vehicle(), config()).unwrap();
     let mut k = 0;
     let mut flight = Flight::new(sc);
@@ -257,7 +351,13 @@ fn trace_double() {
             k += 1;
             if k % 10 == 0 && e.t_s > 5.5 {
                 if let nfft::estimate::MotorOutputs::ThrustFraction(u) = m.outputs {
-                    println!("{:.2} tilt {:5.1} u {:.2?} η̂ {:.2?}", e.t_s, flight.tilt_deg(), &u[..M], &r.eta_raw[..M]);
+                    println!(
+                        "{:.2} tilt {:5.1} u {:.2?} η̂ {:.2?}",
+                        e.t_s,
+                        flight.tilt_deg(),
+                        &u[..M],
+                        &r.eta_raw[..M]
+                    );
                 }
             }
         }
@@ -269,10 +369,19 @@ fn trace_double() {
 fn survey_pairs() {
     for a in 0..M {
         for b in a + 1..M {
-            let mut sc = Scenario::hover(600 + (a * 8 + b) as u64).with_failure(6.0013, a, 0.0).with_failure(6.0013, b, 0.0);
+            let mut sc = Scenario::hover(600 + (a * 8 + b) as u64)
+                .with_failure(6.0013, a, 0.0)
+                .with_failure(6.0013, b, 0.0);
             sc.duration_s = 9.0;
             let o = run(sc, config(), &[]);
-            println!("pair {}+{}: isolation {:?} held {} η̂ {:.2?}", a + 1, b + 1, o.isolation_s.map(|t| (t * 1000.0).round() / 1000.0), o.held_at_end, &o.last.eta_raw[..M]);
+            println!(
+                "pair {}+{}: isolation {:?} held {} η̂ {:.2?}",
+                a + 1,
+                b + 1,
+                o.isolation_s.map(|t| (t * 1000.0).round() / 1000.0),
+                o.held_at_end,
+                &o.last.eta_raw[..M]
+            );
         }
     }
 }
@@ -289,9 +398,24 @@ fn continuous_law_identifies_single_failures_in_hover() {
         cfg.effectiveness.method = nfft::estimate::config::EffectivenessMethod::Continuous;
         let o = run(sc, cfg, &[]);
         assert_eq!(o.false_before_failure, 0, "motor {}", motor + 1);
-        let t = o.isolation_s.unwrap_or_else(|| panic!("motor {} never isolated; η̂ {:?}", motor + 1, &o.last.eta_raw[..M]));
-        println!("continuous law, motor {}: isolated in {:.3} s", motor + 1, t);
-        assert!(o.held_at_end, "motor {}: lost by the end; η̂ {:?}", motor + 1, &o.last.eta_raw[..M]);
+        let t = o.isolation_s.unwrap_or_else(|| {
+            panic!(
+                "motor {} never isolated; η̂ {:?}",
+                motor + 1,
+                &o.last.eta_raw[..M]
+            )
+        });
+        println!(
+            "continuous law, motor {}: isolated in {:.3} s",
+            motor + 1,
+            t
+        );
+        assert!(
+            o.held_at_end,
+            "motor {}: lost by the end; η̂ {:?}",
+            motor + 1,
+            &o.last.eta_raw[..M]
+        );
         times.push(t);
     }
     assert!(times.iter().all(|&t| t <= 1.0), "{times:?}");

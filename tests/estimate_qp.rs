@@ -4,7 +4,9 @@
 mod estimate_support;
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
 use estimate_support::{config, vehicle, Flight, Rng, Scenario, M};
 use nfft::estimate::box_qp::{self, Hessian, MAX_N};
 use nfft::estimate::{Estimator, Sample};
@@ -49,7 +51,10 @@ fn clarabel_box_qp(n: usize, h: &Hessian, g: &[f64], lo: &[f64], hi: &[f64]) -> 
     let mut solver = DefaultSolver::new(&p, &g[..n], &a, &b, &cones, settings).unwrap();
     solver.solve();
     assert!(
-        matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved),
+        matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ),
         "clarabel: {:?}",
         solver.solution.status
     );
@@ -99,7 +104,9 @@ fn active_set_matches_clarabel_on_random_box_qps() {
         let mut x = vec![0.0; n];
         box_qp::solve(n, &h, &g, &lo, &hi, &mut x).unwrap();
         let reference = clarabel_box_qp(n, &h, &g, &lo, &hi);
-        let diff = (0..n).map(|i| (x[i] - reference[i]).abs()).fold(0.0, f64::max);
+        let diff = (0..n)
+            .map(|i| (x[i] - reference[i]).abs())
+            .fold(0.0, f64::max);
         worst = worst.max(diff);
         assert!(diff <= 1e-6, "case {case} (n {n}): differs from clarabel by {diff}\nours {x:?}\nclarabel {reference:?}");
         assert!(kkt_violation(n, &h, &g, &lo, &hi, &x) <= 1e-9);
@@ -128,9 +135,16 @@ fn estimator_problems_during_a_failure_match_clarabel() {
         let lo = vec![-1.0; n];
         let hi = vec![0.0; n];
         let reference = clarabel_box_qp(n, h, &g[..n], &lo, &hi);
-        let diff = (0..n).map(|i| (x[i] - reference[i]).abs()).fold(0.0, f64::max);
+        let diff = (0..n)
+            .map(|i| (x[i] - reference[i]).abs())
+            .fold(0.0, f64::max);
         worst = worst.max(diff);
-        assert!(diff <= 1e-6, "t {:.3} s: differs from clarabel by {diff}\nours {:?}\nclarabel {reference:?}", e.t_s, &x[..n]);
+        assert!(
+            diff <= 1e-6,
+            "t {:.3} s: differs from clarabel by {diff}\nours {:?}\nclarabel {reference:?}",
+            e.t_s,
+            &x[..n]
+        );
         checked += 1;
     }
     println!("{checked} estimator QPs: largest difference from clarabel {worst:.2e}");

@@ -20,8 +20,20 @@ fn model(seed: u64) -> Safetensors {
     for k in 0..LAYERS.len() - 1 {
         let (i, o) = (LAYERS[k], LAYERS[k + 1]);
         let scale = (2.0 / i as f64).sqrt();
-        st.tensors.insert(format!("phi.{k}.weight"), Tensor { shape: vec![o, i], data: (0..o * i).map(|_| scale * rng.normal()).collect() });
-        st.tensors.insert(format!("phi.{k}.bias"), Tensor { shape: vec![o], data: (0..o).map(|_| 0.1 * rng.normal()).collect() });
+        st.tensors.insert(
+            format!("phi.{k}.weight"),
+            Tensor {
+                shape: vec![o, i],
+                data: (0..o * i).map(|_| scale * rng.normal()).collect(),
+            },
+        );
+        st.tensors.insert(
+            format!("phi.{k}.bias"),
+            Tensor {
+                shape: vec![o],
+                data: (0..o).map(|_| 0.1 * rng.normal()).collect(),
+            },
+        );
     }
     for (k, v) in [
         ("format", "nfft-phi-v1"),
@@ -81,7 +93,10 @@ fn inference_matches_a_plain_matrix_forward_pass() {
         }
         let mut out = [0.0; 3];
         mlp.eval(&x, &mut out);
-        assert!((out[0] - a[0]).abs() < 1e-12 && (out[1] - a[1]).abs() < 1e-12, "{out:?} vs {a:?}");
+        assert!(
+            (out[0] - a[0]).abs() < 1e-12 && (out[1] - a[1]).abs() < 1e-12,
+            "{out:?} vs {a:?}"
+        );
         assert_eq!(out[2], 1.0, "the constant basis function");
     }
 }
@@ -90,34 +105,62 @@ fn inference_matches_a_plain_matrix_forward_pass() {
 fn bad_weights_files_are_refused_with_the_reason() {
     let path = temp_path("bad.safetensors");
     let cases: Vec<(Box<dyn Fn(&mut Safetensors)>, &str)> = vec![
-        (Box::new(|s| {
-            s.metadata.insert("motor_count".into(), "4".into());
-        }), "trained for 4"),
-        (Box::new(|s| {
-            s.metadata.insert("h".into(), "5".into());
-        }), "needs 4"),
-        (Box::new(|s| {
-            s.metadata.insert("input_layout".into(), "v_ned,attitude".into());
-        }), "unknown group `attitude`"),
-        (Box::new(|s| {
-            s.metadata.remove("format");
-        }), "`format` missing"),
-        (Box::new(|s| {
-            s.tensors.get_mut("phi.1.weight").unwrap().data[7] = f64::NAN;
-        }), "NaN"),
-        (Box::new(|s| {
-            s.tensors.get_mut("phi.0.weight").unwrap().shape = vec![50, 12];
-        }), "phi.0.weight"),
-        (Box::new(|s| {
-            s.tensors.remove("phi.2.bias");
-        }), "phi.2.bias"),
+        (
+            Box::new(|s| {
+                s.metadata.insert("motor_count".into(), "4".into());
+            }),
+            "trained for 4",
+        ),
+        (
+            Box::new(|s| {
+                s.metadata.insert("h".into(), "5".into());
+            }),
+            "needs 4",
+        ),
+        (
+            Box::new(|s| {
+                s.metadata
+                    .insert("input_layout".into(), "v_ned,attitude".into());
+            }),
+            "unknown group `attitude`",
+        ),
+        (
+            Box::new(|s| {
+                s.metadata.remove("format");
+            }),
+            "`format` missing",
+        ),
+        (
+            Box::new(|s| {
+                s.tensors.get_mut("phi.1.weight").unwrap().data[7] = f64::NAN;
+            }),
+            "NaN",
+        ),
+        (
+            Box::new(|s| {
+                s.tensors.get_mut("phi.0.weight").unwrap().shape = vec![50, 12];
+            }),
+            "phi.0.weight",
+        ),
+        (
+            Box::new(|s| {
+                s.tensors.remove("phi.2.bias");
+            }),
+            "phi.2.bias",
+        ),
     ];
     for (break_it, expect) in cases {
         let mut st = model(3);
         break_it(&mut st);
         std::fs::write(&path, st.to_bytes()).unwrap();
-        let err = MlpBasis::load(&path, M).err().expect("accepted a bad file").to_string();
-        assert!(err.contains(&path.display().to_string()) && err.contains(expect), "{err}");
+        let err = MlpBasis::load(&path, M)
+            .err()
+            .expect("accepted a bad file")
+            .to_string();
+        assert!(
+            err.contains(&path.display().to_string()) && err.contains(expect),
+            "{err}"
+        );
     }
     std::fs::write(&path, &model(3).to_bytes()[..100]).unwrap();
     let err = MlpBasis::load(&path, M).err().unwrap().to_string();
@@ -129,7 +172,11 @@ fn estimator_runs_on_a_trained_format_model_from_its_config() {
     let weights = temp_path("phi.safetensors");
     std::fs::write(&weights, model(4).to_bytes()).unwrap();
     let cfg_path = temp_path("estimator.toml");
-    std::fs::write(&cfg_path, "[neural_fly]\nweights_file = \"phi.safetensors\"\n").unwrap();
+    std::fs::write(
+        &cfg_path,
+        "[neural_fly]\nweights_file = \"phi.safetensors\"\n",
+    )
+    .unwrap();
     let cfg = EstimatorConfig::load(&cfg_path).unwrap();
     let mut est = Estimator::new(vehicle(), cfg).unwrap();
     let mut sc = Scenario::forward(5).with_failure(5.0, 4, 0.0);
@@ -144,6 +191,10 @@ fn estimator_runs_on_a_trained_format_model_from_its_config() {
         }
     }
     let r = last.unwrap();
-    println!("with a random-weight φ: η̂ {:.2?}, φâ (NED) {:.2?}", &r.eta_raw[..M], r.residual_force_ned_n.as_slice());
+    println!(
+        "with a random-weight φ: η̂ {:.2?}, φâ (NED) {:.2?}",
+        &r.eta_raw[..M],
+        r.residual_force_ned_n.as_slice()
+    );
     assert_eq!(r.failed_mask(), 1 << 4, "η̂ {:?}", &r.eta[..M]);
 }

@@ -6,8 +6,8 @@ use nalgebra::{Matrix3, Matrix4xX, UnitQuaternion, Vector3};
 
 use super::{time_us, Report};
 use crate::estimate::{
-    AttitudeSample, Estimator, EstimatorConfig, ImuSample, MotThrustCurve, MotorOutputs, MotorSample, Sample, VehicleParams,
-    VelocitySample,
+    AttitudeSample, Estimator, EstimatorConfig, ImuSample, MotThrustCurve, MotorOutputs,
+    MotorSample, Sample, VehicleParams, VelocitySample,
 };
 use crate::model::MAX_MOTORS;
 
@@ -48,7 +48,9 @@ pub fn run(report: &mut Report) {
     // Deterministic pseudo-noise (an LCG): the bench must not depend on a random crate.
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut noise = move || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     };
     let n = 20_000usize;
@@ -63,15 +65,28 @@ pub fn run(report: &mut Report) {
             for (i, v) in u.iter_mut().enumerate().take(8) {
                 *v = 0.384 + 0.02 * noise() + if failed && i != 2 { 0.05 } else { 0.0 };
             }
-            samples.push(Sample::Motors(MotorSample { time_us: t_us, outputs: MotorOutputs::ThrustFraction(u) }));
-            samples.push(Sample::Attitude(AttitudeSample { time_us: t_us, body_to_ned: UnitQuaternion::identity() }));
-            samples.push(Sample::Velocity(VelocitySample { time_us: t_us, velocity_ned_mps: Vector3::new(3.0, 0.0, 0.0) }));
+            samples.push(Sample::Motors(MotorSample {
+                time_us: t_us,
+                outputs: MotorOutputs::ThrustFraction(u),
+            }));
+            samples.push(Sample::Attitude(AttitudeSample {
+                time_us: t_us,
+                body_to_ned: UnitQuaternion::identity(),
+            }));
+            samples.push(Sample::Velocity(VelocitySample {
+                time_us: t_us,
+                velocity_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+            }));
         }
         let roll = if failed { 2.0 } else { 0.0 };
         samples.push(Sample::Imu(ImuSample {
             time_us: t_us,
             specific_force_mps2: Vector3::new(0.3 * noise(), 0.3 * noise(), -9.8 + 0.3 * noise()),
-            gyro_rps: Vector3::new(roll * (k as f64 * 0.0025) % 1.0 + 0.01 * noise(), 0.01 * noise(), 0.01 * noise()),
+            gyro_rps: Vector3::new(
+                roll * (k as f64 * 0.0025) % 1.0 + 0.01 * noise(),
+                0.01 * noise(),
+                0.01 * noise(),
+            ),
         }));
     }
     // Held samples are pushed outside the timed region; each timed call is one IMU update.

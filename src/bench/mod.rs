@@ -22,7 +22,8 @@ impl Report {
     }
 
     pub fn insert_number(&mut self, key: &str, value: f64) {
-        self.values.insert(key.to_string(), serde_json::json!(value));
+        self.values
+            .insert(key.to_string(), serde_json::json!(value));
     }
 }
 

@@ -16,7 +16,11 @@ impl Stats {
         }
         samples_us.sort_by(|a, b| a.total_cmp(b));
         let at = |q: f64| samples_us[((samples_us.len() - 1) as f64 * q).round() as usize];
-        Some(Stats { median: at(0.5), p99: at(0.99), samples: samples_us.len() })
+        Some(Stats {
+            median: at(0.5),
+            p99: at(0.99),
+            samples: samples_us.len(),
+        })
     }
 
     pub fn to_json(self) -> serde_json::Value {

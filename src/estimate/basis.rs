@@ -16,9 +16,15 @@ use crate::model::MAX_MOTORS;
 #[derive(Debug, Error)]
 pub enum BasisError {
     #[error("{file}: cannot read: {source}")]
-    Io { file: String, source: std::io::Error },
+    Io {
+        file: String,
+        source: std::io::Error,
+    },
     #[error("{file}: {source}")]
-    Format { file: String, source: SafetensorsError },
+    Format {
+        file: String,
+        source: SafetensorsError,
+    },
     #[error("{file}: {message}")]
     Invalid { file: String, message: String },
 }
@@ -153,34 +159,61 @@ pub struct MlpBasis {
 impl MlpBasis {
     pub fn load(path: &Path, motor_count: usize) -> Result<Self, BasisError> {
         let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| BasisError::Io { file: file.clone(), source })?;
-        let st = Safetensors::parse(&bytes).map_err(|source| BasisError::Format { file: file.clone(), source })?;
-        Self::from_safetensors(&st, motor_count).map_err(|message| BasisError::Invalid { file, message })
+        let bytes = std::fs::read(path).map_err(|source| BasisError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let st = Safetensors::parse(&bytes).map_err(|source| BasisError::Format {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_safetensors(&st, motor_count)
+            .map_err(|message| BasisError::Invalid { file, message })
     }
 
     /// Builds and validates; the error says what was expected and what came.
     pub fn from_safetensors(st: &Safetensors, motor_count: usize) -> Result<Self, String> {
-        let meta = |k: &str| st.metadata.get(k).ok_or_else(|| format!("metadata `{k}` missing"));
+        let meta = |k: &str| {
+            st.metadata
+                .get(k)
+                .ok_or_else(|| format!("metadata `{k}` missing"))
+        };
         let format = meta("format")?;
         if format != "nfft-phi-v1" {
-            return Err(format!("metadata `format`: expected nfft-phi-v1, got {format}"));
+            return Err(format!(
+                "metadata `format`: expected nfft-phi-v1, got {format}"
+            ));
         }
-        let activation = st.metadata.get("activation").map(String::as_str).unwrap_or("relu");
+        let activation = st
+            .metadata
+            .get("activation")
+            .map(String::as_str)
+            .unwrap_or("relu");
         if activation != "relu" {
-            return Err(format!("metadata `activation`: expected relu, got {activation}"));
+            return Err(format!(
+                "metadata `activation`: expected relu, got {activation}"
+            ));
         }
-        let motors: usize = meta("motor_count")?.parse().map_err(|_| "metadata `motor_count` is not an integer".to_string())?;
+        let motors: usize = meta("motor_count")?
+            .parse()
+            .map_err(|_| "metadata `motor_count` is not an integer".to_string())?;
         if motors != motor_count {
             return Err(format!("metadata `motor_count`: the vehicle has {motor_count} motors, the model was trained for {motors}"));
         }
-        let h: usize = meta("h")?.parse().map_err(|_| "metadata `h` is not an integer".to_string())?;
+        let h: usize = meta("h")?
+            .parse()
+            .map_err(|_| "metadata `h` is not an integer".to_string())?;
         if !(2..=MAX_H).contains(&h) {
             return Err(format!("metadata `h`: expected 2..={MAX_H}, got {h}"));
         }
         let frame = match meta("output_frame")?.as_str() {
             "body" => ForceFrame::Body,
             "ned" => ForceFrame::Ned,
-            other => return Err(format!("metadata `output_frame`: expected body or ned, got {other}")),
+            other => {
+                return Err(format!(
+                    "metadata `output_frame`: expected body or ned, got {other}"
+                ))
+            }
         };
         let mut layout = Vec::new();
         for token in meta("input_layout")?.split(',') {
@@ -193,10 +226,15 @@ impl MlpBasis {
             match st.metadata.get(k) {
                 None => Ok(vec![default; input_dim]),
                 Some(s) => {
-                    let v: Result<Vec<f64>, _> = s.split(',').map(|x| x.trim().parse::<f64>()).collect();
-                    let v = v.map_err(|_| format!("metadata `{k}`: expected comma-separated numbers"))?;
+                    let v: Result<Vec<f64>, _> =
+                        s.split(',').map(|x| x.trim().parse::<f64>()).collect();
+                    let v =
+                        v.map_err(|_| format!("metadata `{k}`: expected comma-separated numbers"))?;
                     if v.len() != input_dim || v.iter().any(|x| !x.is_finite()) {
-                        return Err(format!("metadata `{k}`: expected {input_dim} finite numbers, got {}", v.len()));
+                        return Err(format!(
+                            "metadata `{k}`: expected {input_dim} finite numbers, got {}",
+                            v.len()
+                        ));
                     }
                     Ok(v)
                 }
@@ -212,26 +250,47 @@ impl MlpBasis {
         for k in 0.. {
             let (wn, bn) = (format!("phi.{k}.weight"), format!("phi.{k}.bias"));
             let Some(w) = st.tensors.get(&wn) else { break };
-            let b = st.tensors.get(&bn).ok_or_else(|| format!("tensor `{bn}` missing"))?;
+            let b = st
+                .tensors
+                .get(&bn)
+                .ok_or_else(|| format!("tensor `{bn}` missing"))?;
             if w.shape.len() != 2 || w.shape[1] != width {
-                return Err(format!("tensor `{wn}`: expected shape [_, {width}], got {:?}", w.shape));
+                return Err(format!(
+                    "tensor `{wn}`: expected shape [_, {width}], got {:?}",
+                    w.shape
+                ));
             }
             if b.shape != [w.shape[0]] {
-                return Err(format!("tensor `{bn}`: expected shape [{}], got {:?}", w.shape[0], b.shape));
+                return Err(format!(
+                    "tensor `{bn}`: expected shape [{}], got {:?}",
+                    w.shape[0], b.shape
+                ));
             }
             if w.data.iter().chain(&b.data).any(|v| !v.is_finite()) {
                 return Err(format!("layer {k} holds NaN or infinite weights"));
             }
-            layers.push(Layer { inputs: width, outputs: w.shape[0], weight: w.data.clone(), bias: b.data.clone() });
+            layers.push(Layer {
+                inputs: width,
+                outputs: w.shape[0],
+                weight: w.data.clone(),
+                bias: b.data.clone(),
+            });
             width = w.shape[0];
         }
         if layers.is_empty() {
             return Err("tensor `phi.0.weight` missing".into());
         }
         if width != h - 1 {
-            return Err(format!("last layer has {width} outputs; metadata `h` = {h} needs {}", h - 1));
+            return Err(format!(
+                "last layer has {width} outputs; metadata `h` = {h} needs {}",
+                h - 1
+            ));
         }
-        let widest = layers.iter().map(|l| l.outputs.max(l.inputs)).max().unwrap_or(0);
+        let widest = layers
+            .iter()
+            .map(|l| l.outputs.max(l.inputs))
+            .max()
+            .unwrap_or(0);
         Ok(MlpBasis {
             layout,
             motors,
@@ -276,7 +335,8 @@ impl Basis for MlpBasis {
                     }
                 }
                 InputGroup::ThrustFraction => {
-                    self.buf_a[n..n + self.motors].copy_from_slice(&x.thrust_fraction[..self.motors]);
+                    self.buf_a[n..n + self.motors]
+                        .copy_from_slice(&x.thrust_fraction[..self.motors]);
                 }
             }
             n += g.width(self.motors);

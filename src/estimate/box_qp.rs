@@ -69,7 +69,10 @@ pub fn solve(
             set[i] = Bound::Hi;
         }
     }
-    let scale = (0..n).map(|i| h[i][i].abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let scale = (0..n)
+        .map(|i| h[i][i].abs())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
     let step_tol = 1e-13;
     let mult_tol = 1e-12 * scale;
     let max_iter = 8 * n + 20;
@@ -103,7 +106,11 @@ pub fn solve(
                 }
             }
             match worst {
-                None => return Ok(BoxQpReport { iterations: iter + 1 }),
+                None => {
+                    return Ok(BoxQpReport {
+                        iterations: iter + 1,
+                    })
+                }
                 Some(i) => {
                     set[i] = Bound::Free;
                     continue;
@@ -182,7 +189,7 @@ fn cholesky_solve(n: usize, a: &mut Hessian, rhs: &mut [f64; MAX_N]) -> Result<(
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
-        if !(d > 0.0) || !d.is_finite() {
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
             return Err(BoxQpError::NotPositiveDefinite);
         }
         let d = d.sqrt();
@@ -246,8 +253,17 @@ mod tests {
     fn rejects_bad_input() {
         let h = [[0.0; MAX_N]; MAX_N];
         let mut x = [0.0];
-        assert_eq!(solve(0, &h, &[], &[], &[], &mut []), Err(BoxQpError::Size(0)));
-        assert_eq!(solve(1, &h, &[f64::NAN], &[0.0], &[1.0], &mut x), Err(BoxQpError::NonFinite));
-        assert_eq!(solve(1, &h, &[-1.0], &[0.0], &[1.0], &mut x), Err(BoxQpError::NotPositiveDefinite));
+        assert_eq!(
+            solve(0, &h, &[], &[], &[], &mut []),
+            Err(BoxQpError::Size(0))
+        );
+        assert_eq!(
+            solve(1, &h, &[f64::NAN], &[0.0], &[1.0], &mut x),
+            Err(BoxQpError::NonFinite)
+        );
+        assert_eq!(
+            solve(1, &h, &[-1.0], &[0.0], &[1.0], &mut x),
+            Err(BoxQpError::NotPositiveDefinite)
+        );
     }
 }

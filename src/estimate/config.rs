@@ -11,11 +11,23 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("{file}: cannot read: {source}")]
-    Io { file: PathBuf, source: std::io::Error },
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{file}:{line}: {message}")]
-    Parse { file: PathBuf, line: usize, message: String },
+    Parse {
+        file: PathBuf,
+        line: usize,
+        message: String,
+    },
     #[error("{file}:{line}: field `{field}`: {message}")]
-    Invalid { file: PathBuf, line: usize, field: &'static str, message: String },
+    Invalid {
+        file: PathBuf,
+        line: usize,
+        field: &'static str,
+        message: String,
+    },
 }
 
 /// Which solver identifies η̂ (paper §III-A).
@@ -171,11 +183,17 @@ pub struct EstimatorConfig {
 impl EstimatorConfig {
     /// Reads and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { file: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
         let mut cfg = Self::parse(&text, path)?;
         if !cfg.neural_fly.weights_file.is_empty() {
             let base = path.parent().unwrap_or(Path::new("."));
-            cfg.neural_fly.weights_file = base.join(&cfg.neural_fly.weights_file).to_string_lossy().into_owned();
+            cfg.neural_fly.weights_file = base
+                .join(&cfg.neural_fly.weights_file)
+                .to_string_lossy()
+                .into_owned();
         }
         Ok(cfg)
     }
@@ -189,7 +207,12 @@ impl EstimatorConfig {
         })?;
         if let Err((field, message)) = cfg.validate() {
             let key = field.rsplit('.').next().unwrap_or(field);
-            return Err(ConfigError::Invalid { file: file.to_path_buf(), line: line_of_key(text, key), field, message });
+            return Err(ConfigError::Invalid {
+                file: file.to_path_buf(),
+                line: line_of_key(text, key),
+                field,
+                message,
+            });
         }
         Ok(cfg)
     }
@@ -219,13 +242,22 @@ impl EstimatorConfig {
         positive("residual.velocity_stale_ms", r.velocity_stale_ms)?;
         positive("residual.rpm_stale_ms", r.rpm_stale_ms)?;
         let e = &self.effectiveness;
-        positive("effectiveness.forgetting_rate_per_s", e.forgetting_rate_per_s)?;
+        positive(
+            "effectiveness.forgetting_rate_per_s",
+            e.forgetting_rate_per_s,
+        )?;
         non_negative("effectiveness.l1_weight", e.l1_weight)?;
         for w in e.row_weights {
             non_negative("effectiveness.row_weights", w)?;
         }
         if !(0.0..=1.0).contains(&e.zeta) || !(0.0..=1.0).contains(&e.xi) || e.zeta <= e.xi {
-            return Err(("effectiveness.zeta", format!("expected 0 <= xi < zeta <= 1, got xi {} and zeta {}", e.xi, e.zeta)));
+            return Err((
+                "effectiveness.zeta",
+                format!(
+                    "expected 0 <= xi < zeta <= 1, got xi {} and zeta {}",
+                    e.xi, e.zeta
+                ),
+            ));
         }
         positive("effectiveness.ridge", e.ridge)?;
         non_negative("effectiveness.continuous_l1_weight", e.continuous_l1_weight)?;
@@ -245,7 +277,10 @@ impl EstimatorConfig {
         if n.p0 > bound {
             return Err((
                 "neural_fly.p0",
-                format!("Theorem 3 needs p0 <= q / (2 lambda) = {bound}, got {}", n.p0),
+                format!(
+                    "Theorem 3 needs p0 <= q / (2 lambda) = {bound}, got {}",
+                    n.p0
+                ),
             ));
         }
         Ok(())
@@ -254,7 +289,11 @@ impl EstimatorConfig {
 
 /// 1-based line of byte offset `at`.
 fn line_of(text: &str, at: usize) -> usize {
-    text.as_bytes()[..at.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
+    text.as_bytes()[..at.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
 }
 
 /// 1-based line where `key = ...` is written, or 0 when the key is absent (a default).
@@ -262,7 +301,8 @@ fn line_of_key(text: &str, key: &str) -> usize {
     text.lines()
         .position(|l| {
             let l = l.trim_start();
-            l.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+            l.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
         })
         .map(|i| i + 1)
         .unwrap_or(0)
@@ -282,12 +322,22 @@ mod tests {
         let file = Path::new("estimator.toml");
         let text = "[neural_fly]\nlambda_per_s = 0.1\nq = 0.5\np0 = 9.0\n";
         let err = EstimatorConfig::parse(text, file).unwrap_err().to_string();
-        assert!(err.starts_with("estimator.toml:4: field `neural_fly.p0`"), "{err}");
+        assert!(
+            err.starts_with("estimator.toml:4: field `neural_fly.p0`"),
+            "{err}"
+        );
 
-        let err = EstimatorConfig::parse("[effectiveness]\nzeta = \"high\"\n", file).unwrap_err().to_string();
+        let err = EstimatorConfig::parse("[effectiveness]\nzeta = \"high\"\n", file)
+            .unwrap_err()
+            .to_string();
         assert!(err.starts_with("estimator.toml:2:"), "{err}");
 
-        let err = EstimatorConfig::parse("[rpm]\nenabeld = true\n", file).unwrap_err().to_string();
-        assert!(err.contains("estimator.toml:2:") && err.contains("enabeld"), "{err}");
+        let err = EstimatorConfig::parse("[rpm]\nenabeld = true\n", file)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("estimator.toml:2:") && err.contains("enabeld"),
+            "{err}"
+        );
     }
 }

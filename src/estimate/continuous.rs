@@ -93,8 +93,12 @@ impl ContinuousLaw {
             uby[i] = u[i] * (0..4).map(|r| wb0[i][r] * y[r]).sum::<f64>();
         }
         // Sub-steps: keep h·(largest rate) below 0.2.
-        let p_norm = (0..m).map(|i| (0..m).map(|j| self.p[i][j].abs()).sum::<f64>()).fold(0.0, f64::max);
-        let info_norm = (0..m).map(|i| (0..m).map(|j| self.info[i][j].abs()).sum::<f64>() + rpm_w[i]).fold(0.0, f64::max);
+        let p_norm = (0..m)
+            .map(|i| (0..m).map(|j| self.p[i][j].abs()).sum::<f64>())
+            .fold(0.0, f64::max);
+        let info_norm = (0..m)
+            .map(|i| (0..m).map(|j| self.info[i][j].abs()).sum::<f64>() + rpm_w[i])
+            .fold(0.0, f64::max);
         let g_max = self.gamma * self.omega_f / self.epsilon.sqrt();
         let rate = self.omega_f + p_norm * (info_norm + g_max);
         let n = ((dt_s * rate / 0.2).ceil() as usize).clamp(1, MAX_SUBSTEPS);
@@ -108,7 +112,10 @@ impl ContinuousLaw {
             // η̄ direction: U B0ᵀ W (y − B0 U η̄) − γ G η̄ − w (η̄ − r), then times P.
             for i in 0..m {
                 let model: f64 = (0..m).map(|j| self.info[i][j] * eta_bar[j]).sum();
-                grad[i] = uby[i] - model - self.gamma * g[i] * eta_bar[i] - rpm_w[i] * (eta_bar[i] - rpm_r[i]);
+                grad[i] = uby[i]
+                    - model
+                    - self.gamma * g[i] * eta_bar[i]
+                    - rpm_w[i] * (eta_bar[i] - rpm_r[i]);
             }
             let mut next = [0.0; MAX_MOTORS];
             for i in 0..m {

@@ -69,13 +69,26 @@ pub struct RpmModel {
 impl RpmModel {
     pub fn new(cfg: RpmConfig, m: usize) -> Self {
         let k = cfg.rpm_at_full_thrust;
-        RpmModel { cfg, m, k_rpm: [k; MAX_MOTORS] }
+        RpmModel {
+            cfg,
+            m,
+            k_rpm: [k; MAX_MOTORS],
+        }
     }
 
     /// Evidence from `rpm` given the rotor's lagged thrust fraction; learns the rpm scale from
     /// motors that the current estimate holds healthy.
-    pub fn evidence(&mut self, dt_s: f64, rpm: &[f64; MAX_MOTORS], u_lagged: &[f64; MAX_MOTORS], healthy: &[f64; MAX_MOTORS]) -> RpmEvidence {
-        let mut out = RpmEvidence { eta: [f64::NAN; MAX_MOTORS], relative_weight: self.cfg.relative_weight };
+    pub fn evidence(
+        &mut self,
+        dt_s: f64,
+        rpm: &[f64; MAX_MOTORS],
+        u_lagged: &[f64; MAX_MOTORS],
+        healthy: &[f64; MAX_MOTORS],
+    ) -> RpmEvidence {
+        let mut out = RpmEvidence {
+            eta: [f64::NAN; MAX_MOTORS],
+            relative_weight: self.cfg.relative_weight,
+        };
         if !self.cfg.enabled {
             return out;
         }
@@ -133,7 +146,9 @@ impl EffectivenessEstimator {
                 wb0[i][r] = w[r] * b0_columns[i][r];
             }
             for j in 0..m {
-                g0[i][j] = (0..4).map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r]).sum();
+                g0[i][j] = (0..4)
+                    .map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r])
+                    .sum();
             }
         }
         let continuous = ContinuousLaw::new(&cfg, m);
@@ -167,7 +182,13 @@ impl EffectivenessEstimator {
 
     /// One update with residual `y` (already net of the aerodynamic model), regressor thrust
     /// fractions `u` and optional rpm evidence.
-    pub fn update(&mut self, dt_s: f64, y: &Vector4<f64>, u: &[f64; MAX_MOTORS], rpm: Option<&RpmEvidence>) -> Result<EtaEstimate, EffectivenessError> {
+    pub fn update(
+        &mut self,
+        dt_s: f64,
+        y: &Vector4<f64>,
+        u: &[f64; MAX_MOTORS],
+        rpm: Option<&RpmEvidence>,
+    ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
         let decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
         for i in 0..m {
@@ -180,12 +201,17 @@ impl EffectivenessEstimator {
         let iterations = match self.cfg.method {
             EffectivenessMethod::L1Exact => self.solve_exact(rpm)?,
             EffectivenessMethod::Continuous => {
-                self.continuous.step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                self.continuous
+                    .step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
                 self.debiased = self.eta_bar;
                 0
             }
         };
-        let mut out = EtaEstimate { raw: [1.0; MAX_MOTORS], shaped: [1.0; MAX_MOTORS], iterations };
+        let mut out = EtaEstimate {
+            raw: [1.0; MAX_MOTORS],
+            shaped: [1.0; MAX_MOTORS],
+            iterations,
+        };
         for i in 0..m {
             let eta = 1.0 + self.debiased[i];
             if !eta.is_finite() {
@@ -225,7 +251,14 @@ impl EffectivenessEstimator {
         let lo = [-1.0; MAX_MOTORS];
         let hi = [0.0; MAX_MOTORS];
         self.lin = g;
-        let report = box_qp::solve(m, &self.hess, &g[..m], &lo[..m], &hi[..m], &mut self.eta_bar[..m])?;
+        let report = box_qp::solve(
+            m,
+            &self.hess,
+            &g[..m],
+            &lo[..m],
+            &hi[..m],
+            &mut self.eta_bar[..m],
+        )?;
         let mut iterations = report.iterations;
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
         // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
@@ -244,12 +277,21 @@ impl EffectivenessEstimator {
             g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { self.cfg.l1_weight };
             if let Some(ev) = rpm {
                 if ev.eta[i].is_finite() {
-                    g[i] -= 2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
+                    g[i] -=
+                        2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
                 }
             }
         }
         if any {
-            iterations += box_qp::solve(m, &self.hess, &g[..m], &lo_d[..m], &hi_d[..m], &mut debias[..m])?.iterations;
+            iterations += box_qp::solve(
+                m,
+                &self.hess,
+                &g[..m],
+                &lo_d[..m],
+                &hi_d[..m],
+                &mut debias[..m],
+            )?
+            .iterations;
             self.debiased = debias;
         } else {
             self.debiased = self.eta_bar;
@@ -267,4 +309,3 @@ impl EffectivenessEstimator {
         (&self.sum_m, &self.sum_b)
     }
 }
-

@@ -5,6 +5,10 @@
 //! is the one struct the rest of the program drives (`update(&Sample) -> Estimate`).
 //! docs/estimator.md gives the equations as implemented.
 
+// The math here is small dense linear algebra on fixed arrays; index loops read like the
+// equations they implement, iterator chains over several arrays at once would not.
+#![allow(clippy::needless_range_loop)]
+
 pub mod basis;
 pub mod box_qp;
 pub mod config;
@@ -20,5 +24,7 @@ pub mod thrust_curve;
 pub use config::EstimatorConfig;
 pub use nfft::{Estimate, Estimator, EstimatorError, Status};
 pub use residual::{Skip, VehicleParams};
-pub use sample::{AttitudeSample, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample};
+pub use sample::{
+    AttitudeSample, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample,
+};
 pub use thrust_curve::{MotThrustCurve, PwmToThrust};

@@ -103,7 +103,13 @@ impl CompositeAdaptation {
 
     /// One step with features `phi`, measured residual force `y` and composite error `s`
     /// (both in the frame φ predicts in). Returns the prediction after the step.
-    pub fn update(&mut self, dt_s: f64, phi: &[f64], y: &Vector3<f64>, s: &Vector3<f64>) -> Vector3<f64> {
+    pub fn update(
+        &mut self,
+        dt_s: f64,
+        phi: &[f64],
+        y: &Vector3<f64>,
+        s: &Vector3<f64>,
+    ) -> Vector3<f64> {
         let h = self.h;
         // Predict (exact ZOH).
         let decay = (-self.lambda * dt_s).exp();
@@ -165,6 +171,7 @@ impl CompositeAdaptation {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.p.iter().flatten().all(|v| v.is_finite()) && self.a.iter().flatten().all(|v| v.is_finite())
+        self.p.iter().flatten().all(|v| v.is_finite())
+            && self.a.iter().flatten().all(|v| v.is_finite())
     }
 }

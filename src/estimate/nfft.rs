@@ -25,7 +25,10 @@ pub enum EstimatorError {
     #[error(transparent)]
     Basis(#[from] BasisError),
     #[error("estimator config: {field}: {message}")]
-    Config { field: &'static str, message: String },
+    Config {
+        field: &'static str,
+        message: String,
+    },
     #[error("basis has h = {0}; the filter takes 1..={MAX_H}")]
     BasisSize(usize),
 }
@@ -85,12 +88,16 @@ impl Estimate {
 
     /// Motors whose η̂ is below ξ (shaped to 0), as a bit mask (bit i = motor i+1).
     pub fn failed_mask(&self) -> u16 {
-        (0..self.motor_count).filter(|&i| self.eta[i] <= 0.0).fold(0, |m, i| m | (1 << i))
+        (0..self.motor_count)
+            .filter(|&i| self.eta[i] <= 0.0)
+            .fold(0, |m, i| m | (1 << i))
     }
 
     /// Motors at or above ζ (shaped to 1).
     pub fn healthy_mask(&self) -> u16 {
-        (0..self.motor_count).filter(|&i| self.eta[i] >= 1.0).fold(0, |m, i| m | (1 << i))
+        (0..self.motor_count)
+            .filter(|&i| self.eta[i] >= 1.0)
+            .fold(0, |m, i| m | (1 << i))
     }
 }
 
@@ -122,13 +129,21 @@ impl Estimator {
                 quadratic_n_per_mps2: cfg.neural_fly.drag_quadratic_n_per_mps2,
             })
         } else {
-            Box::new(MlpBasis::load(Path::new(&cfg.neural_fly.weights_file), vehicle.motor_count())?)
+            Box::new(MlpBasis::load(
+                Path::new(&cfg.neural_fly.weights_file),
+                vehicle.motor_count(),
+            )?)
         };
         Self::with_basis(vehicle, cfg, basis)
     }
 
-    pub fn with_basis(vehicle: VehicleParams, cfg: EstimatorConfig, basis: Box<dyn Basis>) -> Result<Self, EstimatorError> {
-        cfg.validate().map_err(|(field, message)| EstimatorError::Config { field, message })?;
+    pub fn with_basis(
+        vehicle: VehicleParams,
+        cfg: EstimatorConfig,
+        basis: Box<dyn Basis>,
+    ) -> Result<Self, EstimatorError> {
+        cfg.validate()
+            .map_err(|(field, message)| EstimatorError::Config { field, message })?;
         let h = basis.h();
         if h == 0 || h > MAX_H {
             return Err(EstimatorError::BasisSize(h));
@@ -207,8 +222,13 @@ impl Estimator {
 
         // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
         let y_eta = z.wrench - Vector4::new(-aero_body.z, 0.0, 0.0, 0.0);
-        let rpm = z.rpm.map(|r| self.rpm.evidence(z.dt_s, &r, &z.u_lagged, &self.last.eta));
-        match self.effectiveness.update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref()) {
+        let rpm = z
+            .rpm
+            .map(|r| self.rpm.evidence(z.dt_s, &r, &z.u_lagged, &self.last.eta));
+        match self
+            .effectiveness
+            .update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref())
+        {
             Ok(eta) => {
                 est.eta = eta.shaped;
                 est.eta_raw = eta.raw;

@@ -38,13 +38,21 @@ pub enum Skip {
     #[error("{0:?} sample holds a non-finite value")]
     NonFinite(Stream),
     #[error("{stream:?} sample at {time_us} µs is not after the previous one at {previous_us} µs")]
-    NonMonotonicTime { stream: Stream, time_us: u64, previous_us: u64 },
+    NonMonotonicTime {
+        stream: Stream,
+        time_us: u64,
+        previous_us: u64,
+    },
     #[error("IMU gap of {gap_us} µs (limit {limit_us} µs): filters restarted")]
     ImuGap { gap_us: u64, limit_us: u64 },
     #[error("no {0:?} sample received yet")]
     Missing(Stream),
     #[error("{stream:?} sample is {age_us} µs old (limit {limit_us} µs)")]
-    Stale { stream: Stream, age_us: u64, limit_us: u64 },
+    Stale {
+        stream: Stream,
+        age_us: u64,
+        limit_us: u64,
+    },
     #[error("filters starting")]
     Warmup,
 }
@@ -82,7 +90,10 @@ impl VehicleParams {
         if self.b0.iter().any(|v| !v.is_finite()) {
             return Err(VehicleError::NonFiniteB0);
         }
-        for (field, value) in [("mass_kg", self.mass_kg), ("motor_time_constant_s", self.motor_time_constant_s)] {
+        for (field, value) in [
+            ("mass_kg", self.mass_kg),
+            ("motor_time_constant_s", self.motor_time_constant_s),
+        ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(VehicleError::NotPositive { field, value });
             }
@@ -90,7 +101,10 @@ impl VehicleParams {
         for i in 0..3 {
             let value = self.inertia_kgm2[(i, i)];
             if !(value.is_finite() && value > 0.0) {
-                return Err(VehicleError::NotPositive { field: "inertia_kgm2 diagonal", value });
+                return Err(VehicleError::NotPositive {
+                    field: "inertia_kgm2 diagonal",
+                    value,
+                });
             }
         }
         Ok(())
@@ -215,13 +229,25 @@ impl ResidualMeter {
                 if !q.coords.iter().all(|v| v.is_finite()) {
                     return Err(Skip::NonFinite(Stream::Attitude));
                 }
-                hold(&mut self.attitude, Stream::Attitude, a.time_us, a.body_to_ned).map(|_| None)
+                hold(
+                    &mut self.attitude,
+                    Stream::Attitude,
+                    a.time_us,
+                    a.body_to_ned,
+                )
+                .map(|_| None)
             }
             Sample::Velocity(v) => {
                 if !v.velocity_ned_mps.iter().all(|x| x.is_finite()) {
                     return Err(Skip::NonFinite(Stream::Velocity));
                 }
-                hold(&mut self.velocity, Stream::Velocity, v.time_us, v.velocity_ned_mps).map(|_| None)
+                hold(
+                    &mut self.velocity,
+                    Stream::Velocity,
+                    v.time_us,
+                    v.velocity_ned_mps,
+                )
+                .map(|_| None)
             }
             Sample::Motors(s) => {
                 let mut u = [0.0; MAX_MOTORS];
@@ -261,21 +287,37 @@ impl ResidualMeter {
     }
 
     fn on_imu(&mut self, imu: &ImuSample) -> Result<ResidualMeasurement, Skip> {
-        if !(imu.specific_force_mps2.iter().all(|v| v.is_finite()) && imu.gyro_rps.iter().all(|v| v.is_finite())) {
+        if !(imu.specific_force_mps2.iter().all(|v| v.is_finite())
+            && imu.gyro_rps.iter().all(|v| v.is_finite()))
+        {
             return Err(Skip::NonFinite(Stream::Imu));
         }
         let t = imu.time_us;
         let previous = self.last_imu_us;
         if let Some(prev) = previous {
             if t <= prev {
-                return Err(Skip::NonMonotonicTime { stream: Stream::Imu, time_us: t, previous_us: prev });
+                return Err(Skip::NonMonotonicTime {
+                    stream: Stream::Imu,
+                    time_us: t,
+                    previous_us: prev,
+                });
             }
         }
         self.last_imu_us = Some(t);
 
         let motors = fresh(&self.motors, Stream::Motors, t, self.cfg.motors_stale_ms);
-        let attitude = fresh(&self.attitude, Stream::Attitude, t, self.cfg.attitude_stale_ms);
-        let velocity = fresh(&self.velocity, Stream::Velocity, t, self.cfg.velocity_stale_ms);
+        let attitude = fresh(
+            &self.attitude,
+            Stream::Attitude,
+            t,
+            self.cfg.attitude_stale_ms,
+        );
+        let velocity = fresh(
+            &self.velocity,
+            Stream::Velocity,
+            t,
+            self.cfg.velocity_stale_ms,
+        );
         let (motors, attitude, velocity) = match (motors, attitude, velocity) {
             (Ok(m), Ok(a), Ok(v)) => (m, a, v),
             (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
@@ -290,7 +332,11 @@ impl ResidualMeter {
         if !self.primed || gap_us > limit_us {
             let was_primed = self.primed;
             self.prime(imu, &u_cmd);
-            return Err(if was_primed { Skip::ImuGap { gap_us, limit_us } } else { Skip::Warmup });
+            return Err(if was_primed {
+                Skip::ImuGap { gap_us, limit_us }
+            } else {
+                Skip::Warmup
+            });
         }
         let dt = gap_us as f64 * 1e-6;
 
@@ -366,19 +412,32 @@ impl ResidualMeter {
 fn hold<T>(slot: &mut Option<Held<T>>, stream: Stream, time_us: u64, value: T) -> Result<(), Skip> {
     if let Some(h) = slot {
         if time_us < h.time_us {
-            return Err(Skip::NonMonotonicTime { stream, time_us, previous_us: h.time_us });
+            return Err(Skip::NonMonotonicTime {
+                stream,
+                time_us,
+                previous_us: h.time_us,
+            });
         }
     }
     *slot = Some(Held { time_us, value });
     Ok(())
 }
 
-fn fresh<T: Copy>(slot: &Option<Held<T>>, stream: Stream, now_us: u64, stale_ms: f64) -> Result<T, Skip> {
+fn fresh<T: Copy>(
+    slot: &Option<Held<T>>,
+    stream: Stream,
+    now_us: u64,
+    stale_ms: f64,
+) -> Result<T, Skip> {
     let h = slot.as_ref().ok_or(Skip::Missing(stream))?;
     let age_us = now_us.saturating_sub(h.time_us);
     let limit_us = (stale_ms * 1e3) as u64;
     if age_us > limit_us {
-        return Err(Skip::Stale { stream, age_us, limit_us });
+        return Err(Skip::Stale {
+            stream,
+            age_us,
+            limit_us,
+        });
     }
     Ok(h.value)
 }

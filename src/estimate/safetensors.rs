@@ -48,7 +48,10 @@ impl Safetensors {
         let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes"));
         let rest = &bytes[8..];
         if n > rest.len() as u64 {
-            return Err(SafetensorsError::HeaderLength { claimed: n, available: rest.len() });
+            return Err(SafetensorsError::HeaderLength {
+                claimed: n,
+                available: rest.len(),
+            });
         }
         let (header, data) = rest.split_at(n as usize);
         let json: serde_json::Map<String, serde_json::Value> =
@@ -56,29 +59,52 @@ impl Safetensors {
         let mut out = Safetensors::default();
         for (name, value) in json {
             if name == "__metadata__" {
-                let meta: BTreeMap<String, String> =
-                    serde_json::from_value(value).map_err(|e| SafetensorsError::Json(format!("__metadata__: {e}")))?;
+                let meta: BTreeMap<String, String> = serde_json::from_value(value)
+                    .map_err(|e| SafetensorsError::Json(format!("__metadata__: {e}")))?;
                 out.metadata = meta;
                 continue;
             }
-            let bad = |message: String| SafetensorsError::Tensor { name: name.clone(), message };
+            let bad = |message: String| SafetensorsError::Tensor {
+                name: name.clone(),
+                message,
+            };
             let e: Entry = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
             let [begin, end] = e.data_offsets;
             if begin > end || end > data.len() {
-                return Err(bad(format!("data_offsets [{begin}, {end}] outside the {} data bytes", data.len())));
+                return Err(bad(format!(
+                    "data_offsets [{begin}, {end}] outside the {} data bytes",
+                    data.len()
+                )));
             }
             let raw = &data[begin..end];
             let count: usize = e.shape.iter().product();
             let values: Vec<f64> = match e.dtype.as_str() {
-                "F64" => raw.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8"))).collect(),
-                "F32" => raw.chunks_exact(4).map(|c| f64::from(f32::from_le_bytes(c.try_into().expect("4")))).collect(),
+                "F64" => raw
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
+                    .collect(),
+                "F32" => raw
+                    .chunks_exact(4)
+                    .map(|c| f64::from(f32::from_le_bytes(c.try_into().expect("4"))))
+                    .collect(),
                 other => return Err(bad(format!("expected dtype F32 or F64, got {other}"))),
             };
             let width = if e.dtype == "F64" { 8 } else { 4 };
             if values.len() != count || raw.len() != count * width {
-                return Err(bad(format!("shape {:?} needs {} bytes, data holds {}", e.shape, count * width, raw.len())));
+                return Err(bad(format!(
+                    "shape {:?} needs {} bytes, data holds {}",
+                    e.shape,
+                    count * width,
+                    raw.len()
+                )));
             }
-            out.tensors.insert(name.clone(), Tensor { shape: e.shape, data: values });
+            out.tensors.insert(
+                name.clone(),
+                Tensor {
+                    shape: e.shape,
+                    data: values,
+                },
+            );
         }
         Ok(out)
     }
@@ -98,11 +124,14 @@ impl Safetensors {
             );
         }
         if !self.metadata.is_empty() {
-            header.insert("__metadata__".into(), serde_json::to_value(&self.metadata).expect("strings"));
+            header.insert(
+                "__metadata__".into(),
+                serde_json::to_value(&self.metadata).expect("strings"),
+            );
         }
         let mut h = serde_json::Value::Object(header).to_string().into_bytes();
         // The format pads the header with spaces to an 8-byte boundary.
-        while h.len() % 8 != 0 {
+        while !h.len().is_multiple_of(8) {
             h.push(b' ');
         }
         let mut out = Vec::with_capacity(8 + h.len() + data.len());
@@ -120,7 +149,13 @@ mod tests {
     #[test]
     fn round_trip_and_f32() {
         let mut st = Safetensors::default();
-        st.tensors.insert("w".into(), Tensor { shape: vec![2, 2], data: vec![1.0, -2.0, 3.5, 4.0] });
+        st.tensors.insert(
+            "w".into(),
+            Tensor {
+                shape: vec![2, 2],
+                data: vec![1.0, -2.0, 3.5, 4.0],
+            },
+        );
         st.metadata.insert("h".into(), "3".into());
         let back = Safetensors::parse(&st.to_bytes()).unwrap();
         assert_eq!(back, st);
@@ -140,7 +175,10 @@ mod tests {
         assert_eq!(Safetensors::parse(&[1, 2]), Err(SafetensorsError::Short(2)));
         let mut bytes = 100u64.to_le_bytes().to_vec();
         bytes.extend_from_slice(b"{}");
-        assert!(matches!(Safetensors::parse(&bytes), Err(SafetensorsError::HeaderLength { .. })));
+        assert!(matches!(
+            Safetensors::parse(&bytes),
+            Err(SafetensorsError::HeaderLength { .. })
+        ));
         let header = br#"{"b":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#;
         let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
         bytes.extend_from_slice(header);

@@ -64,7 +64,10 @@ pub enum Sample {
     Rpm(RpmSample),
     /// The composite tracking error s of eq. 26 (NED, m/s), from the position controller.
     /// Optional: without it the adaptation is the pure Kalman-filter form.
-    TrackingError { time_us: u64, s_ned: Vector3<f64> },
+    TrackingError {
+        time_us: u64,
+        s_ned: Vector3<f64>,
+    },
 }
 
 impl Sample {

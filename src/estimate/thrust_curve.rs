@@ -27,7 +27,13 @@ impl Default for MotThrustCurve {
     /// ArduCopter's defaults (MOT_PWM_MIN/MAX 1000/2000, MOT_SPIN_MIN 0.15, MOT_SPIN_MAX 0.95,
     /// MOT_THST_EXPO 0.65).
     fn default() -> Self {
-        MotThrustCurve { pwm_min_us: 1000.0, pwm_max_us: 2000.0, spin_min: 0.15, spin_max: 0.95, thst_expo: 0.65 }
+        MotThrustCurve {
+            pwm_min_us: 1000.0,
+            pwm_max_us: 2000.0,
+            spin_min: 0.15,
+            spin_max: 0.95,
+            thst_expo: 0.65,
+        }
     }
 }
 
@@ -50,7 +56,7 @@ impl PwmToThrust for MotThrustCurve {
     fn thrust_fraction(&self, pwm_us: f64) -> f64 {
         let span = self.pwm_max_us - self.pwm_min_us;
         let spin_span = self.spin_max - self.spin_min;
-        if !(span > 0.0 && spin_span > 0.0) || !pwm_us.is_finite() {
+        if !(span > 0.0 && spin_span > 0.0 && pwm_us.is_finite()) {
             return 0.0;
         }
         let actuator = (pwm_us - self.pwm_min_us) / span;

@@ -20,7 +20,10 @@ pub struct MotorFactors {
 
 impl MotorFactors {
     pub fn is_finite(&self) -> bool {
-        self.throttle.is_finite() && self.roll.is_finite() && self.pitch.is_finite() && self.yaw.is_finite()
+        self.throttle.is_finite()
+            && self.roll.is_finite()
+            && self.pitch.is_finite()
+            && self.yaw.is_finite()
     }
 }
 
@@ -37,7 +40,10 @@ impl FactorTable {
         if rows.is_empty() || rows.len() > MAX_MOTORS {
             return None;
         }
-        let mut t = FactorTable { rows: [MotorFactors::default(); MAX_MOTORS], len: rows.len() };
+        let mut t = FactorTable {
+            rows: [MotorFactors::default(); MAX_MOTORS],
+            len: rows.len(),
+        };
         t.rows[..rows.len()].copy_from_slice(rows);
         Some(t)
     }

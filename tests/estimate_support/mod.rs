@@ -5,11 +5,12 @@
 //! at ArduPilot-like rates. Failures scale a motor's thrust (and its rpm) from a given time.
 //!
 //! It does not use the estimator: the estimator only sees the samples it emits.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 
 use nalgebra::{Matrix3, Matrix4xX, Rotation3, UnitQuaternion, Vector3, Vector4};
 use nfft::estimate::{
-    AttitudeSample, ImuSample, MotThrustCurve, MotorOutputs, MotorSample, RpmSample, Sample, VelocitySample, VehicleParams,
+    AttitudeSample, ImuSample, MotThrustCurve, MotorOutputs, MotorSample, RpmSample, Sample,
+    VehicleParams, VelocitySample,
 };
 use nfft::model::MAX_MOTORS;
 
@@ -180,7 +181,12 @@ impl Scenario {
     }
 
     pub fn with_failure(mut self, time_s: f64, motor: usize, eta: f64) -> Self {
-        self.failures.push(Failure { time_s, motor, eta, recover_s: None });
+        self.failures.push(Failure {
+            time_s,
+            motor,
+            eta,
+            recover_s: None,
+        });
         self
     }
 
@@ -208,7 +214,12 @@ pub struct Flight {
     sc: Scenario,
     rng: Rng,
     b0: Matrix4xX<f64>,
-    pinv: nalgebra::Matrix<f64, nalgebra::Dyn, nalgebra::U4, nalgebra::VecStorage<f64, nalgebra::Dyn, nalgebra::U4>>,
+    pinv: nalgebra::Matrix<
+        f64,
+        nalgebra::Dyn,
+        nalgebra::U4,
+        nalgebra::VecStorage<f64, nalgebra::Dyn, nalgebra::U4>,
+    >,
     curve: MotThrustCurve,
     t_us: u64,
     p: Vector3<f64>,
@@ -293,7 +304,13 @@ impl Flight {
     fn control(&mut self, t: f64) {
         let v_d = self.velocity_target(t);
         let mut a_cmd = 1.5 * (v_d - self.v);
-        a_cmd.z += 1.0 * (-10.0 - self.p.z) * (if self.sc.manoeuvre_mps > 0.0 { 0.0 } else { 1.0 });
+        a_cmd.z += 1.0
+            * (-10.0 - self.p.z)
+            * (if self.sc.manoeuvre_mps > 0.0 {
+                0.0
+            } else {
+                1.0
+            });
         let lim = self.sc.accel_limit_mps2;
         let horiz = Vector3::new(a_cmd.x, a_cmd.y, 0.0);
         if horiz.norm() > lim {
@@ -361,9 +378,15 @@ impl Flight {
 
     fn emit(&mut self, t: f64) {
         let eta_true = self.sc.eta_true(t);
-        let push = |q: &mut std::collections::VecDeque<Emitted>, sample: Sample, aero: Vector3<f64>| {
-            q.push_back(Emitted { sample, t_s: t, eta_true, aero_body_n: aero })
-        };
+        let push =
+            |q: &mut std::collections::VecDeque<Emitted>, sample: Sample, aero: Vector3<f64>| {
+                q.push_back(Emitted {
+                    sample,
+                    t_s: t,
+                    eta_true,
+                    aero_body_n: aero,
+                })
+            };
         let tu = self.t_us;
         let aero = self.aero_body;
         if tu % 10_000 == 0 {
@@ -378,18 +401,45 @@ impl Flight {
             } else {
                 MotorOutputs::ThrustFraction(outputs)
             };
-            push(&mut self.queue, Sample::Motors(MotorSample { time_us: tu, outputs }), aero);
-            push(&mut self.queue, Sample::Attitude(AttitudeSample { time_us: tu, body_to_ned: self.q }), aero);
+            push(
+                &mut self.queue,
+                Sample::Motors(MotorSample {
+                    time_us: tu,
+                    outputs,
+                }),
+                aero,
+            );
+            push(
+                &mut self.queue,
+                Sample::Attitude(AttitudeSample {
+                    time_us: tu,
+                    body_to_ned: self.q,
+                }),
+                aero,
+            );
         }
         if tu % 20_000 == 0 {
             let v = self.v + self.rng.vec3(0.05);
-            push(&mut self.queue, Sample::Velocity(VelocitySample { time_us: tu, velocity_ned_mps: v }), aero);
+            push(
+                &mut self.queue,
+                Sample::Velocity(VelocitySample {
+                    time_us: tu,
+                    velocity_ned_mps: v,
+                }),
+                aero,
+            );
             if self.sc.rpm {
                 let mut rpm = [f64::NAN; MAX_MOTORS];
                 for i in 0..M {
-                    rpm[i] = RPM_FULL * (eta_true[i] * self.u_act[i]).max(0.0).sqrt() * (1.0 + 0.01 * self.rng.normal());
+                    rpm[i] = RPM_FULL
+                        * (eta_true[i] * self.u_act[i]).max(0.0).sqrt()
+                        * (1.0 + 0.01 * self.rng.normal());
                 }
-                push(&mut self.queue, Sample::Rpm(RpmSample { time_us: tu, rpm }), aero);
+                push(
+                    &mut self.queue,
+                    Sample::Rpm(RpmSample { time_us: tu, rpm }),
+                    aero,
+                );
             }
         }
         if tu % 2_500 == 0 {
