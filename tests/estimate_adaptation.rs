@@ -1,6 +1,8 @@
 //! Neural-Fly's composite adaptation (eq. 26–27): the discrete filter against a fine-step
 //! integration of the continuous equations, and Theorem 3's bound on P.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use estimate_support::Rng;

@@ -2,6 +2,8 @@
 //! construction). A counting global allocator watches every update of a failure flight, with
 //! the analytic basis, rpm fusion and the continuous law.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};

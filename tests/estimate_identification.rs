@@ -2,6 +2,8 @@
 //! (tests/estimate_support): isolation times, partial failure, recovery, false identification,
 //! double failures. Simulated time, so the numbers are deterministic.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use estimate_support::{config, vehicle, Flight, Scenario, M};

@@ -1,6 +1,8 @@
 //! The exact eq. 23 solver (box-constrained active set) against clarabel, on random problems and
 //! on the very problems the estimator poses during a failure.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use clarabel::algebra::CscMatrix;

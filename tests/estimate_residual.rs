@@ -1,6 +1,8 @@
 //! Residual measurement: what y is on known motion, PWM through the MOT_* curve, and how
 //! missing, stale, non-finite and out-of-order inputs are reported and skipped.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use estimate_support::{b0, config, inertia, vehicle, Flight, Scenario, M, MASS_KG};

@@ -1,6 +1,8 @@
 //! φ from a DAIML weights file (safetensors): inference against a plain matrix computation,
 //! validation at load with clear errors, and a full estimator run on a trained-format model.
 
+#![allow(clippy::needless_range_loop)]
+
 mod estimate_support;
 
 use std::path::PathBuf;
@@ -104,7 +106,8 @@ fn inference_matches_a_plain_matrix_forward_pass() {
 #[test]
 fn bad_weights_files_are_refused_with_the_reason() {
     let path = temp_path("bad.safetensors");
-    let cases: Vec<(Box<dyn Fn(&mut Safetensors)>, &str)> = vec![
+    type Breakage = Box<dyn Fn(&mut Safetensors)>;
+    let cases: Vec<(Breakage, &str)> = vec![
         (
             Box::new(|s| {
                 s.metadata.insert("motor_count".into(), "4".into());

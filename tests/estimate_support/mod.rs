@@ -287,7 +287,7 @@ impl Flight {
         let mut v = self.sc.cruise_ned_mps * ramp;
         if self.sc.manoeuvre_mps > 0.0 {
             // A new random target every 2 s, held: steps of velocity are aggressive manoeuvres.
-            if self.t_us % 2_000_000 == 0 {
+            if self.t_us.is_multiple_of(2_000_000) {
                 let a = self.sc.manoeuvre_mps;
                 self.manoeuvre_target = Vector3::new(
                     a * (2.0 * self.rng.uniform() - 1.0),
@@ -373,7 +373,7 @@ impl Flight {
         self.v += acc_ned * dt;
         self.p += self.v * dt;
         self.w += w_dot * dt;
-        self.q = self.q * UnitQuaternion::from_scaled_axis(self.w * dt);
+        self.q *= UnitQuaternion::from_scaled_axis(self.w * dt);
     }
 
     fn emit(&mut self, t: f64) {
@@ -389,7 +389,7 @@ impl Flight {
             };
         let tu = self.t_us;
         let aero = self.aero_body;
-        if tu % 10_000 == 0 {
+        if tu.is_multiple_of(10_000) {
             let mut outputs = [0.0; MAX_MOTORS];
             outputs[..M].copy_from_slice(&self.u_cmd);
             let outputs = if self.sc.pwm {
@@ -418,7 +418,7 @@ impl Flight {
                 aero,
             );
         }
-        if tu % 20_000 == 0 {
+        if tu.is_multiple_of(20_000) {
             let v = self.v + self.rng.vec3(0.05);
             push(
                 &mut self.queue,
@@ -442,7 +442,7 @@ impl Flight {
                 );
             }
         }
-        if tu % 2_500 == 0 {
+        if tu.is_multiple_of(2_500) {
             let imu = ImuSample {
                 time_us: tu,
                 specific_force_mps2: self.specific_force + self.rng.vec3(self.sc.accel_noise_mps2),
@@ -462,7 +462,7 @@ impl Iterator for Flight {
             if t > self.sc.duration_s {
                 return None;
             }
-            if self.t_us % 2_500 == 0 {
+            if self.t_us.is_multiple_of(2_500) {
                 self.control(t);
             }
             self.emit(t);
