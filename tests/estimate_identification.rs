@@ -422,3 +422,23 @@ fn continuous_law_identifies_single_failures_in_hover() {
     }
     assert!(times.iter().all(|&t| t <= 1.0), "{times:?}");
 }
+
+#[test]
+#[ignore = "diagnostic trace"]
+fn trace_rpm() {
+    let mut sc = Scenario::hover(102).with_failure(6.0013, 2, 0.0);
+    sc.rpm = true;
+    sc.duration_s = 6.4;
+    let mut est = Estimator::new(vehicle(), config()).unwrap();
+    for e in Flight::new(sc) {
+        let r = est.update(&e.sample);
+        if matches!(e.sample, Sample::Imu(_)) && e.t_s > 5.99 {
+            println!(
+                "{:.4} η̂ {:.2?} shaped {:.2?}",
+                e.t_s,
+                &r.eta_raw[..M],
+                &r.eta[..M]
+            );
+        }
+    }
+}

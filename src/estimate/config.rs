@@ -123,6 +123,8 @@ pub struct RpmConfig {
     pub min_thrust_fraction: f64,
     /// Time constant of the online rpm calibration, s.
     pub calibration_time_s: f64,
+    /// A motor below this fraction of its expected rpm is failing.
+    pub fail_ratio: f64,
 }
 
 impl Default for RpmConfig {
@@ -133,6 +135,7 @@ impl Default for RpmConfig {
             relative_weight: 50.0,
             min_thrust_fraction: 0.05,
             calibration_time_s: 5.0,
+            fail_ratio: 0.5,
         }
     }
 }
@@ -268,6 +271,12 @@ impl EstimatorConfig {
         positive("rpm.relative_weight", p.relative_weight)?;
         non_negative("rpm.min_thrust_fraction", p.min_thrust_fraction)?;
         positive("rpm.calibration_time_s", p.calibration_time_s)?;
+        if !(p.fail_ratio > 0.0 && p.fail_ratio < 1.0) {
+            return Err((
+                "rpm.fail_ratio",
+                format!("expected a number in (0, 1), got {}", p.fail_ratio),
+            ));
+        }
         let n = &self.neural_fly;
         positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
         positive("neural_fly.r", n.r)?;

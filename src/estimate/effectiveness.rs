@@ -52,17 +52,23 @@ pub fn shape(eta: f64, zeta: f64, xi: f64) -> f64 {
 /// Per-motor rpm evidence at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RpmEvidence {
-    /// (rpm / expected)² clamped to [0,1], or NaN where there is no evidence.
+    /// (rpm / expected)² clamped to [0,1] for a motor spinning far below its command, or NaN
+    /// where rpm says nothing.
     pub eta: [f64; MAX_MOTORS],
     /// Weight of each piece of evidence relative to the mean diagonal of the eq. 23 sums.
     pub relative_weight: f64,
 }
 
-/// Compares ESC rpm with the expected rpm of the lagged thrust command. Owns the calibration.
+/// Compares ESC rpm with the rpm expected of the lagged thrust command. Owns the calibration.
+///
+/// rpm is evidence of failure only, never of health: a damaged propeller spins at its commanded
+/// speed while its thrust is gone (SITL and the embedded simulator both model it so), so a
+/// normal rpm must not hold η̂ up. A motor spinning below `fail_ratio` of its expected speed is
+/// taken at (rpm/expected)², rpm² being proportional to thrust.
 pub struct RpmModel {
     cfg: RpmConfig,
     m: usize,
-    /// rpm at u = 1 per motor; 0 while not calibrated.
+    /// rpm at u = 1 per motor (rpm ∝ √u); 0 while not calibrated.
     k_rpm: [f64; MAX_MOTORS],
 }
 
@@ -107,9 +113,10 @@ impl RpmModel {
                 continue;
             }
             let ratio = scale / self.k_rpm[i];
-            out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
-            // Calibrate slowly, only from motors that look healthy by both measures.
-            if healthy[i] >= 1.0 && ratio > 0.8 && ratio < 1.25 {
+            if ratio < self.cfg.fail_ratio {
+                out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
+            } else if healthy[i] >= 1.0 && ratio < 1.0 / self.cfg.fail_ratio {
+                // Calibrate slowly, only from motors that look healthy by both measures.
                 self.k_rpm[i] += k_cal * (scale - self.k_rpm[i]);
             }
         }
@@ -133,6 +140,8 @@ pub struct EffectivenessEstimator {
     lin: [f64; MAX_MOTORS],
     /// η̄ after debiasing the motors below ζ (equal to eta_bar for the continuous law).
     debiased: [f64; MAX_MOTORS],
+    /// Motors the rpm evidence flagged on the previous update (bit i = motor i+1).
+    rpm_flagged: u16,
 }
 
 impl EffectivenessEstimator {
@@ -164,6 +173,7 @@ impl EffectivenessEstimator {
             hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             lin: [0.0; MAX_MOTORS],
             debiased: [0.0; MAX_MOTORS],
+            rpm_flagged: 0,
         }
     }
 
@@ -177,6 +187,7 @@ impl EffectivenessEstimator {
         self.sum_b = [0.0; MAX_MOTORS];
         self.eta_bar = [0.0; MAX_MOTORS];
         self.debiased = [0.0; MAX_MOTORS];
+        self.rpm_flagged = 0;
         self.continuous.reset();
     }
 
@@ -190,7 +201,19 @@ impl EffectivenessEstimator {
         rpm: Option<&RpmEvidence>,
     ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
-        let decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
+        let mut decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
+        // A motor whose rpm starts (or stops) saying "failed" marks a change point: the data
+        // from before it describes another vehicle and would drag the fit (a dead rotor cannot
+        // be reconciled with the healthy history by the others, whose η̂ ≤ 1), so it is dropped.
+        let flagged = rpm.map_or(0u16, |ev| {
+            (0..m)
+                .filter(|&i| ev.eta[i].is_finite())
+                .fold(0, |f, i| f | (1 << i))
+        });
+        if flagged != self.rpm_flagged {
+            decay = 0.0;
+            self.rpm_flagged = flagged;
+        }
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
             self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;

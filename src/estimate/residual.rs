@@ -78,6 +78,22 @@ pub struct VehicleParams {
 }
 
 impl VehicleParams {
+    /// From the vehicle file's model (params/*.toml): B0, mass, inertia, the mean rotor time
+    /// constant and the MOT_* output chain.
+    pub fn from_vehicle(vehicle: &crate::model::Vehicle) -> Self {
+        let rotors = vehicle.rotors();
+        let tau =
+            rotors.iter().map(|r| r.time_constant_s).sum::<f64>() / rotors.len().max(1) as f64;
+        VehicleParams {
+            b0: vehicle.b0(),
+            mass_kg: vehicle.mass_kg(),
+            inertia_kgm2: vehicle.inertia(),
+            // A rotor without lag (0 in the file) still takes one IMU sample to show.
+            motor_time_constant_s: tau.max(1e-3),
+            thrust_curve: Box::new(*vehicle.output_chain()),
+        }
+    }
+
     pub fn motor_count(&self) -> usize {
         self.b0.ncols()
     }

@@ -67,6 +67,14 @@ impl PwmToThrust for MotThrustCurve {
     }
 }
 
+/// The vehicle model's own chain (src/model/output_chain.rs) is the one to use when a vehicle
+/// file is loaded; `MotThrustCurve` stays for callers that only have MOT_* values.
+impl PwmToThrust for crate::model::OutputChain {
+    fn thrust_fraction(&self, pwm_us: f64) -> f64 {
+        self.pwm_to_thrust_fraction(pwm_us)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
