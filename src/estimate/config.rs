@@ -184,6 +184,23 @@ pub struct EstimatorConfig {
 }
 
 impl EstimatorConfig {
+    /// Fills an unset (all-zero) drag prior of the analytic basis from the vehicle file's aero
+    /// model: rotor drag k·√T_hover per rotor summed over the rotors (linear), and ½ρ·areaCd
+    /// (quadratic), the same laws the simulator and ArduPilot SITL use (SIM_Motor.cpp,
+    /// SIM_Frame.cpp).
+    pub fn with_vehicle_drag_prior(mut self, vehicle: &crate::model::Vehicle) -> Self {
+        let n = &mut self.neural_fly;
+        if n.drag_linear_n_per_mps == [0.0; 3] && n.drag_quadratic_n_per_mps2 == [0.0; 3] {
+            let aero = &vehicle.aero;
+            let hover_n = vehicle.mass_kg() * crate::model::vehicle::GRAVITY_MSS / vehicle.motor_count().max(1) as f64;
+            let linear = aero.rotor_drag_k * hover_n.sqrt() * vehicle.motor_count() as f64;
+            let quadratic = 0.5 * aero.air_density_kg_m3 * aero.body_drag_area_m2;
+            n.drag_linear_n_per_mps = [linear; 3];
+            n.drag_quadratic_n_per_mps2 = [quadratic; 3];
+        }
+        self
+    }
+
     /// Reads and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {

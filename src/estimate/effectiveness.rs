@@ -253,12 +253,22 @@ impl EffectivenessEstimator {
         let mut g = [0.0; MAX_MOTORS];
         let trace: f64 = (0..m).map(|i| self.sum_m[i][i]).sum();
         let ridge = self.cfg.ridge * (trace / m as f64) + 1e-9;
+        // Per-motor ℓ1 weights γ_i = γ·√M_ii / mean √M: the lasso on standardised regressors
+        // (docs/estimator.md). Plain γ would make an outboard rotor, whose column B0_i·u_i is
+        // larger, a cheaper explanation per unit of η̄ than the inboard rotor that really failed.
+        let mean_scale = (0..m).map(|i| self.sum_m[i][i].max(0.0).sqrt()).sum::<f64>() / m as f64;
+        let mut gamma = [self.cfg.l1_weight; MAX_MOTORS];
+        if mean_scale > 0.0 {
+            for i in 0..m {
+                gamma[i] = self.cfg.l1_weight * self.sum_m[i][i].max(0.0).sqrt() / mean_scale;
+            }
+        }
         for i in 0..m {
             for j in 0..m {
                 self.hess[i][j] = 2.0 * self.sum_m[i][j];
             }
             self.hess[i][i] += 2.0 * ridge;
-            g[i] = -2.0 * self.sum_b[i] - self.cfg.l1_weight;
+            g[i] = -2.0 * self.sum_b[i] - gamma[i];
         }
         if let Some(ev) = rpm {
             let w_scale = trace / m as f64 + 1e-6;
@@ -297,7 +307,7 @@ impl EffectivenessEstimator {
             debias[i] = self.eta_bar[i];
             lo_d[i] = if selected { -1.0 } else { self.eta_bar[i] };
             hi_d[i] = if selected { 0.0 } else { self.eta_bar[i] };
-            g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { self.cfg.l1_weight };
+            g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { gamma[i] };
             if let Some(ev) = rpm {
                 if ev.eta[i].is_finite() {
                     g[i] -=
