@@ -10,20 +10,48 @@ use nalgebra::Vector3;
 use nfft::allocate::factors::{keep_failed_rows_nominal, table_for};
 use nfft::allocate::reference_frames::with_effectiveness;
 use nfft::allocate::{Allocator, AllocatorSettings, AxisGains, MaxAuthority, ProgramSettings};
-use nfft::estimate::{AttitudeSample, Estimate, Estimator, EstimatorConfig, ImuSample, MotorOutputs, MotorSample, RpmSample, Sample, VehicleParams, VelocitySample};
+use nfft::estimate::{
+    AttitudeSample, Estimate, Estimator, EstimatorConfig, ImuSample, MotorOutputs, MotorSample,
+    RpmSample, Sample, VehicleParams, VelocitySample,
+};
 use nfft::model::{FactorTable, Vehicle, MAX_MOTORS};
-use nfft::sim::{FailureEvent, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory, WindConfig};
+use nfft::sim::{
+    FailureEvent, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory, WindConfig,
+};
 
 const M: usize = 8;
 
 fn octocopter() -> Vehicle {
-    Vehicle::load(concat!(env!("CARGO_MANIFEST_DIR"), "/params/octocopter.toml")).expect("vehicle")
+    Vehicle::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/params/octocopter.toml"
+    ))
+    .expect("vehicle")
 }
 
 pub fn estimator_config(vehicle: &Vehicle) -> EstimatorConfig {
-    EstimatorConfig::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/params/estimator.toml")))
-        .expect("params/estimator.toml")
-        .with_vehicle_drag_prior(vehicle)
+    let mut cfg = EstimatorConfig::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/params/estimator.toml"
+    )))
+    .expect("params/estimator.toml")
+    .with_vehicle_drag_prior(vehicle);
+    // Tuning scans only: NFFT_TUNE="gamma,w_thrust,w_yaw,omega_f,zeta,xi[,r,q]".
+    if let Ok(t) = std::env::var("NFFT_TUNE") {
+        let v: Vec<f64> = t.split(',').map(|x| x.parse().expect("number")).collect();
+        let e = &mut cfg.effectiveness;
+        e.l1_weight = v[0];
+        e.row_weights[0] = v[1];
+        e.row_weights[3] = v[2];
+        e.forgetting_rate_per_s = v[3];
+        e.zeta = v[4];
+        e.xi = v[5];
+        if v.len() > 6 {
+            cfg.neural_fly.r = v[6];
+            cfg.neural_fly.q = v[7];
+        }
+    }
+    cfg
 }
 
 #[derive(Clone, Debug)]
@@ -43,15 +71,34 @@ pub struct Flight {
 
 impl Flight {
     pub fn hover(seed: u64) -> Self {
-        Flight { seed, duration_s: 9.0, forward_mps: 0.0, wind_ned_mps: Vector3::zeros(), turbulence_mps: 0.3, rpm: false, failures: Vec::new(), reallocate: true, figure8: None }
+        Flight {
+            seed,
+            duration_s: 9.0,
+            forward_mps: 0.0,
+            wind_ned_mps: Vector3::zeros(),
+            turbulence_mps: 0.3,
+            rpm: false,
+            failures: Vec::new(),
+            reallocate: true,
+            figure8: None,
+        }
     }
 
     pub fn forward(seed: u64) -> Self {
-        Flight { forward_mps: 7.5, wind_ned_mps: Vector3::new(-2.0, 2.0, 0.0), turbulence_mps: 1.0, ..Flight::hover(seed) }
+        Flight {
+            forward_mps: 7.5,
+            wind_ned_mps: Vector3::new(-2.0, 2.0, 0.0),
+            turbulence_mps: 1.0,
+            ..Flight::hover(seed)
+        }
     }
 
     pub fn fail(mut self, motor: usize, at_s: f64, eta: f64) -> Self {
-        self.failures.push(if eta == 0.0 { FailureEvent::complete(motor as u8, at_s, None) } else { FailureEvent::partial(motor as u8, eta, at_s, None) });
+        self.failures.push(if eta == 0.0 {
+            FailureEvent::complete(motor as u8, at_s, None)
+        } else {
+            FailureEvent::partial(motor as u8, eta, at_s, None)
+        });
         self
     }
 }
@@ -70,7 +117,11 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
     let vehicle = octocopter();
     let mut sim_cfg = SimConfig {
         seed: f.seed,
-        wind: WindConfig { steady_ned_mps: f.wind_ned_mps, turbulence_std_mps: f.turbulence_mps, turbulence_tau_s: 2.0 },
+        wind: WindConfig {
+            steady_ned_mps: f.wind_ned_mps,
+            turbulence_std_mps: f.turbulence_mps,
+            turbulence_tau_s: 2.0,
+        },
         imu: ImuConfig::typical(),
         esc_rpm_per_command: if f.rpm { 15_000.0 } else { 0.0 },
         ..SimConfig::default()
@@ -78,16 +129,41 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
     for e in &f.failures {
         sim_cfg.failures.push(*e);
     }
-    let mut sim = SimVehicle::new(vehicle.clone(), SimVehicleConfig { sim: sim_cfg, ..SimVehicleConfig::default() });
+    let mut sim = SimVehicle::new(
+        vehicle.clone(),
+        SimVehicleConfig {
+            sim: sim_cfg,
+            ..SimVehicleConfig::default()
+        },
+    );
     if let Some((radius_m, period_s)) = f.figure8 {
-        sim.set_trajectory(Trajectory::Figure8 { center_ned_m: Vector3::new(0.0, 0.0, -10.0), radius_m, period_s, yaw_rad: 0.0 });
+        sim.set_trajectory(Trajectory::Figure8 {
+            center_ned_m: Vector3::new(0.0, 0.0, -10.0),
+            radius_m,
+            period_s,
+            yaw_rad: 0.0,
+        });
     } else if f.forward_mps > 0.0 {
-        sim.set_trajectory(Trajectory::Velocity { velocity_ned_mps: Vector3::new(f.forward_mps, 0.0, 0.0), yaw_rad: 0.0 });
+        sim.set_trajectory(Trajectory::Velocity {
+            velocity_ned_mps: Vector3::new(f.forward_mps, 0.0, 0.0),
+            yaw_rad: 0.0,
+        });
     }
-    let mut est = Estimator::new(VehicleParams::from_vehicle(&vehicle), estimator_config(&vehicle)).expect("estimator");
+    let mut est = Estimator::new(
+        VehicleParams::from_vehicle(&vehicle),
+        estimator_config(&vehicle),
+    )
+    .expect("estimator");
 
     let b0 = vehicle.b0();
-    let program = MaxAuthority::new(&b0, ProgramSettings { hover_throttle: vehicle.hover_thrust_fraction(), ..ProgramSettings::default() }).expect("program");
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: vehicle.hover_thrust_fraction(),
+            ..ProgramSettings::default()
+        },
+    )
+    .expect("program");
     let nominal_a = program.nominal().clone();
     let mut alloc = Allocator::new(program, Some(nominal_a), AllocatorSettings::default());
     let nominal_table: FactorTable = vehicle.nominal_factors();
@@ -109,21 +185,37 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             for i in 0..M {
                 pwm[i] = tel.pwm_us[i].round() as u16;
             }
-            est.update(&Sample::Motors(MotorSample { time_us: t_us, outputs: MotorOutputs::PwmUs(pwm) }));
-            est.update(&Sample::Attitude(AttitudeSample { time_us: t_us, body_to_ned: tel.attitude }));
+            est.update(&Sample::Motors(MotorSample {
+                time_us: t_us,
+                outputs: MotorOutputs::PwmUs(pwm),
+            }));
+            est.update(&Sample::Attitude(AttitudeSample {
+                time_us: t_us,
+                body_to_ned: tel.attitude,
+            }));
         }
         if every(50) {
-            est.update(&Sample::Velocity(VelocitySample { time_us: t_us, velocity_ned_mps: tel.velocity_ned_mps }));
+            est.update(&Sample::Velocity(VelocitySample {
+                time_us: t_us,
+                velocity_ned_mps: tel.velocity_ned_mps,
+            }));
             if let Some(rpm) = tel.rpm {
                 let mut r = [f64::NAN; MAX_MOTORS];
                 r[..M].copy_from_slice(&rpm[..M]);
-                est.update(&Sample::Rpm(RpmSample { time_us: t_us, rpm: r }));
+                est.update(&Sample::Rpm(RpmSample {
+                    time_us: t_us,
+                    rpm: r,
+                }));
             }
         }
         if !every(400) {
             continue;
         }
-        let e = est.update(&Sample::Imu(ImuSample { time_us: t_us, specific_force_mps2: tel.specific_force_body_mps2, gyro_rps: tel.gyro_body_radps }));
+        let e = est.update(&Sample::Imu(ImuSample {
+            time_us: t_us,
+            specific_force_mps2: tel.specific_force_body_mps2,
+            gyro_rps: tel.gyro_body_radps,
+        }));
         // The allocation follows η̂ at 10 Hz (the paper's Lua-side limit).
         if f.reallocate && t_us >= last_alloc_us + 100_000 {
             last_alloc_us = t_us;
@@ -136,7 +228,9 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
                     alloc.step(&b);
                     if let Some(a) = alloc.current() {
                         if let Ok(mut table) = table_for(&a.a, &gains) {
-                            if keep_failed_rows_nominal(&mut table, &nominal_table, e.failed_mask()).is_ok() {
+                            if keep_failed_rows_nominal(&mut table, &nominal_table, e.failed_mask())
+                                .is_ok()
+                            {
                                 sim.set_factor_table(table);
                             }
                         }
@@ -150,19 +244,32 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
         for i in 0..M {
             u[i] = vehicle.output_chain().pwm_to_thrust_fraction(tel.pwm_us[i]);
         }
-        on_update(&Record { t_s: t_us as f64 * 1e-6, est: e, eta_true: truth.eta, tilt_deg: z.z.clamp(-1.0, 1.0).acos().to_degrees(), u });
+        on_update(&Record {
+            t_s: t_us as f64 * 1e-6,
+            est: e,
+            eta_true: truth.eta,
+            tilt_deg: z.z.clamp(-1.0, 1.0).acos().to_degrees(),
+            u,
+        });
     }
 }
 
 fn identified(e: &Estimate, failed: &[usize]) -> bool {
-    (0..M).all(|i| if failed.contains(&i) { e.eta[i] <= 0.0 } else { e.eta[i] >= 1.0 })
+    (0..M).all(|i| {
+        if failed.contains(&i) {
+            e.eta[i] <= 0.0
+        } else {
+            e.eta[i] >= 1.0
+        }
+    })
 }
 
-/// Isolation time after a single complete failure of `motor` (0-based) at `at_s`.
-fn isolation(f: Flight, motor: usize, at_s: f64) -> (Option<f64>, bool, usize, f64) {
+/// Isolation time after a single complete failure of `motor` (0-based) at `at_s`; the share of
+/// updates after it that still show exactly that motor failed; false identifications before.
+fn isolation(f: Flight, motor: usize, at_s: f64) -> (Option<f64>, f64, usize, f64) {
     let mut iso = None;
     let mut false_before = 0;
-    let mut held = false;
+    let (mut after, mut kept) = (0usize, 0usize);
     let mut max_tilt = 0.0f64;
     fly(&f.fail(motor + 1, at_s, 0.0), |r| {
         max_tilt = max_tilt.max(r.tilt_deg);
@@ -175,10 +282,18 @@ fn isolation(f: Flight, motor: usize, at_s: f64) -> (Option<f64>, bool, usize, f
             if iso.is_none() && ok {
                 iso = Some(r.t_s - at_s);
             }
-            held = ok;
+            if iso.is_some() {
+                after += 1;
+                kept += usize::from(ok);
+            }
         }
     });
-    (iso, held, false_before, max_tilt)
+    (
+        iso,
+        kept as f64 / after.max(1) as f64,
+        false_before,
+        max_tilt,
+    )
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -193,10 +308,20 @@ fn table(make: fn(u64) -> Flight, rpm: bool, name: &str) -> (f64, f64) {
         f.rpm = rpm;
         f.duration_s = 8.5;
         let (iso, held, false_before, tilt) = isolation(f, motor, 6.0013);
-        println!("{name}: motor {} isolated in {:?} s (held {held}, peak tilt {tilt:.1}°)", motor + 1, iso.map(|t| (t * 1000.0).round() / 1000.0));
-        assert_eq!(false_before, 0, "{name}: false identification before motor {} failed", motor + 1);
+        println!("{name}: motor {} isolated in {:?} s, held {:.1} % of the time after, peak tilt {tilt:.1}°", motor + 1, iso.map(|t| (t * 1000.0).round() / 1000.0), 100.0 * held);
+        assert_eq!(
+            false_before,
+            0,
+            "{name}: false identification before motor {} failed",
+            motor + 1
+        );
         let t = iso.unwrap_or_else(|| panic!("{name}: motor {} never isolated", motor + 1));
-        assert!(held, "{name}: motor {}: identification lost", motor + 1);
+        assert!(
+            held >= 0.8,
+            "{name}: motor {}: identification held only {:.1} % of the time",
+            motor + 1,
+            100.0 * held
+        );
         times.push(t);
     }
     let worst = times.iter().cloned().fold(0.0, f64::max);
@@ -219,7 +344,10 @@ fn closed_loop_single_failures_in_forward_flight_with_wind() {
 
 #[test]
 fn closed_loop_single_failures_with_rpm() {
-    for (make, name) in [(Flight::hover as fn(u64) -> Flight, "hover+rpm"), (Flight::forward, "forward+rpm")] {
+    for (make, name) in [
+        (Flight::hover as fn(u64) -> Flight, "hover+rpm"),
+        (Flight::forward, "forward+rpm"),
+    ] {
         let (_, worst) = table(make, true, name);
         assert!(worst <= 0.1, "{name}: worst {worst}");
     }
@@ -230,13 +358,133 @@ fn closed_loop_single_failures_with_rpm() {
 fn trace() {
     let arg = std::env::var("NFFT_TRACE").unwrap_or("1,0".into());
     let v: Vec<usize> = arg.split(',').map(|x| x.parse().unwrap()).collect();
-    let mut f = if v[1] == 1 { Flight::forward(1000 + v[0] as u64 - 1) } else { Flight::hover(1000 + v[0] as u64 - 1) };
+    let mut f = if v[1] == 1 {
+        Flight::forward(1000 + v[0] as u64 - 1)
+    } else {
+        Flight::hover(1000 + v[0] as u64 - 1)
+    };
     f.duration_s = 8.5;
     let mut k = 0;
     fly(&f.fail(v[0], 6.0013, 0.0), |r| {
         k += 1;
         if k % 20 == 0 && r.t_s > 5.0 {
-            println!("{:.2} η̂ {:.2?} y {:.2?} u {:.2?}", r.t_s, &r.est.eta_raw[..M], r.est.residual_wrench.as_slice(), &r.u[..M]);
+            println!(
+                "{:.2} η̂ {:.2?} y {:.2?} u {:.2?}",
+                r.t_s,
+                &r.est.eta_raw[..M],
+                r.est.residual_wrench.as_slice(),
+                &r.u[..M]
+            );
         }
     });
+}
+
+#[test]
+fn closed_loop_partial_failure_is_estimated_within_0_15_after_2_s() {
+    for (make, name) in [
+        (Flight::hover as fn(u64) -> Flight, "hover"),
+        (Flight::forward, "forward"),
+    ] {
+        for motor in [1usize, 3, 6] {
+            let mut f = make(1100 + motor as u64).fail(motor, 6.0013, 0.5);
+            f.duration_s = 8.1;
+            let mut at_2s = None;
+            fly(&f, |r| {
+                if at_2s.is_none() && r.t_s >= 8.0013 {
+                    at_2s = Some(r.est.eta_raw);
+                }
+            });
+            let eta = at_2s.unwrap();
+            println!(
+                "{name}: motor {motor} at η = 0.5: η̂ {:.3} 2 s later; others {:.2?}",
+                eta[motor - 1],
+                &eta[..M]
+            );
+            assert!(
+                (eta[motor - 1] - 0.5).abs() <= 0.15,
+                "{name} motor {motor}: η̂ {}",
+                eta[motor - 1]
+            );
+        }
+    }
+}
+
+#[test]
+fn closed_loop_recovered_motor_returns_above_zeta_within_2_s() {
+    let mut worst = 0.0f64;
+    for motor in 1..=M {
+        let mut f = Flight::hover(1200 + motor as u64);
+        f.failures
+            .push(FailureEvent::complete(motor as u8, 5.0013, Some(7.0013)));
+        f.duration_s = 9.5;
+        let (mut seen, mut back) = (false, None);
+        fly(&f, |r| {
+            if r.t_s < 7.0013 && r.est.eta[motor - 1] <= 0.0 {
+                seen = true;
+            }
+            if r.t_s >= 7.0013 && back.is_none() && r.est.eta[..M].iter().all(|&x| x >= 1.0) {
+                back = Some(r.t_s - 7.0013);
+            }
+        });
+        assert!(seen, "motor {motor} was never identified");
+        let t = back.unwrap_or_else(|| panic!("motor {motor} never came back"));
+        println!("motor {motor}: all motors back above ζ {t:.3} s after the recovery");
+        worst = worst.max(t);
+    }
+    assert!(worst <= 2.0, "worst {worst}");
+}
+
+#[test]
+fn closed_loop_no_false_identification_in_ten_minutes_of_aggressive_flight_with_gusts() {
+    let mut f = Flight::forward(1300);
+    f.duration_s = 600.0;
+    f.figure8 = Some((25.0, 12.0));
+    f.turbulence_mps = 2.0;
+    let (mut n, mut false_ids, mut max_tilt, mut min_raw) = (0usize, 0usize, 0.0f64, 1.0f64);
+    let mut first = None;
+    fly(&f, |r| {
+        n += 1;
+        max_tilt = max_tilt.max(r.tilt_deg);
+        min_raw = r.est.eta_raw[..M].iter().cloned().fold(min_raw, f64::min);
+        if r.est.eta[..M].iter().any(|&x| x < 1.0) {
+            false_ids += 1;
+            first.get_or_insert((r.t_s, r.est.eta_raw));
+        }
+    });
+    println!("{n} updates over 600 s of figure-8s in 2 m/s gusts: peak tilt {max_tilt:.1}°, lowest raw η̂ {min_raw:.3}, false identifications {false_ids}, first {first:?}");
+    assert!(max_tilt > 15.0, "not aggressive: {max_tilt}");
+    assert_eq!(false_ids, 0);
+}
+
+#[test]
+fn closed_loop_double_failures() {
+    let mut report = Vec::new();
+    for (a, b) in [
+        (1usize, 3usize),
+        (3, 8),
+        (2, 6),
+        (5, 7),
+        (1, 7),
+        (3, 4),
+        (4, 6),
+        (2, 8),
+    ] {
+        let mut f = Flight::hover(1400 + (a * 8 + b) as u64)
+            .fail(a, 6.0013, 0.0)
+            .fail(b, 6.0013, 0.0);
+        f.duration_s = 8.0;
+        let mut iso = None;
+        fly(&f, |r| {
+            if r.t_s >= 6.0013 && iso.is_none() && identified(&r.est, &[a - 1, b - 1]) {
+                iso = Some(r.t_s - 6.0013);
+            }
+        });
+        println!("motors {a} + {b}: isolated in {iso:?} s");
+        report.push(((a, b), iso));
+    }
+    let missed: Vec<_> = report
+        .iter()
+        .filter(|(_, t)| t.is_none_or(|t| t > 1.0))
+        .collect();
+    assert!(missed.is_empty(), "not isolated within 1 s: {missed:?}");
 }

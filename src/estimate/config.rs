@@ -99,10 +99,10 @@ impl Default for EffectivenessConfig {
         EffectivenessConfig {
             method: EffectivenessMethod::L1Exact,
             forgetting_rate_per_s: 5.0,
-            l1_weight: 8.0,
-            row_weights: [0.3, 4.0, 4.0, 40.0],
+            l1_weight: 16.0,
+            row_weights: [0.15, 4.0, 4.0, 10.0],
             zeta: 0.75,
-            xi: 0.35,
+            xi: 0.45,
             ridge: 1e-6,
             continuous_l1_weight: 0.1,
             epsilon: 1e-2,
@@ -164,8 +164,8 @@ impl Default for NeuralFlyConfig {
     fn default() -> Self {
         NeuralFlyConfig {
             lambda_per_s: 0.1,
-            r: 20.0,
-            q: 0.5,
+            r: 2.0,
+            q: 1.0,
             p0: 1.0,
             weights_file: String::new(),
             drag_linear_n_per_mps: [0.0; 3],
@@ -192,7 +192,8 @@ impl EstimatorConfig {
         let n = &mut self.neural_fly;
         if n.drag_linear_n_per_mps == [0.0; 3] && n.drag_quadratic_n_per_mps2 == [0.0; 3] {
             let aero = &vehicle.aero;
-            let hover_n = vehicle.mass_kg() * crate::model::vehicle::GRAVITY_MSS / vehicle.motor_count().max(1) as f64;
+            let hover_n = vehicle.mass_kg() * crate::model::vehicle::GRAVITY_MSS
+                / vehicle.motor_count().max(1) as f64;
             let linear = aero.rotor_drag_k * hover_n.sqrt() * vehicle.motor_count() as f64;
             let quadratic = 0.5 * aero.air_density_kg_m3 * aero.body_drag_area_m2;
             n.drag_linear_n_per_mps = [linear; 3];

@@ -256,7 +256,10 @@ impl EffectivenessEstimator {
         // Per-motor ℓ1 weights γ_i = γ·√M_ii / mean √M: the lasso on standardised regressors
         // (docs/estimator.md). Plain γ would make an outboard rotor, whose column B0_i·u_i is
         // larger, a cheaper explanation per unit of η̄ than the inboard rotor that really failed.
-        let mean_scale = (0..m).map(|i| self.sum_m[i][i].max(0.0).sqrt()).sum::<f64>() / m as f64;
+        let mean_scale = (0..m)
+            .map(|i| self.sum_m[i][i].max(0.0).sqrt())
+            .sum::<f64>()
+            / m as f64;
         let mut gamma = [self.cfg.l1_weight; MAX_MOTORS];
         if mean_scale > 0.0 {
             for i in 0..m {
