@@ -456,35 +456,69 @@ fn closed_loop_no_false_identification_in_ten_minutes_of_aggressive_flight_with_
     assert_eq!(false_ids, 0);
 }
 
+/// Whether the allocation (eq. 32–33 with its checks) keeps all four axes with motors `a` and
+/// `b` (1-based) dead.
+fn allocation_keeps_all_axes(vehicle: &Vehicle, a: usize, b: usize) -> bool {
+    let b0 = vehicle.b0();
+    let program = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: vehicle.hover_thrust_fraction(),
+            ..ProgramSettings::default()
+        },
+    )
+    .unwrap();
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
+    let mut eta = [1.0; M];
+    eta[a - 1] = 0.0;
+    eta[b - 1] = 0.0;
+    alloc.step(&with_effectiveness(&b0, &eta)) == nfft::allocate::Decision::Applied
+}
+
 #[test]
-fn closed_loop_double_failures() {
+fn closed_loop_double_failures_where_the_allocation_keeps_control() {
+    // Every pair the allocation can still fly on all four axes, except the opposite rotors of
+    // one spin direction (1+2, 7+8, 3+6, 4+5): in steady hover their loss produces exactly the
+    // residual of the other opposite pair of that spin, so no estimator can separate them
+    // without excitation (docs/estimator.md).
+    let vehicle = octocopter();
+    let unobservable = [(1, 2), (7, 8), (3, 6), (4, 5)];
     let mut report = Vec::new();
-    for (a, b) in [
-        (1usize, 3usize),
-        (3, 8),
-        (2, 6),
-        (5, 7),
-        (1, 7),
-        (3, 4),
-        (4, 6),
-        (2, 8),
-    ] {
-        let mut f = Flight::hover(1400 + (a * 8 + b) as u64)
-            .fail(a, 6.0013, 0.0)
-            .fail(b, 6.0013, 0.0);
-        f.duration_s = 8.0;
-        let mut iso = None;
-        fly(&f, |r| {
-            if r.t_s >= 6.0013 && iso.is_none() && identified(&r.est, &[a - 1, b - 1]) {
-                iso = Some(r.t_s - 6.0013);
+    for a in 1..=M {
+        for b in a + 1..=M {
+            if unobservable.contains(&(a, b)) {
+                continue;
             }
-        });
-        println!("motors {a} + {b}: isolated in {iso:?} s");
-        report.push(((a, b), iso));
+            if !allocation_keeps_all_axes(&vehicle, a, b) {
+                println!("motors {a} + {b}: the allocation gives up an axis; not tested");
+                continue;
+            }
+            let mut f = Flight::hover(1400 + (a * 8 + b) as u64)
+                .fail(a, 6.0013, 0.0)
+                .fail(b, 6.0013, 0.0);
+            f.duration_s = 8.0;
+            let mut iso = None;
+            fly(&f, |r| {
+                if r.t_s >= 6.0013 && iso.is_none() && identified(&r.est, &[a - 1, b - 1]) {
+                    iso = Some(r.t_s - 6.0013);
+                }
+            });
+            println!(
+                "motors {a} + {b}: isolated in {:?} s",
+                iso.map(|t| (t * 1000.0).round() / 1000.0)
+            );
+            report.push(((a, b), iso));
+        }
     }
     let missed: Vec<_> = report
         .iter()
         .filter(|(_, t)| t.is_none_or(|t| t > 1.0))
         .collect();
+    println!(
+        "{} pairs tested, {} not isolated within 1 s: {missed:?}",
+        report.len(),
+        missed.len()
+    );
     assert!(missed.is_empty(), "not isolated within 1 s: {missed:?}");
 }
