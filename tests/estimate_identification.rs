@@ -216,7 +216,6 @@ fn partial_failure_in_hover_is_estimated_within_0_15_after_2_s() {
 }
 
 #[test]
-#[ignore = "known gap: in forward flight the adaptation absorbs part of a partial thrust loss (motor 1 reads 0.80)"]
 fn partial_failure_in_forward_flight_is_estimated_within_0_15_after_2_s() {
     partial_failure(Scenario::forward, "forward");
 }
