@@ -142,15 +142,11 @@ impl SitlEndpoint {
             // Superseded by MAV_CMD_DO_SET_MODE, but MAVProxy and pymavlink still send it and
             // ArduCopter still obeys it.
             #[allow(deprecated)]
-            MavMessage::SET_MODE(m) => {
-                if self.addressed_to_us(m.target_system) {
-                    self.set_mode(m.custom_mode, ap);
-                }
+            MavMessage::SET_MODE(m) if self.addressed_to_us(m.target_system) => {
+                self.set_mode(m.custom_mode, ap);
             }
-            MavMessage::PARAM_REQUEST_LIST(r) => {
-                if self.addressed_to_us(r.target_system) {
-                    self.param_stream_next = Some(0);
-                }
+            MavMessage::PARAM_REQUEST_LIST(r) if self.addressed_to_us(r.target_system) => {
+                self.param_stream_next = Some(0);
             }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 if !self.addressed_to_us(r.target_system) {
@@ -266,12 +262,14 @@ impl SitlEndpoint {
         if message_id == ESC_TELEMETRY_5_TO_8_DATA::ID || !STREAMABLE.contains(&message_id) {
             return MavResult::MAV_RESULT_DENIED;
         }
+        if !interval_us.is_finite() || (interval_us > 0.0 && (interval_us as u64) < MIN_INTERVAL_US)
+        {
+            // A refused request leaves the stream as it was.
+            return MavResult::MAV_RESULT_DENIED;
+        }
         self.streams.retain(|s| s.message_id != message_id);
         if interval_us <= 0.0 {
             return MavResult::MAV_RESULT_ACCEPTED;
-        }
-        if !interval_us.is_finite() || (interval_us as u64) < MIN_INTERVAL_US {
-            return MavResult::MAV_RESULT_DENIED;
         }
         self.streams.push(Stream {
             message_id,
