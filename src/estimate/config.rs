@@ -76,7 +76,8 @@ pub struct EffectivenessConfig {
     pub method: EffectivenessMethod,
     /// ω_f of eq. 23, 1/s.
     pub forgetting_rate_per_s: f64,
-    /// γ of eq. 23, in the units of the time-weighted sums (N²·s).
+    /// γ of eq. 23, relative to the mean diagonal of its time-weighted sums in steady hover
+    /// (u_hover²·mean_i (B0ᵀWB0)_ii / ω_f), so that it does not depend on the vehicle's size.
     pub l1_weight: f64,
     /// Weights of the four residual rows [thrust, roll, pitch, yaw] in the least squares.
     pub row_weights: [f64; 4],
@@ -99,7 +100,7 @@ impl Default for EffectivenessConfig {
         EffectivenessConfig {
             method: EffectivenessMethod::L1Exact,
             forgetting_rate_per_s: 5.0,
-            l1_weight: 16.0,
+            l1_weight: 0.34,
             row_weights: [0.15, 4.0, 4.0, 10.0],
             zeta: 0.75,
             xi: 0.45,

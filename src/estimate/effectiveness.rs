@@ -142,10 +142,13 @@ pub struct EffectivenessEstimator {
     debiased: [f64; MAX_MOTORS],
     /// Motors the rpm evidence flagged on the previous update (bit i = motor i+1).
     rpm_flagged: u16,
+    /// What `l1_weight` is relative to: the mean diagonal of M in steady hover.
+    gamma_scale: f64,
 }
 
 impl EffectivenessEstimator {
-    pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]]) -> Self {
+    /// `hover_u` is the thrust fraction at hover; it fixes the scale γ is relative to.
+    pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]], hover_u: f64) -> Self {
         let m = b0_columns.len().min(MAX_MOTORS);
         let w = cfg.row_weights;
         let mut g0 = [[0.0; MAX_MOTORS]; MAX_MOTORS];
@@ -161,7 +164,17 @@ impl EffectivenessEstimator {
             }
         }
         let continuous = ContinuousLaw::new(&cfg, m);
+        // γ is given relative to the mean diagonal of M in steady hover, u_hover²·G0_ii/ω_f, so
+        // one value suits a 3 kg SITL octa and the paper's 9.4 kg octocopter alike.
+        let mean_g0 = (0..m).map(|i| g0[i][i]).sum::<f64>() / m.max(1) as f64;
+        let hover_u = if hover_u.is_finite() && hover_u > 0.0 {
+            hover_u.min(1.0)
+        } else {
+            0.5
+        };
+        let gamma_scale = mean_g0 * hover_u * hover_u / cfg.forgetting_rate_per_s;
         EffectivenessEstimator {
+            gamma_scale,
             cfg,
             m,
             g0,
@@ -260,10 +273,11 @@ impl EffectivenessEstimator {
             .map(|i| self.sum_m[i][i].max(0.0).sqrt())
             .sum::<f64>()
             / m as f64;
-        let mut gamma = [self.cfg.l1_weight; MAX_MOTORS];
+        let gamma_mean = self.cfg.l1_weight * self.gamma_scale;
+        let mut gamma = [gamma_mean; MAX_MOTORS];
         if mean_scale > 0.0 {
             for i in 0..m {
-                gamma[i] = self.cfg.l1_weight * self.sum_m[i][i].max(0.0).sqrt() / mean_scale;
+                gamma[i] = gamma_mean * self.sum_m[i][i].max(0.0).sqrt() / mean_scale;
             }
         }
         for i in 0..m {

@@ -151,12 +151,14 @@ impl Estimator {
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
+        let lift_n: f64 = cols.iter().map(|c| c[0]).sum();
+        let hover_u = residual.mass_kg() * crate::model::vehicle::GRAVITY_MSS / lift_n;
         let mut adaptation = CompositeAdaptation::new(&cfg.neural_fly, h);
         if let Some(prior) = basis.prior() {
             adaptation.set_prior(&prior);
         }
         Ok(Estimator {
-            effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols),
+            effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), m),
             adaptation,
             basis,
