@@ -7,7 +7,7 @@
 mod estimate_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use estimate_support::{config, vehicle, Flight, Scenario};
 use nfft::estimate::config::EffectivenessMethod;
@@ -15,13 +15,34 @@ use nfft::estimate::Estimator;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread, so that tests running side by side (and the harness) do not count each other.
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn counting() -> bool {
+    COUNTING.try_with(|c| c.get()).unwrap_or(false)
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn start() {
+    ALLOCATIONS.with(|n| n.set(0));
+    COUNTING.with(|c| c.set(true));
+}
+
+fn stop() -> usize {
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.with(|n| n.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if counting() {
+            count();
         }
         unsafe { System.alloc(layout) }
     }
@@ -29,8 +50,8 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if counting() {
+            count();
         }
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -38,6 +59,65 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
+
+fn mlp() -> nfft::estimate::basis::MlpBasis {
+    use nfft::estimate::safetensors::{Safetensors, Tensor};
+    let layers = [15usize, 50, 60, 50, 2];
+    let mut st = Safetensors::default();
+    for k in 0..layers.len() - 1 {
+        let (i, o) = (layers[k], layers[k + 1]);
+        let w = (0..o * i)
+            .map(|j| ((j * 7919 % 113) as f64 / 113.0 - 0.5) * 0.3)
+            .collect();
+        st.tensors.insert(
+            format!("phi.{k}.weight"),
+            Tensor {
+                shape: vec![o, i],
+                data: w,
+            },
+        );
+        st.tensors.insert(
+            format!("phi.{k}.bias"),
+            Tensor {
+                shape: vec![o],
+                data: vec![0.01; o],
+            },
+        );
+    }
+    for (k, v) in [
+        ("format", "nfft-phi-v1"),
+        ("input_layout", "v_ned,q_wxyz,pwm_div_1000"),
+        ("h", "3"),
+        ("motor_count", "8"),
+        ("output_frame", "ned"),
+    ] {
+        st.metadata.insert(k.into(), v.into());
+    }
+    nfft::estimate::basis::MlpBasis::from_safetensors(&st, 8).unwrap()
+}
+
+#[test]
+fn updates_with_a_trained_format_phi_allocate_nothing() {
+    let mut est = Estimator::with_basis(vehicle(), config(), Box::new(mlp())).unwrap();
+    let mut sc = Scenario::forward(12).with_failure(3.0, 2, 0.0);
+    sc.pwm = true;
+    sc.duration_s = 5.0;
+    let samples: Vec<_> = Flight::new(sc).map(|e| e.sample).collect();
+    start();
+    for s in &samples {
+        std::hint::black_box(est.update(s));
+    }
+    assert_eq!(stop(), 0);
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    start();
+    let v = std::hint::black_box(vec![1u8; 64]);
+    let n = stop();
+    drop(v);
+    assert!(n >= 1, "counting allocator saw {n} allocations");
+}
 
 #[test]
 fn updates_allocate_nothing() {
@@ -53,13 +133,11 @@ fn updates_allocate_nothing() {
         sc.duration_s = 5.0;
         // Generate first: the generator allocates, the estimator must not.
         let samples: Vec<_> = Flight::new(sc).map(|e| e.sample).collect();
-        ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.store(true, Ordering::Relaxed);
+        start();
         for s in &samples {
             std::hint::black_box(est.update(s));
         }
-        COUNTING.store(false, Ordering::Relaxed);
-        let n = ALLOCATIONS.load(Ordering::Relaxed);
+        let n = stop();
         assert_eq!(
             n,
             0,

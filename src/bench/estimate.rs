@@ -5,6 +5,8 @@
 use nalgebra::{Matrix3, Matrix4xX, UnitQuaternion, Vector3};
 
 use super::{time_us, Report};
+use crate::estimate::basis::MlpBasis;
+use crate::estimate::safetensors::{Safetensors, Tensor};
 use crate::estimate::{
     AttitudeSample, Estimator, EstimatorConfig, ImuSample, MotThrustCurve, MotorOutputs,
     MotorSample, Sample, VehicleParams, VelocitySample,
@@ -40,11 +42,64 @@ fn octo() -> VehicleParams {
     }
 }
 
+/// A φ shaped like the published Neural-Fly model (v_ned, q, 8 PWM → 50 → 60 → 50 → 2, h = 3),
+/// with fixed pseudo-random weights: inference cost does not depend on what was learned.
+fn daiml_shaped_phi() -> Option<MlpBasis> {
+    let layers = [15usize, 50, 60, 50, 2];
+    let mut st = Safetensors::default();
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    for k in 0..layers.len() - 1 {
+        let (i, o) = (layers[k], layers[k + 1]);
+        let mut draw = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|_| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5) * 0.4
+                })
+                .collect()
+        };
+        st.tensors.insert(
+            format!("phi.{k}.weight"),
+            Tensor {
+                shape: vec![o, i],
+                data: draw(o * i),
+            },
+        );
+        st.tensors.insert(
+            format!("phi.{k}.bias"),
+            Tensor {
+                shape: vec![o],
+                data: draw(o),
+            },
+        );
+    }
+    for (k, v) in [
+        ("format", "nfft-phi-v1"),
+        ("input_layout", "v_ned,q_wxyz,pwm_div_1000"),
+        ("h", "3"),
+        ("motor_count", "8"),
+        ("output_frame", "ned"),
+    ] {
+        st.metadata.insert(k.into(), v.into());
+    }
+    MlpBasis::from_safetensors(&st, 8).ok()
+}
+
 pub fn run(report: &mut Report) {
-    let mut est = match Estimator::new(octo(), EstimatorConfig::default()) {
-        Ok(e) => e,
-        Err(_) => return,
-    };
+    if let Ok(est) = Estimator::new(octo(), EstimatorConfig::default()) {
+        report.insert_stats("estimator_update_us", time_updates(est));
+    }
+    // The same with a DAIML-shaped MLP for φ instead of the analytic drag basis.
+    if let Some(phi) = daiml_shaped_phi() {
+        if let Ok(est) = Estimator::with_basis(octo(), EstimatorConfig::default(), Box::new(phi)) {
+            report.insert_stats("estimator_update_mlp_us", time_updates(est));
+        }
+    }
+}
+
+fn time_updates(mut est: Estimator) -> super::Stats {
     // Deterministic pseudo-noise (an LCG): the bench must not depend on a random crate.
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut noise = move || {
@@ -100,5 +155,5 @@ pub fn run(report: &mut Report) {
             }
         }
     });
-    report.insert_stats("estimator_update_us", stats);
+    stats
 }
