@@ -4,6 +4,7 @@
 //! own keys, so the JSON keys stay the ones the issues name.
 
 pub mod estimate;
+pub mod sim;
 pub mod stats;
 
 pub use stats::{time_us, Stats};
@@ -32,5 +33,6 @@ pub fn run_all() -> Report {
     #[allow(unused_mut)]
     let mut report = Report::default();
     estimate::run(&mut report);
+    sim::run(&mut report);
     report
 }
