@@ -146,30 +146,6 @@ fn single_failures_in_forward_flight_with_wind_are_isolated_fast() {
 }
 
 #[test]
-#[ignore = "diagnostic trace"]
-fn trace_forward() {
-    let sc = Scenario::forward(105);
-    let mut est = Estimator::new(vehicle(), config()).unwrap();
-    let mut k = 0;
-    for e in Flight::new(sc) {
-        let r = est.update(&e.sample);
-        if matches!(e.sample, Sample::Imu(_)) {
-            k += 1;
-            if k % 20 == 0 && e.t_s > 2.0 && e.t_s < 3.5 {
-                println!(
-                    "{:.3} y {:6.2?} aero {:6.2?} est {:6.2?} {:?}",
-                    e.t_s,
-                    r.residual_wrench.as_slice(),
-                    e.aero_body_n.as_slice(),
-                    r.residual_force_body_n.as_slice(),
-                    r.status
-                );
-            }
-        }
-    }
-}
-
-#[test]
 fn rpm_telemetry_isolates_within_a_tenth_of_a_second() {
     for make in [Scenario::hover as fn(u64) -> Scenario, Scenario::forward] {
         let mut t = isolation_table(make, true);
@@ -340,34 +316,6 @@ fn double_failures_of_neighbouring_rotors_are_both_identified() {
 }
 
 #[test]
-#[ignore = "diagnostic trace"]
-fn trace_double() {
-    let sc = Scenario::hover(501)
-        .with_failure(6.0, 1, 0.0)
-        .with_failure(6.0, 4, 0.0);
-    let mut est = Estimator::new(vehicle(), config()).unwrap();
-    let mut k = 0;
-    let mut flight = Flight::new(sc);
-    while let Some(e) = flight.next() {
-        let r = est.update(&e.sample);
-        if let Sample::Motors(m) = e.sample {
-            k += 1;
-            if k % 10 == 0 && e.t_s > 5.5 {
-                if let nfft::estimate::MotorOutputs::ThrustFraction(u) = m.outputs {
-                    println!(
-                        "{:.2} tilt {:5.1} u {:.2?} η̂ {:.2?}",
-                        e.t_s,
-                        flight.tilt_deg(),
-                        &u[..M],
-                        &r.eta_raw[..M]
-                    );
-                }
-            }
-        }
-    }
-}
-
-#[test]
 #[ignore = "survey: every pair of complete failures in hover"]
 fn survey_pairs() {
     for a in 0..M {
@@ -422,24 +370,4 @@ fn continuous_law_identifies_single_failures_in_hover() {
         times.push(t);
     }
     assert!(times.iter().all(|&t| t <= 1.0), "{times:?}");
-}
-
-#[test]
-#[ignore = "diagnostic trace"]
-fn trace_rpm() {
-    let mut sc = Scenario::hover(102).with_failure(6.0013, 2, 0.0);
-    sc.rpm = true;
-    sc.duration_s = 6.4;
-    let mut est = Estimator::new(vehicle(), config()).unwrap();
-    for e in Flight::new(sc) {
-        let r = est.update(&e.sample);
-        if matches!(e.sample, Sample::Imu(_)) && e.t_s > 5.99 {
-            println!(
-                "{:.4} η̂ {:.2?} shaped {:.2?}",
-                e.t_s,
-                &r.eta_raw[..M],
-                &r.eta[..M]
-            );
-        }
-    }
 }
