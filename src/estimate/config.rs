@@ -346,6 +346,18 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_file_is_the_defaults() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/params/estimator.toml"
+        ));
+        assert_eq!(
+            EstimatorConfig::load(path).unwrap(),
+            EstimatorConfig::default()
+        );
+    }
+
+    #[test]
     fn errors_name_file_line_and_field() {
         let file = Path::new("estimator.toml");
         let text = "[neural_fly]\nlambda_per_s = 0.1\nq = 0.5\np0 = 9.0\n";
