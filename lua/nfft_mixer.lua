@@ -107,8 +107,17 @@ local TUNNEL_MSGID = 385
 local TUNNEL_PAYLOAD_TYPE = 0
 local LOOP_MS = 10
 local HEALTH_MS = 1000
-local FF_REFRESH_MS = 500 -- set_posvelaccel_offset offsets fall back to zero 3 s after the last call
-local RX_BUFFER_MAX = 512
+-- Offsets lapse 3 s after the last set_posvelaccel_offset call, but that is not why this is
+-- every loop: AC_PosControl::update_offsets_NE/U treat the offset *target* as a trajectory and
+-- advance it each step (velocity += accel·dt, position += velocity·dt), so a held acceleration
+-- drags the position offset away quadratically until the next call resets it to (0, 0, a).
+-- Re-issuing it every 10 ms keeps that drift below a millimetre for |a| <= 5 m/s².
+local FF_REFRESH_MS = LOOP_MS
+local RX_BUFFER_MAX = 256
+-- AP_Scripting aborts a run beyond SCR_VM_I_COUNT (10000) VM instructions. A CRC over a
+-- 128-byte candidate costs about 1500, so each loop checks at most this many candidates and
+-- leaves the rest in the UART buffer for the next loop (10 ms later).
+local CRC_CHECKS_PER_LOOP = 3
 local INJECT_ACK_TIMEOUT_MS = 200
 
 -- ArduPilot's frame definitions (libraries/AP_Motors/AP_MotorsMatrix.cpp): angle in degrees,
@@ -177,11 +186,12 @@ end
 -- state
 local nominal = nominal_rows(math.floor(NFFT_FRAME:get()))
 if not nominal then
-    gcs:send_text(MAV_SEVERITY.CRITICAL, string.format("NFFT: NFFT_FRAME %d unknown, using octa plus", NFFT_FRAME:get()))
+    gcs:send_text(MAV_SEVERITY.CRITICAL,
+        string.format("NFFT: NFFT_FRAME %s unknown, using octa plus", tostring(NFFT_FRAME:get())))
     nominal = nominal_rows(0)
 end
 local n_motors = #nominal
-local current = {}          -- rows as applied
+local current               -- rows as applied
 local current_seq = nil     -- seq of the mixer frame that installed `current`; nil = nominal
 local ff = nil              -- {x, y, z} NED m/s² while active
 local last_ff_set_ms = 0
@@ -283,11 +293,12 @@ local function finite(x)
     return x == x and x ~= math.huge and x ~= -math.huge
 end
 
--- 12-bit signed pairs packed in 24 bits (docs/channel.md, "Mixer").
-local function pair(p, at)
+-- Two 12-bit fields packed in 24 bits (docs/channel.md, "Mixer"). The first is signed unless
+-- `unsigned_first` (the throttle column, never negative, uses all 12 bits for magnitude).
+local function pair(p, at, unsigned_first)
     local w = string.unpack("<I3", p, at)
     local a, b = w & 0xFFF, (w >> 12) & 0xFFF
-    if a >= 0x800 then a = a - 0x1000 end
+    if a >= 0x800 and not unsigned_first then a = a - 0x1000 end
     if b >= 0x800 then b = b - 0x1000 end
     return a, b
 end
@@ -335,8 +346,8 @@ local function handle_mixer(seq, p, now)
     local at = 7
     for i = 1, n_motors do
         if (mask >> (i - 1)) & 1 == 1 then
-            local t, r = pair(p, at)
-            local pi, y = pair(p, at + 3)
+            local t, r = pair(p, at, true)
+            local pi, y = pair(p, at + 3, false)
             local row = {t = t * scale[1], r = r * scale[2], p = pi * scale[3], y = y * scale[4]}
             if row.t < 0 or row.t > MAX_FACTOR or math.abs(row.r) > MAX_FACTOR
                 or math.abs(row.p) > MAX_FACTOR or math.abs(row.y) > MAX_FACTOR then
@@ -439,6 +450,7 @@ end
 
 -- Cuts frames out of the byte stream; resynchronises on the marker after garbage.
 local function parse_stream(now)
+    local checks = 0
     while true do
         local s = string.find(rx_buf, "\250", 1, true)
         if not s then
@@ -457,7 +469,8 @@ local function parse_stream(now)
             rx_buf = string.sub(rx_buf, 2)
         else
             local total = HEADER_LEN + len + CRC_LEN
-            if #rx_buf < total then return end
+            if #rx_buf < total or checks >= CRC_CHECKS_PER_LOOP then return end
+            checks = checks + 1
             local want = string.unpack("<I4", rx_buf, HEADER_LEN + len + 1) & MASK32
             if crc32(rx_buf, 2, HEADER_LEN + len) == want then
                 local ver, kind, seq = string.byte(rx_buf, 2, 4)
@@ -541,7 +554,8 @@ local function open_transports()
             port:begin(math.floor(NFFT_BAUD:get()))
             port:set_flow_control(0)
         else
-            gcs:send_text(MAV_SEVERITY.ERROR, string.format("NFFT: no scripting serial port %d (SERIALn_PROTOCOL 28)", NFFT_PORT:get()))
+            gcs:send_text(MAV_SEVERITY.ERROR,
+                string.format("NFFT: no scripting serial port %d (SERIALn_PROTOCOL 28)", math.floor(NFFT_PORT:get())))
         end
     end
     if t == 1 or t == 2 then
@@ -554,13 +568,13 @@ end
 local function update()
     local now = millis():toint()
     if port then
-        local chunk = port:readstring(256)
+        -- Read only what this loop can parse; the rest waits in the UART's own buffer.
+        local room = RX_BUFFER_MAX - #rx_buf
+        local chunk = room > 0 and port:readstring(room) or nil
         if chunk and #chunk > 0 then
             rx_buf = rx_buf .. chunk
-            if #rx_buf > RX_BUFFER_MAX then
-                counts.bad = counts.bad + 1
-                rx_buf = string.sub(rx_buf, -RX_BUFFER_MAX)
-            end
+        end
+        if #rx_buf > 0 then
             parse_stream(now)
         end
     end

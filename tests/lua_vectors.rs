@@ -45,14 +45,13 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
             let row = row.unwrap();
             let got = table.rows()[i];
             let got = [got.throttle, got.roll, got.pitch, got.yaw];
-            for k in 0..4 {
+            for (k, g) in got.iter().enumerate() {
                 let w: f64 = row.get(k + 1).unwrap();
                 assert_eq!(
-                    got[k].to_bits(),
+                    g.to_bits(),
                     (w as f32).to_bits(),
-                    "{name}: motor {} column {k}: got {} want {w}",
-                    i + 1,
-                    got[k]
+                    "{name}: motor {} column {k}: got {g} want {w}",
+                    i + 1
                 );
             }
         }
@@ -60,10 +59,10 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
         let offset = st.accel_offset_ned_mss();
         match ff {
             Some(ff) => {
-                for k in 0..3 {
+                for (k, o) in offset.iter().enumerate() {
                     let w: f64 = ff.get(k + 1).unwrap();
                     assert_eq!(
-                        offset[k].to_bits(),
+                        o.to_bits(),
                         (w as f32).to_bits(),
                         "{name}: feed-forward axis {k}"
                     );

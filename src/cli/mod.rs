@@ -2,5 +2,6 @@
 
 pub mod assets;
 pub mod demo;
+pub mod link_args;
 pub mod replay;
 pub mod sim;

@@ -1,7 +1,11 @@
 //! `nfft run`: the bridge's tokio tasks and the synchronous pipeline they drive.
+//! Data flows one way: link → telemetry → estimator → allocation → uplink, through bounded
+//! channels and watches.
 
 pub mod bridge;
 pub mod pipeline;
 pub mod replay;
+pub mod startup;
 
 pub use pipeline::{MixerCommand, Pipeline, PipelineConfig, PipelineError};
+pub use startup::{connect_and_check, ConnectedVehicle, StartupConfig, StartupError};
