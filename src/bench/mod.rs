@@ -5,6 +5,7 @@
 
 pub mod allocate;
 pub mod channel;
+pub mod estimate;
 pub mod sim;
 pub mod stats;
 
@@ -35,6 +36,7 @@ pub fn run_all() -> Report {
     let mut report = Report::default();
     allocate::run(&mut report);
     channel::run(&mut report);
+    estimate::run(&mut report);
     sim::run(&mut report);
     report
 }

@@ -76,7 +76,8 @@ pub struct EffectivenessConfig {
     pub method: EffectivenessMethod,
     /// ω_f of eq. 23, 1/s.
     pub forgetting_rate_per_s: f64,
-    /// γ of eq. 23, in the units of the time-weighted sums (N²·s).
+    /// γ of eq. 23, relative to the mean diagonal of its time-weighted sums in steady hover
+    /// (u_hover²·mean_i (B0ᵀWB0)_ii / ω_f), so that it does not depend on the vehicle's size.
     pub l1_weight: f64,
     /// Weights of the four residual rows [thrust, roll, pitch, yaw] in the least squares.
     pub row_weights: [f64; 4],
@@ -86,6 +87,8 @@ pub struct EffectivenessConfig {
     pub xi: f64,
     /// Relative Tikhonov term that makes the QP strictly convex (see docs/estimator.md).
     pub ridge: f64,
+    /// γ of eq. 13 and 15 (continuous law only; its G term weighs differently from eq. 23's).
+    pub continuous_l1_weight: f64,
     /// ε of the smoothed ℓ1 norm (continuous law only).
     pub epsilon: f64,
     /// Initial P_η of the continuous law, times identity.
@@ -97,11 +100,12 @@ impl Default for EffectivenessConfig {
         EffectivenessConfig {
             method: EffectivenessMethod::L1Exact,
             forgetting_rate_per_s: 5.0,
-            l1_weight: 0.5,
-            row_weights: [1.0, 4.0, 4.0, 40.0],
+            l1_weight: 0.34,
+            row_weights: [0.15, 4.0, 4.0, 10.0],
             zeta: 0.75,
-            xi: 0.35,
+            xi: 0.45,
             ridge: 1e-6,
+            continuous_l1_weight: 0.1,
             epsilon: 1e-2,
             p0: 0.05,
         }
@@ -120,6 +124,8 @@ pub struct RpmConfig {
     pub min_thrust_fraction: f64,
     /// Time constant of the online rpm calibration, s.
     pub calibration_time_s: f64,
+    /// A motor below this fraction of its expected rpm is failing.
+    pub fail_ratio: f64,
 }
 
 impl Default for RpmConfig {
@@ -130,6 +136,7 @@ impl Default for RpmConfig {
             relative_weight: 50.0,
             min_thrust_fraction: 0.05,
             calibration_time_s: 5.0,
+            fail_ratio: 0.5,
         }
     }
 }
@@ -148,6 +155,10 @@ pub struct NeuralFlyConfig {
     /// Trained φ (safetensors, see docs/estimator.md), relative to this file. Empty: the
     /// analytic drag basis.
     pub weights_file: String,
+    /// Prior drag of the analytic basis: linear coefficient per body axis, N/(m/s).
+    pub drag_linear_n_per_mps: [f64; 3],
+    /// Prior drag of the analytic basis: quadratic coefficient per body axis, N/(m/s)².
+    pub drag_quadratic_n_per_mps2: [f64; 3],
 }
 
 impl Default for NeuralFlyConfig {
@@ -155,9 +166,11 @@ impl Default for NeuralFlyConfig {
         NeuralFlyConfig {
             lambda_per_s: 0.1,
             r: 2.0,
-            q: 0.5,
+            q: 1.0,
             p0: 1.0,
             weights_file: String::new(),
+            drag_linear_n_per_mps: [0.0; 3],
+            drag_quadratic_n_per_mps2: [0.0; 3],
         }
     }
 }
@@ -172,6 +185,24 @@ pub struct EstimatorConfig {
 }
 
 impl EstimatorConfig {
+    /// Fills an unset (all-zero) drag prior of the analytic basis from the vehicle file's aero
+    /// model: rotor drag k·√T_hover per rotor summed over the rotors (linear), and ½ρ·areaCd
+    /// (quadratic), the same laws the simulator and ArduPilot SITL use (SIM_Motor.cpp,
+    /// SIM_Frame.cpp).
+    pub fn with_vehicle_drag_prior(mut self, vehicle: &crate::model::Vehicle) -> Self {
+        let n = &mut self.neural_fly;
+        if n.drag_linear_n_per_mps == [0.0; 3] && n.drag_quadratic_n_per_mps2 == [0.0; 3] {
+            let aero = &vehicle.aero;
+            let hover_n = vehicle.mass_kg() * crate::model::vehicle::GRAVITY_MSS
+                / vehicle.motor_count().max(1) as f64;
+            let linear = aero.rotor_drag_k * hover_n.sqrt() * vehicle.motor_count() as f64;
+            let quadratic = 0.5 * aero.air_density_kg_m3 * aero.body_drag_area_m2;
+            n.drag_linear_n_per_mps = [linear; 3];
+            n.drag_quadratic_n_per_mps2 = [quadratic; 3];
+        }
+        self
+    }
+
     /// Reads and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
@@ -251,6 +282,7 @@ impl EstimatorConfig {
             ));
         }
         positive("effectiveness.ridge", e.ridge)?;
+        non_negative("effectiveness.continuous_l1_weight", e.continuous_l1_weight)?;
         positive("effectiveness.epsilon", e.epsilon)?;
         positive("effectiveness.p0", e.p0)?;
         let p = &self.rpm;
@@ -258,6 +290,12 @@ impl EstimatorConfig {
         positive("rpm.relative_weight", p.relative_weight)?;
         non_negative("rpm.min_thrust_fraction", p.min_thrust_fraction)?;
         positive("rpm.calibration_time_s", p.calibration_time_s)?;
+        if !(p.fail_ratio > 0.0 && p.fail_ratio < 1.0) {
+            return Err((
+                "rpm.fail_ratio",
+                format!("expected a number in (0, 1), got {}", p.fail_ratio),
+            ));
+        }
         let n = &self.neural_fly;
         positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
         positive("neural_fly.r", n.r)?;
@@ -305,6 +343,18 @@ mod tests {
     #[test]
     fn defaults_validate() {
         EstimatorConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn the_shipped_file_is_the_defaults() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/params/estimator.toml"
+        ));
+        assert_eq!(
+            EstimatorConfig::load(path).unwrap(),
+            EstimatorConfig::default()
+        );
     }
 
     #[test]

@@ -52,17 +52,23 @@ pub fn shape(eta: f64, zeta: f64, xi: f64) -> f64 {
 /// Per-motor rpm evidence at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RpmEvidence {
-    /// (rpm / expected)² clamped to [0,1], or NaN where there is no evidence.
+    /// (rpm / expected)² clamped to [0,1] for a motor spinning far below its command, or NaN
+    /// where rpm says nothing.
     pub eta: [f64; MAX_MOTORS],
     /// Weight of each piece of evidence relative to the mean diagonal of the eq. 23 sums.
     pub relative_weight: f64,
 }
 
-/// Compares ESC rpm with the expected rpm of the lagged thrust command. Owns the calibration.
+/// Compares ESC rpm with the rpm expected of the lagged thrust command. Owns the calibration.
+///
+/// rpm is evidence of failure only, never of health: a damaged propeller spins at its commanded
+/// speed while its thrust is gone (SITL and the embedded simulator both model it so), so a
+/// normal rpm must not hold η̂ up. A motor spinning below `fail_ratio` of its expected speed is
+/// taken at (rpm/expected)², rpm² being proportional to thrust.
 pub struct RpmModel {
     cfg: RpmConfig,
     m: usize,
-    /// rpm at u = 1 per motor; 0 while not calibrated.
+    /// rpm at u = 1 per motor (rpm ∝ √u); 0 while not calibrated.
     k_rpm: [f64; MAX_MOTORS],
 }
 
@@ -107,9 +113,10 @@ impl RpmModel {
                 continue;
             }
             let ratio = scale / self.k_rpm[i];
-            out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
-            // Calibrate slowly, only from motors that look healthy by both measures.
-            if healthy[i] >= 1.0 && ratio > 0.8 && ratio < 1.25 {
+            if ratio < self.cfg.fail_ratio {
+                out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
+            } else if healthy[i] >= 1.0 && ratio < 1.0 / self.cfg.fail_ratio {
+                // Calibrate slowly, only from motors that look healthy by both measures.
                 self.k_rpm[i] += k_cal * (scale - self.k_rpm[i]);
             }
         }
@@ -131,10 +138,17 @@ pub struct EffectivenessEstimator {
     continuous: ContinuousLaw,
     hess: Hessian,
     lin: [f64; MAX_MOTORS],
+    /// η̄ after debiasing the motors below ζ (equal to eta_bar for the continuous law).
+    debiased: [f64; MAX_MOTORS],
+    /// Motors the rpm evidence flagged on the previous update (bit i = motor i+1).
+    rpm_flagged: u16,
+    /// What `l1_weight` is relative to: the mean diagonal of M in steady hover.
+    gamma_scale: f64,
 }
 
 impl EffectivenessEstimator {
-    pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]]) -> Self {
+    /// `hover_u` is the thrust fraction at hover; it fixes the scale γ is relative to.
+    pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]], hover_u: f64) -> Self {
         let m = b0_columns.len().min(MAX_MOTORS);
         let w = cfg.row_weights;
         let mut g0 = [[0.0; MAX_MOTORS]; MAX_MOTORS];
@@ -150,7 +164,17 @@ impl EffectivenessEstimator {
             }
         }
         let continuous = ContinuousLaw::new(&cfg, m);
+        // γ is given relative to the mean diagonal of M in steady hover, u_hover²·G0_ii/ω_f, so
+        // one value suits a 3 kg SITL octa and the paper's 9.4 kg octocopter alike.
+        let mean_g0 = (0..m).map(|i| g0[i][i]).sum::<f64>() / m.max(1) as f64;
+        let hover_u = if hover_u.is_finite() && hover_u > 0.0 {
+            hover_u.min(1.0)
+        } else {
+            0.5
+        };
+        let gamma_scale = mean_g0 * hover_u * hover_u / cfg.forgetting_rate_per_s;
         EffectivenessEstimator {
+            gamma_scale,
             cfg,
             m,
             g0,
@@ -161,6 +185,8 @@ impl EffectivenessEstimator {
             continuous,
             hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             lin: [0.0; MAX_MOTORS],
+            debiased: [0.0; MAX_MOTORS],
+            rpm_flagged: 0,
         }
     }
 
@@ -173,6 +199,8 @@ impl EffectivenessEstimator {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
         self.eta_bar = [0.0; MAX_MOTORS];
+        self.debiased = [0.0; MAX_MOTORS];
+        self.rpm_flagged = 0;
         self.continuous.reset();
     }
 
@@ -186,7 +214,19 @@ impl EffectivenessEstimator {
         rpm: Option<&RpmEvidence>,
     ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
-        let decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
+        let mut decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
+        // A motor whose rpm starts (or stops) saying "failed" marks a change point: the data
+        // from before it describes another vehicle and would drag the fit (a dead rotor cannot
+        // be reconciled with the healthy history by the others, whose η̂ ≤ 1), so it is dropped.
+        let flagged = rpm.map_or(0u16, |ev| {
+            (0..m)
+                .filter(|&i| ev.eta[i].is_finite())
+                .fold(0, |f, i| f | (1 << i))
+        });
+        if flagged != self.rpm_flagged {
+            decay = 0.0;
+            self.rpm_flagged = flagged;
+        }
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
             self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
@@ -199,6 +239,7 @@ impl EffectivenessEstimator {
             EffectivenessMethod::Continuous => {
                 self.continuous
                     .step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                self.debiased = self.eta_bar;
                 0
             }
         };
@@ -208,7 +249,7 @@ impl EffectivenessEstimator {
             iterations,
         };
         for i in 0..m {
-            let eta = 1.0 + self.eta_bar[i];
+            let eta = 1.0 + self.debiased[i];
             if !eta.is_finite() {
                 return Err(EffectivenessError::NonFinite);
             }
@@ -225,12 +266,26 @@ impl EffectivenessEstimator {
         let mut g = [0.0; MAX_MOTORS];
         let trace: f64 = (0..m).map(|i| self.sum_m[i][i]).sum();
         let ridge = self.cfg.ridge * (trace / m as f64) + 1e-9;
+        // Per-motor ℓ1 weights γ_i = γ·√M_ii / mean √M: the lasso on standardised regressors
+        // (docs/estimator.md). Plain γ would make an outboard rotor, whose column B0_i·u_i is
+        // larger, a cheaper explanation per unit of η̄ than the inboard rotor that really failed.
+        let mean_scale = (0..m)
+            .map(|i| self.sum_m[i][i].max(0.0).sqrt())
+            .sum::<f64>()
+            / m as f64;
+        let gamma_mean = self.cfg.l1_weight * self.gamma_scale;
+        let mut gamma = [gamma_mean; MAX_MOTORS];
+        if mean_scale > 0.0 {
+            for i in 0..m {
+                gamma[i] = gamma_mean * self.sum_m[i][i].max(0.0).sqrt() / mean_scale;
+            }
+        }
         for i in 0..m {
             for j in 0..m {
                 self.hess[i][j] = 2.0 * self.sum_m[i][j];
             }
             self.hess[i][i] += 2.0 * ridge;
-            g[i] = -2.0 * self.sum_b[i] - self.cfg.l1_weight;
+            g[i] = -2.0 * self.sum_b[i] - gamma[i];
         }
         if let Some(ev) = rpm {
             let w_scale = trace / m as f64 + 1e-6;
@@ -254,7 +309,44 @@ impl EffectivenessEstimator {
             &hi[..m],
             &mut self.eta_bar[..m],
         )?;
-        Ok(report.iterations)
+        let mut iterations = report.iterations;
+        // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
+        // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
+        // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
+        // held at their ℓ1 value; selection stays the ℓ1 one, the level becomes unbiased.
+        let mut debias = [0.0; MAX_MOTORS];
+        let mut any = false;
+        let mut lo_d = [0.0; MAX_MOTORS];
+        let mut hi_d = [0.0; MAX_MOTORS];
+        for i in 0..m {
+            let selected = 1.0 + self.eta_bar[i] < self.cfg.zeta;
+            any |= selected;
+            debias[i] = self.eta_bar[i];
+            lo_d[i] = if selected { -1.0 } else { self.eta_bar[i] };
+            hi_d[i] = if selected { 0.0 } else { self.eta_bar[i] };
+            g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { gamma[i] };
+            if let Some(ev) = rpm {
+                if ev.eta[i].is_finite() {
+                    g[i] -=
+                        2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
+                }
+            }
+        }
+        if any {
+            iterations += box_qp::solve(
+                m,
+                &self.hess,
+                &g[..m],
+                &lo_d[..m],
+                &hi_d[..m],
+                &mut debias[..m],
+            )?
+            .iterations;
+            self.debiased = debias;
+        } else {
+            self.debiased = self.eta_bar;
+        }
+        Ok(iterations)
     }
 
     /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a

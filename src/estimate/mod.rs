@@ -5,6 +5,10 @@
 //! is the one struct the rest of the program drives (`update(&Sample) -> Estimate`).
 //! docs/estimator.md gives the equations as implemented.
 
+// The math here is small dense linear algebra on fixed arrays; index loops read like the
+// equations they implement, iterator chains over several arrays at once would not.
+#![allow(clippy::needless_range_loop)]
+
 pub mod basis;
 pub mod box_qp;
 pub mod config;

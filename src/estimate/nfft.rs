@@ -124,7 +124,10 @@ impl Estimator {
     /// φ from `cfg.neural_fly.weights_file` when set, else the analytic drag basis.
     pub fn new(vehicle: VehicleParams, cfg: EstimatorConfig) -> Result<Self, EstimatorError> {
         let basis: Box<dyn Basis> = if cfg.neural_fly.weights_file.is_empty() {
-            Box::new(DragBasis)
+            Box::new(DragBasis {
+                linear_n_per_mps: cfg.neural_fly.drag_linear_n_per_mps,
+                quadratic_n_per_mps2: cfg.neural_fly.drag_quadratic_n_per_mps2,
+            })
         } else {
             Box::new(MlpBasis::load(
                 Path::new(&cfg.neural_fly.weights_file),
@@ -148,10 +151,16 @@ impl Estimator {
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
+        let lift_n: f64 = cols.iter().map(|c| c[0]).sum();
+        let hover_u = residual.mass_kg() * crate::model::vehicle::GRAVITY_MSS / lift_n;
+        let mut adaptation = CompositeAdaptation::new(&cfg.neural_fly, h);
+        if let Some(prior) = basis.prior() {
+            adaptation.set_prior(&prior);
+        }
         Ok(Estimator {
-            effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols),
+            effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), m),
-            adaptation: CompositeAdaptation::new(&cfg.neural_fly, h),
+            adaptation,
             basis,
             phi: [0.0; MAX_H],
             last: Estimate::healthy(0, m),
@@ -228,6 +237,7 @@ impl Estimator {
             }
             Err(e) => {
                 self.effectiveness.reset();
+                self.residual.restart_filters();
                 self.counters.resets += 1;
                 est.eta = [1.0; MAX_MOTORS];
                 est.eta_raw = [1.0; MAX_MOTORS];
@@ -253,6 +263,7 @@ impl Estimator {
             est.residual_force_ned_n = z.body_to_ned.transform_vector(&body);
         } else {
             self.adaptation.reset();
+            self.residual.restart_filters();
             self.counters.resets += 1;
             est.residual_force_body_n = Vector3::zeros();
             est.residual_force_ned_n = Vector3::zeros();

@@ -78,6 +78,22 @@ pub struct VehicleParams {
 }
 
 impl VehicleParams {
+    /// From the vehicle file's model (params/*.toml): B0, mass, inertia, the mean rotor time
+    /// constant and the MOT_* output chain.
+    pub fn from_vehicle(vehicle: &crate::model::Vehicle) -> Self {
+        let rotors = vehicle.rotors();
+        let tau =
+            rotors.iter().map(|r| r.time_constant_s).sum::<f64>() / rotors.len().max(1) as f64;
+        VehicleParams {
+            b0: vehicle.b0(),
+            mass_kg: vehicle.mass_kg(),
+            inertia_kgm2: vehicle.inertia(),
+            // A rotor without lag (0 in the file) still takes one IMU sample to show.
+            motor_time_constant_s: tau.max(1e-3),
+            thrust_curve: Box::new(*vehicle.output_chain()),
+        }
+    }
+
     pub fn motor_count(&self) -> usize {
         self.b0.ncols()
     }
@@ -366,6 +382,12 @@ impl ResidualMeter {
         let moment = self.inertia * self.gyro_dot_b + w.cross(&(self.inertia * w));
         let measured = Vector4::new(-self.mass_kg * self.force_b.z, moment.x, moment.y, moment.z);
         let force_body_n = self.mass_kg * self.force_b + Vector3::new(0.0, 0.0, nominal[0]);
+        let wrench = measured - nominal;
+        if !(wrench.iter().all(|v| v.is_finite()) && force_body_n.iter().all(|v| v.is_finite())) {
+            // Finite but absurd inputs overflowed: drop the poisoned filter history.
+            self.primed = false;
+            return Err(Skip::NonFinite(Stream::Imu));
+        }
 
         let rpm = self
             .rpm
@@ -378,7 +400,7 @@ impl ResidualMeter {
         Ok(ResidualMeasurement {
             time_us: t,
             dt_s: dt,
-            wrench: measured - nominal,
+            wrench,
             force_body_n,
             u_filtered: self.u_b,
             u_lagged: self.u_lag,

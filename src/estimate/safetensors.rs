@@ -131,7 +131,7 @@ impl Safetensors {
         }
         let mut h = serde_json::Value::Object(header).to_string().into_bytes();
         // The format pads the header with spaces to an 8-byte boundary.
-        while h.len() % 8 != 0 {
+        while !h.len().is_multiple_of(8) {
             h.push(b' ');
         }
         let mut out = Vec::with_capacity(8 + h.len() + data.len());

@@ -56,7 +56,7 @@ impl PwmToThrust for MotThrustCurve {
     fn thrust_fraction(&self, pwm_us: f64) -> f64 {
         let span = self.pwm_max_us - self.pwm_min_us;
         let spin_span = self.spin_max - self.spin_min;
-        if !(span > 0.0 && spin_span > 0.0) || !pwm_us.is_finite() {
+        if !(span > 0.0 && spin_span > 0.0 && pwm_us.is_finite()) {
             return 0.0;
         }
         let actuator = (pwm_us - self.pwm_min_us) / span;
@@ -64,6 +64,14 @@ impl PwmToThrust for MotThrustCurve {
         let ratio = ((actuator - self.spin_min) / spin_span).clamp(0.0, 1.0);
         let e = self.thst_expo;
         ((1.0 - e) * ratio + e * ratio * ratio).clamp(0.0, 1.0)
+    }
+}
+
+/// The vehicle model's own chain (src/model/output_chain.rs) is the one to use when a vehicle
+/// file is loaded; `MotThrustCurve` stays for callers that only have MOT_* values.
+impl PwmToThrust for crate::model::OutputChain {
+    fn thrust_fraction(&self, pwm_us: f64) -> f64 {
+        self.pwm_to_thrust_fraction(pwm_us)
     }
 }
 
