@@ -16,8 +16,7 @@ use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
 use crate::estimate::residual::VehicleParams;
 use crate::estimate::sample as es;
-use crate::estimate::thrust_curve::PwmToThrust;
-use crate::model::{FactorTable, OutputChain, Vehicle, MAX_MOTORS};
+use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
 use crate::telemetry::{Sample, SampleData};
 
 use super::replay::{EventDetector, FailureEvent};
@@ -76,15 +75,6 @@ pub struct MixerCommand {
     pub nominal: bool,
 }
 
-/// The thrust curve the estimator reads PWM through: the vehicle model's own output chain.
-struct ChainCurve(OutputChain);
-
-impl PwmToThrust for ChainCurve {
-    fn thrust_fraction(&self, pwm_us: f64) -> f64 {
-        self.0.pwm_to_thrust_fraction(pwm_us)
-    }
-}
-
 pub struct Pipeline {
     estimator: Estimator,
     /// What a fresh estimator is built from at each take-off.
@@ -117,28 +107,11 @@ impl Pipeline {
         let zeta = est.effectiveness.zeta;
         let b0 = vehicle.b0();
         let m = vehicle.motor_count();
-        let tau = vehicle
-            .rotors()
-            .iter()
-            .map(|r| r.time_constant_s)
-            .fold(0.0, f64::max)
-            .max(1e-3);
-        let (b0c, mass, inertia, chain) = (
-            b0.clone(),
-            vehicle.mass_kg(),
-            vehicle.inertia(),
-            *vehicle.output_chain(),
-        );
-        let make_estimator = Box::new(move || {
-            let params = VehicleParams {
-                b0: b0c.clone(),
-                mass_kg: mass,
-                inertia_kgm2: inertia,
-                motor_time_constant_s: tau,
-                thrust_curve: Box::new(ChainCurve(chain)),
-            };
-            Estimator::new(params, est.clone())
-        });
+        // The estimator's prior on the drag basis comes from the vehicle file's aero model.
+        let est = est.with_vehicle_drag_prior(vehicle);
+        let v = vehicle.clone();
+        let make_estimator =
+            Box::new(move || Estimator::new(VehicleParams::from_vehicle(&v), est.clone()));
         let estimator = make_estimator()?;
         let program = MaxAuthority::new(
             &b0,
