@@ -12,6 +12,8 @@ struct Cli {
 enum Command {
     /// Serve the embedded simulated vehicle over MAVLink, as ArduPilot SITL does.
     Sim(nfft::cli::sim::SimArgs),
+    /// Run the bridge against a flight controller (serial, UDP or TCP).
+    Run(nfft::cli::run::RunArgs),
     /// Fly the paper's experiment on the embedded vehicle, with and without the bridge.
     Demo(nfft::cli::demo::DemoArgs),
     /// Re-run the estimator offline on a recorded .tlog and report what it identified.
@@ -29,6 +31,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => nfft::cli::sim::main(args),
         Command::Demo(args) => nfft::cli::demo::main(args),
+        Command::Run(args) => nfft::cli::run::main(args),
         Command::Replay(args) => nfft::cli::replay::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();

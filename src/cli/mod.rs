@@ -4,4 +4,5 @@ pub mod assets;
 pub mod demo;
 pub mod link_args;
 pub mod replay;
+pub mod run;
 pub mod sim;
