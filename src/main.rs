@@ -14,6 +14,8 @@ enum Command {
     Sim(nfft::cli::sim::SimArgs),
     /// Run the bridge against a flight controller (serial, UDP or TCP).
     Run(nfft::cli::run::RunArgs),
+    /// Fail a motor on purpose, for a bounded time (the failure-injection script, or SIM_ENGINE_* with --sim).
+    Inject(nfft::cli::inject::InjectArgs),
     /// Fly the paper's experiment on the embedded vehicle, with and without the bridge.
     Demo(nfft::cli::demo::DemoArgs),
     /// Re-run the estimator offline on a recorded .tlog and report what it identified.
@@ -32,6 +34,7 @@ fn main() -> anyhow::Result<()> {
         Command::Sim(args) => nfft::cli::sim::main(args),
         Command::Demo(args) => nfft::cli::demo::main(args),
         Command::Run(args) => nfft::cli::run::main(args),
+        Command::Inject(args) => nfft::cli::inject::main(args),
         Command::Replay(args) => nfft::cli::replay::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();

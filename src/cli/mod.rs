@@ -2,6 +2,7 @@
 
 pub mod assets;
 pub mod demo;
+pub mod inject;
 pub mod link_args;
 pub mod replay;
 pub mod run;
