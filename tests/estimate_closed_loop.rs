@@ -354,32 +354,6 @@ fn closed_loop_single_failures_with_rpm() {
 }
 
 #[test]
-#[ignore = "diagnostic trace: NFFT_TRACE=motor,forward"]
-fn trace() {
-    let arg = std::env::var("NFFT_TRACE").unwrap_or("1,0".into());
-    let v: Vec<usize> = arg.split(',').map(|x| x.parse().unwrap()).collect();
-    let mut f = if v[1] == 1 {
-        Flight::forward(1000 + v[0] as u64 - 1)
-    } else {
-        Flight::hover(1000 + v[0] as u64 - 1)
-    };
-    f.duration_s = 8.5;
-    let mut k = 0;
-    fly(&f.fail(v[0], 6.0013, 0.0), |r| {
-        k += 1;
-        if k % 20 == 0 && r.t_s > 5.0 {
-            println!(
-                "{:.2} η̂ {:.2?} y {:.2?} u {:.2?}",
-                r.t_s,
-                &r.est.eta_raw[..M],
-                r.est.residual_wrench.as_slice(),
-                &r.u[..M]
-            );
-        }
-    });
-}
-
-#[test]
 fn closed_loop_partial_failure_is_estimated_within_0_15_after_2_s() {
     for (make, name) in [
         (Flight::hover as fn(u64) -> Flight, "hover"),

@@ -316,28 +316,6 @@ fn double_failures_of_neighbouring_rotors_are_both_identified() {
 }
 
 #[test]
-#[ignore = "survey: every pair of complete failures in hover"]
-fn survey_pairs() {
-    for a in 0..M {
-        for b in a + 1..M {
-            let mut sc = Scenario::hover(600 + (a * 8 + b) as u64)
-                .with_failure(6.0013, a, 0.0)
-                .with_failure(6.0013, b, 0.0);
-            sc.duration_s = 9.0;
-            let o = run(sc, config(), &[]);
-            println!(
-                "pair {}+{}: isolation {:?} held {} η̂ {:.2?}",
-                a + 1,
-                b + 1,
-                o.isolation_s.map(|t| (t * 1000.0).round() / 1000.0),
-                o.held_at_end,
-                &o.last.eta_raw[..M]
-            );
-        }
-    }
-}
-
-#[test]
 fn continuous_law_identifies_single_failures_in_hover() {
     // Eq. 13 and 15 instead of solving eq. 23: the paper's alternative. It does not enforce
     // sparsity exactly (§III-A.2), so it is slower than the exact solve.

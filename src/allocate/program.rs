@@ -52,6 +52,8 @@ pub struct ProgramSettings {
     /// λ of the ℓ1 deviation term, relative to the normalised authority terms.
     pub deviation_weight: f64,
     pub deviation: Deviation,
+    /// The paper's `Throttle` by default; `HoverThrust` is the option docs/allocation.md argues
+    /// for, which in closed loop left three double failures unidentified.
     pub anchor: Anchor,
     /// With `Anchor::HoverThrust`: the thrust reach T_max along Ā_T must be at least this times
     /// the hover thrust (every motor keeps room to climb), else the paper's form is used.
@@ -71,7 +73,7 @@ impl Default for ProgramSettings {
             hover_throttle: 0.5,
             deviation_weight: 1e-3,
             deviation: Deviation::L1,
-            anchor: Anchor::HoverThrust,
+            anchor: Anchor::Throttle,
             min_thrust_margin: 1.15,
             time_limit_s: 0.05,
             max_iterations: 100,
