@@ -404,7 +404,12 @@ fn guided_target(t: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> GuidedTarget {
 }
 
 /// Builds the telemetry message `message_id` from a snapshot, as ArduCopter fills it.
-fn telemetry(message_id: u32, s: &VehicleSnapshot, motor_count: usize, out: &mut Vec<MavMessage>) {
+pub fn telemetry(
+    message_id: u32,
+    s: &VehicleSnapshot,
+    motor_count: usize,
+    out: &mut Vec<MavMessage>,
+) {
     let time_boot_ms = (s.time_us / 1000) as u32;
     let (roll, pitch, yaw) = s.attitude.euler_angles();
     let g = s.gyro_body_radps.cast::<f32>();
