@@ -126,11 +126,11 @@ pub fn run(report: &mut Report) {
         estimates += 1;
         if let Some(cmd) = pipeline.allocate(&est) {
             mixers += 1;
-            let _ = if cmd.nominal {
-                Ok(uplink.revert())
+            if cmd.nominal {
+                uplink.revert();
             } else {
-                uplink.set_table(&cmd.table)
-            };
+                let _ = uplink.set_table(&cmd.table);
+            }
         }
         if let Some(out) = uplink.poll(host_us / 1000) {
             if let Ok(t) = tunnel::wrap(out, 1, 1) {
