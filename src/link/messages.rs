@@ -48,12 +48,15 @@ pub fn param_request_read(target_system: u8, target_component: u8, name: &str) -
     })
 }
 
-/// STATUSTEXT for the GCS; text longer than the 50-byte field is cut (no chunking: our
-/// status lines are short on purpose).
+/// STATUSTEXT for the GCS; text longer than the 50-byte field is cut on a character boundary,
+/// as ArduPilot cuts it (no chunking: our status lines are short on purpose).
 pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
     let mut bytes = [0u8; 50];
-    let n = text.len().min(50);
-    bytes[..n].copy_from_slice(&text.as_bytes()[..n]);
+    bytes[..end].copy_from_slice(&text.as_bytes()[..end]);
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
         severity,
         text: bytes.into(),

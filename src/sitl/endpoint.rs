@@ -14,6 +14,8 @@ use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 
+use crate::link::messages::statustext;
+
 use super::autopilot::{Autopilot, CopterMode, GuidedTarget, VehicleSnapshot};
 
 /// ArduPilot refuses message intervals below this.
@@ -350,20 +352,6 @@ fn param_value(ap: &dyn Autopilot, index: usize) -> Option<MavMessage> {
         param_id: name.as_str().into(),
         param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
     }))
-}
-
-pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
-    // STATUSTEXT carries 50 bytes; ArduPilot cuts longer texts, and so do we, on a char boundary.
-    let mut end = text.len().min(50);
-    while !text.is_char_boundary(end) {
-        end -= 1;
-    }
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity,
-        text: text[..end].into(),
-        id: 0,
-        chunk_seq: 0,
-    })
 }
 
 fn guided_target(t: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> GuidedTarget {
