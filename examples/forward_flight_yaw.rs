@@ -9,7 +9,7 @@
 use nfft::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use nfft::allocate::{
     AllocationMatrix, Allocator, AllocatorSettings, BaselineSettings, MaxAuthority, Method,
-    ProgramSettings, PseudoInverse,
+    MinimumNormYaw, ProgramSettings, PseudoInverse,
 };
 use nfft::model::vehicle::GRAVITY_MSS;
 use nfft::model::{FactorTable, Vehicle};
@@ -25,7 +25,8 @@ fn allocation<M: Method>(
     let mut al = Allocator::new(method, nominal, AllocatorSettings::default());
     let mut b = v.b0();
     b.column_mut(FAILED - 1).fill(0.0);
-    al.step(&b);
+    let decision = al.step(&b);
+    assert!(decision.is_new(), "{decision:?}");
     al.current().expect("an allocation").a.clone()
 }
 
@@ -81,8 +82,16 @@ fn main() {
         &v,
         None,
     );
-    let mut lp_pinv_yaw = lp.clone();
-    lp_pinv_yaw.set_column(3, &pinv.column(3));
+    let lp_method = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            hover_throttle: v.hover_thrust_fraction(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let a0 = lp_method.nominal().clone();
+    let lp_pinv_yaw = allocation(MinimumNormYaw::new(lp_method), &v, Some(a0));
     for speed in [0.0, 7.5] {
         println!(
             "{speed:>4} m/s  nominal mixer                 peak yaw {:5.1}°",
@@ -97,7 +106,7 @@ fn main() {
             peak_yaw_deg(&v, Some(table(&pinv, &v)), speed)
         );
         println!(
-            "{speed:>4} m/s  LP thrust/roll/pitch, pinv yaw peak yaw {:5.1}°",
+            "{speed:>4} m/s  LP + minimum-norm yaw (checked) peak yaw {:5.1}°",
             peak_yaw_deg(&v, Some(table(&lp_pinv_yaw, &v)), speed)
         );
     }

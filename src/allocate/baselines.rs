@@ -52,7 +52,7 @@ fn measured_envelope(a: &AllocationMatrix, dropped: Option<Axis>, hover_thrust_n
 }
 
 /// A = Bᵀ(B·Bᵀ)⁻¹ on the kept rows; a dropped axis gets a zero column. No heap allocation.
-fn right_pseudo_inverse(
+pub(super) fn right_pseudo_inverse(
     b: &ActuationMatrix,
     dropped: Option<Axis>,
     out: &mut AllocationMatrix,

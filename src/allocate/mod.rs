@@ -15,6 +15,7 @@ pub mod factors;
 pub mod program;
 pub mod reference_frames;
 pub mod stage;
+pub mod yaw_column;
 
 pub use allocator::{Allocator, AllocatorSettings, Decision};
 pub use baselines::{BaselineSettings, PseudoInverse, Px4Reinvert, SignTranspose};
@@ -23,6 +24,7 @@ pub use envelope::{attainable, Attainable, Envelope};
 pub use factors::{AxisGains, FactorError};
 pub use program::{Anchor, Deviation, MaxAuthority, ProgramError, ProgramSettings};
 pub use stage::{AllocationStage, StageError, StageOutput, StageSettings};
+pub use yaw_column::MinimumNormYaw;
 
 use nalgebra::{Dyn, Matrix4xX, OMatrix, U4};
 

@@ -10,7 +10,8 @@ use nalgebra::Vector3;
 
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use crate::allocate::{
-    ActuationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority, ProgramSettings,
+    ActuationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority, MinimumNormYaw,
+    ProgramSettings,
 };
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
@@ -81,7 +82,7 @@ pub struct Pipeline {
     make_estimator: Box<dyn Fn() -> Result<Estimator, EstimatorError> + Send>,
     altitude_m: f64,
     flying: bool,
-    allocator: Allocator<MaxAuthority>,
+    allocator: Allocator<MinimumNormYaw<MaxAuthority>>,
     gains: AxisGains,
     b0: ActuationMatrix,
     b: ActuationMatrix,
@@ -122,7 +123,12 @@ impl Pipeline {
         )
         .map_err(|e| PipelineError::Allocation(e.to_string()))?;
         let nominal_a = program.nominal().clone();
-        let allocator = Allocator::new(program, Some(nominal_a), AllocatorSettings::default());
+        // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
+        let allocator = Allocator::new(
+            MinimumNormYaw::new(program),
+            Some(nominal_a),
+            AllocatorSettings::default(),
+        );
         let nominal = vehicle.nominal_factors();
         let gains =
             AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
