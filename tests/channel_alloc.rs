@@ -1,27 +1,11 @@
 //! Encoding, decoding, stream deframing and the sender's poll allocate nothing per frame
 //! (checked with a counting global allocator).
 
+mod alloc_counter;
+
 use nfft::channel::frame::MAX_FRAME;
 use nfft::channel::{decode, Deframer, Message, MixerUpdate, Uplink, UplinkConfig};
 use nfft::model::{FactorTable, MotorFactors};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
 
 #[test]
 fn hot_paths_allocate_nothing_per_frame() {
@@ -37,7 +21,7 @@ fn hot_paths_allocate_nothing_per_frame() {
     let mut d = Deframer::default();
     let mut up = Uplink::new(UplinkConfig::default());
     up.set_table(&t).unwrap();
-    let before = ALLOCS.load(Ordering::Relaxed);
+    alloc_counter::start();
     let mut frames = 0;
     for seq in 0..1000u32 {
         let n = msg.encode(seq as u8, &mut out).unwrap();
@@ -55,6 +39,6 @@ fn hot_paths_allocate_nothing_per_frame() {
             );
         }
     }
-    assert_eq!(ALLOCS.load(Ordering::Relaxed) - before, 0);
+    assert_eq!(alloc_counter::stop(), 0);
     assert_eq!(frames, 1000);
 }

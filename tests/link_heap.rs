@@ -1,32 +1,11 @@
 //! The link's hot path (frame decode, frame encode, telemetry ingest) allocates nothing per
 //! frame, counted with a counting global allocator over a real SITL log.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+mod alloc_counter;
 
 use nfft::link::tlog::Tlog;
 use nfft::link::{FrameDecoder, FrameEncoder};
 use nfft::telemetry::{StreamMonitor, TelemetryIngest, ALL_STREAMS};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn decode_encode_and_ingest_allocate_nothing_per_frame() {
@@ -44,7 +23,7 @@ fn decode_encode_and_ingest_allocate_nothing_per_frame() {
     let mut encoder = FrameEncoder::new(1, 191);
     let mut ingest = TelemetryIngest::new(StreamMonitor::new(&ALL_STREAMS, raw[0].0, 500_000));
 
-    let before = ALLOCS.load(Ordering::Relaxed);
+    alloc_counter::start();
     let mut frames = 0u64;
     let mut samples = 0u64;
     let mut bytes_out = 0usize;
@@ -58,7 +37,7 @@ fn decode_encode_and_ingest_allocate_nothing_per_frame() {
             bytes_out += encoder.encode(&frame.message).len();
         }
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let allocs = alloc_counter::stop();
     println!(
         "{frames} frames, {samples} samples, {bytes_out} bytes re-encoded: {allocs} allocations"
     );

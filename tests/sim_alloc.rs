@@ -1,31 +1,13 @@
 //! The simulator's step allocates nothing: physics, flight controller and the closed loop are
 //! sized at construction (a counting global allocator checks it).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+mod alloc_counter;
 
 use nalgebra::Vector3;
 use nfft::model::Vehicle;
 use nfft::sim::{
     FailureEvent, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig, Trajectory, WindConfig,
 };
-
-struct Counting;
-
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
 
 #[test]
 fn stepping_allocates_nothing() {
@@ -55,16 +37,22 @@ fn stepping_allocates_nothing() {
     });
     sv.inject_failure(FailureEvent::complete(6, 0.5, Some(1.5)));
     sv.run_for(0.1);
-    let before = ALLOCS.load(Ordering::SeqCst);
+    alloc_counter::start();
     for _ in 0..2400 {
         sv.step();
         std::hint::black_box(sv.telemetry());
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let allocations = alloc_counter::stop();
     assert_eq!(
-        after - before,
-        0,
+        allocations, 0,
         "{} allocations in 2 s of flight",
-        after - before
+        allocations
     );
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    let (n, v) = alloc_counter::count(|| Vec::<u64>::with_capacity(16));
+    assert_eq!(n, 1);
+    assert_eq!(v.capacity(), 16);
 }
