@@ -2,7 +2,8 @@
 
 use nfft::estimate::config::EstimatorConfig;
 use nfft::model::Vehicle;
-use nfft::run::replay::{replay, EventKind, ReplayOutcome};
+use nfft::run::events::EventKind;
+use nfft::run::replay::{replay, ReplayOutcome};
 use nfft::run::PipelineConfig;
 
 fn run(name: &str, est: EstimatorConfig) -> (ReplayOutcome, serde_json::Value) {

@@ -45,15 +45,13 @@ pub struct DemoArgs {
     pub no_baseline: bool,
 }
 
-/// What the simulator thread hands back: the truth, failure onset and clear, and its counters.
-type SimResult = (Vec<TruthRow>, Option<u64>, Option<u64>, RunnerStats);
+/// What the simulator thread hands back: the truth and the failure onset.
+type SimResult = (Vec<TruthRow>, Option<u64>);
 
 struct Flight {
     truth: Vec<TruthRow>,
     onset_us: Option<u64>,
-    cleared_us: Option<u64>,
     report: Option<BridgeReport>,
-    stats: RunnerStats,
 }
 
 fn sim_args(args: &DemoArgs) -> SimArgs {
@@ -96,7 +94,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 speedup,
                 ..RunnerConfig::default()
             };
-            let (s, st) = serve(
+            let (s, _) = serve(
                 scenario,
                 SitlEndpoint::new(1, motors),
                 socket,
@@ -106,7 +104,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 Some(total_s),
             )
             .await;
-            Ok((s.truth, s.onset_us, s.cleared_us, st))
+            Ok((s.truth, s.onset_us))
         })
     });
 
@@ -181,7 +179,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
         }
     });
     let _ = stop_tx.send(true);
-    let (truth, onset_us, cleared_us, stats) = sim_thread
+    let (truth, onset_us) = sim_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
     if !quiet {
@@ -190,9 +188,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
     Ok(Flight {
         truth,
         onset_us,
-        cleared_us,
         report,
-        stats,
     })
 }
 
@@ -253,7 +249,7 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             .events
             .iter()
             .find(|e| {
-                e.kind == crate::run::replay::EventKind::Identified && e.time_boot_ms + 50 >= t0
+                e.kind == crate::run::events::EventKind::Identified && e.time_boot_ms + 50 >= t0
             })
             .map(|e| e.motor)
     });
@@ -320,6 +316,5 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             args.out.display()
         );
     }
-    let _ = (with.cleared_us, with.stats);
     Ok(())
 }

@@ -8,7 +8,8 @@ use anyhow::Context;
 use super::assets::resolve;
 use crate::estimate::config::EstimatorConfig;
 use crate::model::Vehicle;
-use crate::run::replay::{replay, EventKind};
+use crate::run::events::EventKind;
+use crate::run::replay::replay;
 use crate::run::PipelineConfig;
 
 #[derive(clap::Args, Clone, Debug)]

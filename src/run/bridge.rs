@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
 use tokio::sync::{mpsc, watch};
 
+use super::events::{EventKind, IdentificationEvent};
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
-use super::replay::{EventKind, FailureEvent};
 use super::startup::{connect_and_check, StartupConfig};
 use crate::channel::uplink::{Uplink, UplinkConfig, UplinkStats};
 use crate::channel::{decode, tunnel};
@@ -61,7 +61,7 @@ pub struct AppliedMixer {
 /// What the bridge has seen and done so far: what `nfft run` logs and the demo reads.
 #[derive(Clone, Debug, Default)]
 pub struct BridgeReport {
-    pub events: Vec<FailureEvent>,
+    pub events: Vec<IdentificationEvent>,
     pub isolations: Vec<Isolation>,
     pub applied: Vec<AppliedMixer>,
     pub latest: Option<Estimate>,
@@ -180,7 +180,7 @@ pub async fn run_bridge(
 
 #[derive(Clone, Debug, Default)]
 struct EstimatorReport {
-    events: Vec<FailureEvent>,
+    events: Vec<IdentificationEvent>,
     isolations: Vec<Isolation>,
     latest: Option<Estimate>,
     estimates: u64,

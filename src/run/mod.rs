@@ -3,6 +3,7 @@
 //! channels and watches.
 
 pub mod bridge;
+pub mod events;
 pub mod pipeline;
 pub mod replay;
 pub mod startup;

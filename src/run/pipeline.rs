@@ -20,7 +20,7 @@ use crate::estimate::sample as es;
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
 use crate::telemetry::{Sample, SampleData};
 
-use super::replay::{EventDetector, FailureEvent};
+use super::events::{EventDetector, IdentificationEvent};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -59,7 +59,7 @@ impl Default for PipelineConfig {
             feedforward: true,
             feedforward_max_mps2: 3.0,
             min_altitude_m: 1.0,
-            confirm_ms: super::replay::DEFAULT_CONFIRM_MS,
+            confirm_ms: super::events::DEFAULT_CONFIRM_MS,
         }
     }
 }
@@ -96,7 +96,7 @@ pub struct Pipeline {
     allocated_eta: [f64; MAX_MOTORS],
     latest: Option<Estimate>,
     detector: EventDetector,
-    events: Vec<FailureEvent>,
+    events: Vec<IdentificationEvent>,
 }
 
 impl Pipeline {
@@ -255,7 +255,7 @@ impl Pipeline {
     }
 
     /// Failure events confirmed since the last call (identified / cleared), oldest first.
-    pub fn take_events(&mut self, out: &mut Vec<FailureEvent>) {
+    pub fn take_events(&mut self, out: &mut Vec<IdentificationEvent>) {
         out.append(&mut self.events);
     }
 
