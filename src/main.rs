@@ -18,6 +18,8 @@ enum Command {
     Inject(nfft::cli::inject::InjectArgs),
     /// Fly the paper's experiment on the embedded vehicle, with and without the bridge.
     Demo(nfft::cli::demo::DemoArgs),
+    /// Reproduce the paper's Table I and Figs. 5–7 in simulation, plus a Monte-Carlo campaign.
+    Evaluate(nfft::cli::evaluate::EvaluateArgs),
     /// Re-run the estimator offline on a recorded .tlog and report what it identified.
     Replay(nfft::cli::replay::ReplayArgs),
     /// Time every hot path.
@@ -36,6 +38,7 @@ fn main() -> anyhow::Result<()> {
         Command::Run(args) => nfft::cli::run::main(args),
         Command::Inject(args) => nfft::cli::inject::main(args),
         Command::Replay(args) => nfft::cli::replay::main(args),
+        Command::Evaluate(args) => nfft::cli::evaluate::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();
             if json {

@@ -135,6 +135,23 @@ pub trait Method {
     ) -> Result<Solved, Rejection>;
 }
 
+/// A boxed method is a method, so one allocator type can hold whichever was configured.
+impl<M: Method + ?Sized> Method for Box<M> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn motors(&self) -> usize {
+        (**self).motors()
+    }
+    fn solve(
+        &mut self,
+        b: &ActuationMatrix,
+        out: &mut AllocationMatrix,
+    ) -> Result<Solved, Rejection> {
+        (**self).solve(b, out)
+    }
+}
+
 /// A checked allocation: the matrix together with what it is good for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Allocation {

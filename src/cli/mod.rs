@@ -2,6 +2,7 @@
 
 pub mod assets;
 pub mod demo;
+pub mod evaluate;
 pub mod inject;
 pub mod link_args;
 pub mod replay;

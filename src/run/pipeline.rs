@@ -10,8 +10,8 @@ use nalgebra::Vector3;
 
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use crate::allocate::{
-    ActuationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority, MinimumNormYaw,
-    ProgramSettings,
+    ActuationMatrix, Allocator, AllocatorSettings, BaselineSettings, Decision, MaxAuthority,
+    Method, MinimumNormYaw, ProgramSettings, Px4Reinvert,
 };
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
@@ -28,6 +28,16 @@ pub enum PipelineError {
     Estimator(#[from] EstimatorError),
     #[error("allocation setup: {0}")]
     Allocation(String),
+}
+
+/// Which allocation turns B = B0·diag(η̂) into the mixer (`nfft evaluate` compares them).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AllocationMethod {
+    /// Eq. 32–33 for thrust, roll and pitch, the minimum-norm yaw column (the bridge's).
+    #[default]
+    MaxAuthority,
+    /// PX4's handling: a motor below ξ has its column zeroed, the rest pseudo-inverted.
+    Px4Reinvert,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,6 +58,7 @@ pub struct PipelineConfig {
     /// Estimation runs only while armed and at least this high above the take-off point:
     /// on the ground the ground's reaction is a residual no motor model explains.
     pub min_altitude_m: f64,
+    pub allocation: AllocationMethod,
 }
 
 impl Default for PipelineConfig {
@@ -60,6 +71,7 @@ impl Default for PipelineConfig {
             feedforward_max_mps2: 3.0,
             min_altitude_m: 1.0,
             confirm_ms: super::events::DEFAULT_CONFIRM_MS,
+            allocation: AllocationMethod::MaxAuthority,
         }
     }
 }
@@ -82,7 +94,7 @@ pub struct Pipeline {
     make_estimator: Box<dyn Fn() -> Result<Estimator, EstimatorError> + Send>,
     altitude_m: f64,
     flying: bool,
-    allocator: Allocator<MinimumNormYaw<MaxAuthority>>,
+    allocator: Allocator<Box<dyn Method + Send>>,
     gains: AxisGains,
     b0: ActuationMatrix,
     b: ActuationMatrix,
@@ -97,6 +109,8 @@ pub struct Pipeline {
     latest: Option<Estimate>,
     detector: EventDetector,
     events: Vec<IdentificationEvent>,
+    /// η given from outside (`nfft evaluate`'s omniscient controller), replacing η̂ for the mixer.
+    known_eta: Option<[f64; MAX_MOTORS]>,
 }
 
 impl Pipeline {
@@ -106,6 +120,7 @@ impl Pipeline {
         cfg: PipelineConfig,
     ) -> Result<Pipeline, PipelineError> {
         let zeta = est.effectiveness.zeta;
+        let xi = est.effectiveness.xi;
         let b0 = vehicle.b0();
         let m = vehicle.motor_count();
         // The estimator's prior on the drag basis comes from the vehicle file's aero model.
@@ -123,12 +138,19 @@ impl Pipeline {
         )
         .map_err(|e| PipelineError::Allocation(e.to_string()))?;
         let nominal_a = program.nominal().clone();
-        // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
-        let allocator = Allocator::new(
-            MinimumNormYaw::new(program),
-            Some(nominal_a),
-            AllocatorSettings::default(),
-        );
+        let method: Box<dyn Method + Send> = match cfg.allocation {
+            // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
+            AllocationMethod::MaxAuthority => Box::new(MinimumNormYaw::new(program)),
+            AllocationMethod::Px4Reinvert => Box::new(Px4Reinvert::new(
+                &b0,
+                BaselineSettings {
+                    hover_thrust_n: vehicle.mass_kg() * crate::model::vehicle::GRAVITY_MSS,
+                    max_condition: ProgramSettings::default().max_condition,
+                },
+                xi,
+            )),
+        };
+        let allocator = Allocator::new(method, Some(nominal_a), AllocatorSettings::default());
         let nominal = vehicle.nominal_factors();
         let gains =
             AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
@@ -152,7 +174,20 @@ impl Pipeline {
             latest: None,
             detector: EventDetector::new(zeta, cfg.confirm_ms),
             events: Vec::new(),
+            known_eta: None,
         })
+    }
+
+    /// Makes the mixer follow `eta` (index i = motor i+1) instead of the estimate, from the next
+    /// `allocate` on; `None` goes back to η̂. The estimator and its events run on regardless.
+    pub fn set_known_effectiveness(&mut self, eta: Option<&[f64]>) {
+        self.known_eta = eta.map(|e| {
+            let mut k = [1.0; MAX_MOTORS];
+            for (k, &e) in k.iter_mut().zip(e) {
+                *k = e.clamp(0.0, 1.0);
+            }
+            k
+        });
     }
 
     pub fn nominal_table(&self) -> &FactorTable {
@@ -285,6 +320,9 @@ impl Pipeline {
             if !self.detector.is_degraded(i) {
                 *e = 1.0;
             }
+        }
+        if let Some(known) = self.known_eta {
+            eta = known;
         }
         let est = &Estimate { eta, ..*est };
         let changed =
