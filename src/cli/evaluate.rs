@@ -115,7 +115,10 @@ pub fn main(args: EvaluateArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot create the output folder", args.out.display()))?;
     write_csv(&ev, &args.out)?;
     let plots = crate::evaluate::plots::write_all(&ev, &args.out)?;
-    write_markdown(&args.out, &markdown(&ev, &command_line(&args), wall_s, &plots))?;
+    write_markdown(
+        &args.out,
+        &markdown(&ev, &command_line(&args), wall_s, &plots),
+    )?;
     if args.json {
         println!("{}", json(&ev));
     } else {

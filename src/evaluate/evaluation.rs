@@ -59,7 +59,10 @@ pub fn evaluate(
         .map(|spec| {
             let rec = fly(setup, spec);
             done();
-            let set = plan.scenario.failure_set_of(spec).unwrap_or(FailureSet::Outboard);
+            let set = plan
+                .scenario
+                .failure_set_of(spec)
+                .unwrap_or(FailureSet::Outboard);
             rec.map(|r| ControllerResult::of(set, &r))
         })
         .collect::<Result<Vec<_>, _>>()?;

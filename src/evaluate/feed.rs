@@ -72,8 +72,8 @@ impl TelemetryFeed {
                 continue;
             }
             // Keep the cadence even when a step overshoots the due time.
-            self.next_us[k] = self.next_us[k].max(t.saturating_sub(self.period_us[k]))
-                + self.period_us[k];
+            self.next_us[k] =
+                self.next_us[k].max(t.saturating_sub(self.period_us[k])) + self.period_us[k];
             let sample = |data| Sample {
                 time_boot_us: t,
                 host_time_us: t,

@@ -27,7 +27,9 @@ pub const ALTITUDE_M: f64 = 10.0;
 pub enum Route {
     Hover,
     /// Straight north at this ground speed.
-    Straight { speed_mps: f64 },
+    Straight {
+        speed_mps: f64,
+    },
     /// The paper's rectangle: north, east, south, west (§IV-B).
     Rectangle {
         north_m: f64,
@@ -94,8 +96,10 @@ const ESTIMATOR_TOML: &str = include_str!("../../params/estimator.toml");
 impl EvalSetup {
     /// The shipped octocopter and estimator tuning (compiled in, so it runs from anywhere).
     pub fn shipped() -> Result<EvalSetup, EvaluateError> {
-        let vehicle =
-            Vehicle::from_toml_str(OCTOCOPTER_TOML, std::path::Path::new("params/octocopter.toml"))?;
+        let vehicle = Vehicle::from_toml_str(
+            OCTOCOPTER_TOML,
+            std::path::Path::new("params/octocopter.toml"),
+        )?;
         let estimator = EstimatorConfig::parse(
             ESTIMATOR_TOML,
             std::path::Path::new("params/estimator.toml"),
@@ -194,18 +198,19 @@ impl FlightRecord {
             .map(|e| e.reported_us)
     }
 
-    /// Identifications of a motor that was healthy when it was reported.
-    pub fn false_identifications(&self) -> usize {
+    /// Identifications of a motor that was healthy when it was reported, oldest first.
+    pub fn false_identifications(&self) -> Vec<ReportedEvent> {
         let windows = self.failure_windows();
         self.events
             .iter()
             .filter(|e| e.event.kind == EventKind::Identified)
             .filter(|e| {
-                !windows
-                    .iter()
-                    .any(|&(on, off, m)| m == e.event.motor && e.reported_us >= on && e.reported_us < off)
+                !windows.iter().any(|&(on, off, m)| {
+                    m == e.event.motor && e.reported_us >= on && e.reported_us < off
+                })
             })
-            .count()
+            .copied()
+            .collect()
     }
 }
 
@@ -297,10 +302,11 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
                     continue;
                 }
                 p.take_events(&mut new_events);
-                rec.events.extend(new_events.drain(..).map(|event| ReportedEvent {
-                    reported_us: now,
-                    event,
-                }));
+                rec.events
+                    .extend(new_events.drain(..).map(|event| ReportedEvent {
+                        reported_us: now,
+                        event,
+                    }));
                 if let Some(cmd) = p.allocate(&est) {
                     if c.applies_mixer() {
                         script.send_table(now, &cmd.table, cmd.nominal);

@@ -84,8 +84,10 @@ impl MixerScript {
             return;
         }
         self.last_ff_queued_us = Some(now_us);
-        self.queue
-            .push_back((now_us + self.latency_us, Command::Feedforward(accel_ned_mps2)));
+        self.queue.push_back((
+            now_us + self.latency_us,
+            Command::Feedforward(accel_ned_mps2),
+        ));
     }
 
     /// Runs the script's loop when it is due: applies what has arrived, refreshes the offset.

@@ -172,6 +172,9 @@ pub struct RunOutcome {
     pub isolation_s: Option<f64>,
     /// Identifications of a motor that was healthy when reported.
     pub false_identifications: usize,
+    /// The first of them: (ArduPilot motor, seconds after the onset, or after the route
+    /// started in a nominal flight; negative: before the onset).
+    pub first_false_identification: Option<(usize, f64)>,
     /// Simulated seconds flown.
     pub flown_s: f64,
 }
@@ -183,17 +186,23 @@ pub fn fly_run(
 ) -> Result<RunOutcome, EvaluateError> {
     let spec = run.spec(plan);
     let rec = fly(setup, &spec)?;
-    let isolation_s = rec
-        .failure_windows()
-        .first()
-        .and_then(|&(on, off, motor)| {
-            rec.identified_at(motor, on, off + 1)
-                .map(|t| (t - on) as f64 * 1e-6)
-        });
+    let windows = rec.failure_windows();
+    let isolation_s = windows.first().and_then(|&(on, off, motor)| {
+        rec.identified_at(motor, on, off + 1)
+            .map(|t| (t - on) as f64 * 1e-6)
+    });
+    let reference_us = windows.first().map_or(rec.route_start_us, |w| w.0);
+    let false_ids = rec.false_identifications();
     Ok(RunOutcome {
         run: *run,
         isolation_s,
-        false_identifications: rec.false_identifications(),
+        false_identifications: false_ids.len(),
+        first_false_identification: false_ids.first().map(|e| {
+            (
+                e.event.motor,
+                (e.reported_us as f64 - reference_us as f64) * 1e-6,
+            )
+        }),
         flown_s: spec.settle_s + spec.route_s,
     })
 }
@@ -267,7 +276,9 @@ impl CampaignSummary {
             false_identifications: outcomes.iter().map(|o| o.false_identifications).sum(),
             isolation_s: Distribution::of(&iso(None)),
             complete_failures: count(&|o| is_kind(o, FailureKind::Complete)),
-            complete_detected: count(&|o| is_kind(o, FailureKind::Complete) && o.isolation_s.is_some()),
+            complete_detected: count(&|o| {
+                is_kind(o, FailureKind::Complete) && o.isolation_s.is_some()
+            }),
             half_failures: count(&|o| is_kind(o, FailureKind::Half)),
             half_detected: count(&|o| is_kind(o, FailureKind::Half) && o.isolation_s.is_some()),
             nominal_runs: count(&|o| o.run.failure.is_none()),

@@ -7,8 +7,8 @@ use nalgebra::Vector3;
 use super::controller::Controller;
 use super::flight::{FlightRecord, FlightSpec, Route};
 use super::metrics::{
-    event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, EventMetrics,
-    MaxMean, PeakTableRow,
+    event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, EventMetrics, MaxMean,
+    PeakTableRow,
 };
 use crate::demo::scenario::ScenarioConfig;
 use crate::sim::{FailureEvent, WindConfig};
@@ -133,7 +133,9 @@ impl PaperScenario {
 
     pub fn failure_set_of(&self, spec: &FlightSpec) -> Option<FailureSet> {
         let motor = usize::from(spec.failures.first()?.motor);
-        FailureSet::ALL.into_iter().find(|&s| self.motor(s) == motor)
+        FailureSet::ALL
+            .into_iter()
+            .find(|&s| self.motor(s) == motor)
     }
 }
 
@@ -175,7 +177,11 @@ impl ControllerResult {
         let iso: Vec<f64> = events.iter().filter_map(|e| e.isolation_s).collect();
         let curves = mean_error_curves(rec);
         let route_s = |t_us: u64| (t_us as f64 - rec.route_start_us as f64) * 1e-6;
-        let motor = rec.spec.failures.first().map_or(0, |f| usize::from(f.motor));
+        let motor = rec
+            .spec
+            .failures
+            .first()
+            .map_or(0, |f| usize::from(f.motor));
         ControllerResult {
             set,
             controller: rec.spec.controller,

@@ -9,7 +9,9 @@ use serde_json::{json, Map, Value};
 use super::controller::Controller;
 use super::evaluation::{Acceptance, Evaluation};
 use super::metrics::MaxMean;
-use super::paper::{paper_position_error_ratio, paper_table1, FailureSet, PAPER_NFFT_YAW_RECOVERY_S};
+use super::paper::{
+    paper_position_error_ratio, paper_table1, FailureSet, PAPER_NFFT_YAW_RECOVERY_S,
+};
 use super::EvaluateError;
 
 fn max_mean(m: &MaxMean) -> Value {
@@ -48,7 +50,12 @@ pub fn json(ev: &Evaluation) -> Value {
         scenario.insert(set.key().into(), Value::Object(extra));
     }
     let mut position = Map::new();
-    for r in ev.paper.results.iter().filter(|r| r.set == FailureSet::Outboard) {
+    for r in ev
+        .paper
+        .results
+        .iter()
+        .filter(|r| r.set == FailureSet::Outboard)
+    {
         position.insert(r.controller.key().into(), json!(r.mean_position_error_m));
     }
     json!({
@@ -76,7 +83,10 @@ fn opt_s(v: Option<f64>) -> String {
 pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -> String {
     let mut s = String::new();
     let sc = &ev.paper.scenario;
-    let _ = writeln!(s, "# NFFT evaluation: the paper's Table I and Figs. 5–7, and a Monte-Carlo campaign\n");
+    let _ = writeln!(
+        s,
+        "# NFFT evaluation: the paper's Table I and Figs. 5–7, and a Monte-Carlo campaign\n"
+    );
     let _ = writeln!(
         s,
         "Regenerate with `{command}` ({wall_s:.0} s of wall time for this run). Every flight is \
@@ -102,12 +112,22 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
         sc.seed
     );
 
-    let _ = writeln!(s, "## Acceptance (issue #8)\n\n| check | measured | wanted | holds |\n|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "## Acceptance (issue #8)\n\n| check | measured | wanted | holds |\n|---|---|---|---|"
+    );
     for (what, measured, bound, holds) in Acceptance::of(ev).checks() {
-        let _ = writeln!(s, "| {what} | {measured} | {bound} | {} |", if holds { "yes" } else { "**no**" });
+        let _ = writeln!(
+            s,
+            "| {what} | {measured} | {bound} | {} |",
+            if holds { "yes" } else { "**no**" }
+        );
     }
 
-    let _ = writeln!(s, "\n## Table I: maximum / mean peak attitude error during failures (degrees)\n");
+    let _ = writeln!(
+        s,
+        "\n## Table I: maximum / mean peak attitude error during failures (degrees)\n"
+    );
     let _ = writeln!(s, "Ours, then the paper's in brackets.\n");
     let _ = writeln!(s, "| | controller | roll max | roll mean | pitch max | pitch mean | yaw max | yaw mean |\n|---|---|---|---|---|---|---|---|");
     for set in FailureSet::ALL {
@@ -140,9 +160,16 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
         .get(FailureSet::Outboard, Controller::Baseline)
         .map_or(f64::NAN, |r| r.mean_position_error_m);
     for c in &ev.plan.controllers {
-        let out = ev.paper.get(FailureSet::Outboard, *c).map_or(f64::NAN, |r| r.mean_position_error_m);
-        let inb = ev.paper.get(FailureSet::Inboard, *c).map_or(f64::NAN, |r| r.mean_position_error_m);
-        let paper = paper_position_error_ratio(*c).map_or("–".into(), |x| format!("{:+.0} %", 100.0 * (x - 1.0)));
+        let out = ev
+            .paper
+            .get(FailureSet::Outboard, *c)
+            .map_or(f64::NAN, |r| r.mean_position_error_m);
+        let inb = ev
+            .paper
+            .get(FailureSet::Inboard, *c)
+            .map_or(f64::NAN, |r| r.mean_position_error_m);
+        let paper = paper_position_error_ratio(*c)
+            .map_or("–".into(), |x| format!("{:+.0} %", 100.0 * (x - 1.0)));
         let _ = writeln!(
             s,
             "| {} | {} | {:+.0} % | {paper} | {} |",
@@ -204,11 +231,23 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
     );
     let _ = writeln!(s, "\nBy speed and kind (detected / flown, median isolation):\n\n| speed (m/s) | complete | 50 % | false identifications |\n|---|---|---|---|");
     for &v in &cp.speeds_mps {
-        let at: Vec<_> = ev.campaign.iter().filter(|o| o.run.speed_mps == v).collect();
+        let at: Vec<_> = ev
+            .campaign
+            .iter()
+            .filter(|o| o.run.speed_mps == v)
+            .collect();
         let cell = |k| {
-            let f: Vec<_> = at.iter().filter(|o| o.run.failure.is_some_and(|(_, x)| x == k)).collect();
+            let f: Vec<_> = at
+                .iter()
+                .filter(|o| o.run.failure.is_some_and(|(_, x)| x == k))
+                .collect();
             let iso: Vec<f64> = f.iter().filter_map(|o| o.isolation_s).collect();
-            format!("{} / {}, {} s", iso.len(), f.len(), f2(super::metrics::quantile(&iso, 0.5)))
+            format!(
+                "{} / {}, {} s",
+                iso.len(),
+                f.len(),
+                f2(super::metrics::quantile(&iso, 0.5))
+            )
         };
         let _ = writeln!(
             s,
@@ -223,12 +262,42 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
         .iter()
         .filter(|o| o.run.failure.is_some() && o.isolation_s.is_none())
         .map(|o| {
-            let (motor, kind) = o.run.failure.unwrap_or((0, super::monte_carlo::FailureKind::Complete));
-            format!("motor {motor} {} at {} m/s, wind seed {}", kind.key(), o.run.speed_mps, o.run.wind_seed)
+            let (motor, kind) = o
+                .run
+                .failure
+                .unwrap_or((0, super::monte_carlo::FailureKind::Complete));
+            format!(
+                "motor {motor} {} at {} m/s, wind seed {}",
+                kind.key(),
+                o.run.speed_mps,
+                o.run.wind_seed
+            )
         })
         .collect();
     if !missed.is_empty() {
         let _ = writeln!(s, "\nMissed: {}.", missed.join("; "));
+    }
+    let false_ids: Vec<String> = ev
+        .campaign
+        .iter()
+        .filter_map(|o| {
+            let (motor, t) = o.first_false_identification?;
+            let flight = match o.run.failure {
+                Some((m, k)) => format!("motor {m} {} failing", k.key()),
+                None => "nominal flight".into(),
+            };
+            Some(format!(
+                "motor {motor} identified {t:+.2} s ({flight} at {} m/s, wind seed {}; {} in that flight)",
+                o.run.speed_mps, o.run.wind_seed, o.false_identifications
+            ))
+        })
+        .collect();
+    if !false_ids.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nFalse identifications (time after the onset): {}.",
+            false_ids.join("; ")
+        );
     }
     if !plots.is_empty() {
         let _ = writeln!(s, "\n## Plots\n");
@@ -247,7 +316,8 @@ fn write(dir: &Path, name: &str, text: &str) -> Result<(), EvaluateError> {
 
 /// The CSV files behind the tables and figures.
 pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
-    let mut t1 = String::from("set,controller,axis,max_deg,mean_deg,paper_max_deg,paper_mean_deg\n");
+    let mut t1 =
+        String::from("set,controller,axis,max_deg,mean_deg,paper_max_deg,paper_mean_deg\n");
     let mut f6 = String::from("set,controller,t_s,roll_deg,pitch_deg,yaw_deg\n");
     let mut f7 = String::from("set,controller,t_s,north_m,east_m,down_m\n");
     let mut f5 = String::from("set,controller,t_s,eta_true_failed");
@@ -259,11 +329,17 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
     for r in &ev.paper.results {
         let (set, c) = (r.set.key(), r.controller.key());
         let p = paper_table1(r.set, r.controller);
-        for (k, (axis, v)) in [("roll", r.table.roll), ("pitch", r.table.pitch), ("yaw", r.table.yaw)]
-            .into_iter()
-            .enumerate()
+        for (k, (axis, v)) in [
+            ("roll", r.table.roll),
+            ("pitch", r.table.pitch),
+            ("yaw", r.table.yaw),
+        ]
+        .into_iter()
+        .enumerate()
         {
-            let (pm, pa) = p.map_or((String::new(), String::new()), |p| (p[k][0].to_string(), p[k][1].to_string()));
+            let (pm, pa) = p.map_or((String::new(), String::new()), |p| {
+                (p[k][0].to_string(), p[k][1].to_string())
+            });
             let _ = writeln!(t1, "{set},{c},{axis},{:.4},{:.4},{pm},{pa}", v.max, v.mean);
         }
         for (t, e) in &r.curves {
@@ -273,23 +349,39 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
             let _ = writeln!(f7, "{set},{c},{t:.3},{:.4},{:.4},{:.4}", e[0], e[1], e[2]);
         }
         // Fig. 5 is NFFT's own estimate.
-        let fig5 = if r.controller == Controller::Nfft { &r.estimates[..] } else { &[] };
+        let fig5 = if r.controller == Controller::Nfft {
+            &r.estimates[..]
+        } else {
+            &[]
+        };
         for e in fig5 {
             let _ = write!(f5, "{set},{c},{:.3},{:.3}", e.t_s, e.eta_true);
             for v in &e.eta_raw[..motors] {
                 let _ = write!(f5, ",{v:.4}");
             }
             let (a, b) = (e.residual_force_ned_n, e.aero_force_ned_n);
-            let _ = writeln!(f5, ",{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}", a[0], a[1], a[2], b[0], b[1], b[2]);
+            let _ = writeln!(
+                f5,
+                ",{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+                a[0], a[1], a[2], b[0], b[1], b[2]
+            );
         }
     }
-    let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,flown_s\n");
+    let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,first_false_motor,first_false_s,flown_s\n");
     for o in &ev.campaign {
-        let (motor, kind) = o.run.failure.map_or((String::new(), "none"), |(m, k)| (m.to_string(), k.key()));
+        let (motor, kind) = o
+            .run
+            .failure
+            .map_or((String::new(), "none"), |(m, k)| (m.to_string(), k.key()));
         let iso = o.isolation_s.map_or(String::new(), |t| format!("{t:.4}"));
+        let (fm, ft) = o
+            .first_false_identification
+            .map_or((String::new(), String::new()), |(m, t)| {
+                (m.to_string(), format!("{t:.3}"))
+            });
         let _ = writeln!(
             mc,
-            "{},{},{motor},{kind},{iso},{},{:.1}",
+            "{},{},{motor},{kind},{iso},{},{fm},{ft},{:.1}",
             o.run.speed_mps, o.run.wind_seed, o.false_identifications, o.flown_s
         );
     }
