@@ -46,7 +46,7 @@ pub struct EvaluateArgs {
 
 fn setup(args: &EvaluateArgs) -> anyhow::Result<EvalSetup> {
     let mut setup = EvalSetup::shipped()?;
-    if args.vehicle != PathBuf::from("params/octocopter.toml") {
+    if args.vehicle.as_path() != std::path::Path::new("params/octocopter.toml") {
         setup.vehicle = Vehicle::load(resolve(&args.vehicle))?;
     }
     if let Some(p) = &args.estimator {

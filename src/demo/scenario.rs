@@ -10,7 +10,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use crate::sim::Trajectory;
+use crate::sim::{SimVehicle, Trajectory};
 use crate::sitl::embedded::EmbeddedVehicle;
 use crate::sitl::runner::SimulatedAutopilot;
 use crate::sitl::{Autopilot, CopterMode};
@@ -74,6 +74,29 @@ pub struct TruthRow {
     pub position_target_ned_m: Vector3<f64>,
     pub eta: [f64; crate::model::MAX_MOTORS],
     pub aero_force_ned_n: Vector3<f64>,
+}
+
+impl TruthRow {
+    /// The simulator's truth at its present time, with the script's flags and target.
+    pub fn of(
+        sim: &SimVehicle,
+        phase_rectangle: bool,
+        failure_active: bool,
+        position_target_ned_m: Vector3<f64>,
+    ) -> TruthRow {
+        let truth = sim.truth();
+        TruthRow {
+            time_us: sim.time_us(),
+            phase_rectangle,
+            failure_active,
+            attitude: truth.state.attitude,
+            attitude_target: *sim.fc().attitude.attitude_target(),
+            position_ned_m: truth.state.position_ned_m,
+            position_target_ned_m,
+            eta: truth.eta,
+            aero_force_ned_n: truth.aero_force_ned_n,
+        }
+    }
 }
 
 pub struct Scenario {
@@ -186,17 +209,8 @@ impl Scenario {
                 .unwrap_or(truth.state.position_ned_m),
             None => sim.fc().position.pos_target(),
         };
-        self.truth.push(TruthRow {
-            time_us: now,
-            phase_rectangle: self.phase == Phase::Rectangle,
-            failure_active: self.failure_on,
-            attitude: truth.state.attitude,
-            attitude_target: *sim.fc().attitude.attitude_target(),
-            position_ned_m: truth.state.position_ned_m,
-            position_target_ned_m: target,
-            eta: truth.eta,
-            aero_force_ned_n: truth.aero_force_ned_n,
-        });
+        let row = TruthRow::of(sim, self.phase == Phase::Rectangle, self.failure_on, target);
+        self.truth.push(row);
     }
 }
 

@@ -319,22 +319,13 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
         }
         if now >= next_record_us {
             next_record_us = now + record_us;
-            let truth = sim.truth();
             let route_t = on_route.then(|| (now - route_start_us) as f64 * 1e-6);
             let target = route_t.map_or(Vector3::new(0.0, 0.0, -ALTITUDE_M), |t| {
                 spec.route.position_target(t)
             });
-            rec.truth.push(TruthRow {
-                time_us: now,
-                phase_rectangle: on_route,
-                failure_active: truth.eta[..m].iter().any(|&e| e < 1.0),
-                attitude: truth.state.attitude,
-                attitude_target: *sim.fc().attitude.attitude_target(),
-                position_ned_m: truth.state.position_ned_m,
-                position_target_ned_m: target,
-                eta: truth.eta,
-                aero_force_ned_n: truth.aero_force_ned_n,
-            });
+            let failing = sim.truth().eta[..m].iter().any(|&e| e < 1.0);
+            rec.truth
+                .push(TruthRow::of(&sim, on_route, failing, target));
             rec.bridge.push(last);
         }
     }

@@ -305,7 +305,7 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
             let _ = writeln!(s, "![{p}]({p})\n");
         }
     }
-    let _ = writeln!(s, "\nData: `table1.csv`, `fig5_estimates.csv`, `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
+    let _ = writeln!(s, "\nData: `table1.csv`, `events.csv` (per failure event), `fig5_estimates.csv`, `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
     s
 }
 
@@ -318,6 +318,9 @@ fn write(dir: &Path, name: &str, text: &str) -> Result<(), EvaluateError> {
 pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
     let mut t1 =
         String::from("set,controller,axis,max_deg,mean_deg,paper_max_deg,paper_mean_deg\n");
+    let mut events = String::from(
+        "set,controller,event,motor,onset_route_s,roll_deg,pitch_deg,yaw_deg,isolation_s\n",
+    );
     let mut f6 = String::from("set,controller,t_s,roll_deg,pitch_deg,yaw_deg\n");
     let mut f7 = String::from("set,controller,t_s,north_m,east_m,down_m\n");
     let mut f5 = String::from("set,controller,t_s,eta_true_failed");
@@ -341,6 +344,20 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
                 (p[k][0].to_string(), p[k][1].to_string())
             });
             let _ = writeln!(t1, "{set},{c},{axis},{:.4},{:.4},{pm},{pa}", v.max, v.mean);
+        }
+        for (k, e) in r.events.iter().enumerate() {
+            let onset_s = (e.onset_us as f64 - ev.paper.scenario.settle_s * 1e6) * 1e-6;
+            let p = e.peak_error_deg;
+            let iso = e.isolation_s.map_or(String::new(), |t| format!("{t:.4}"));
+            let _ = writeln!(
+                events,
+                "{set},{c},{},{},{onset_s:.2},{:.3},{:.3},{:.3},{iso}",
+                k + 1,
+                e.motor,
+                p.roll,
+                p.pitch,
+                p.yaw
+            );
         }
         for (t, e) in &r.curves {
             let _ = writeln!(f6, "{set},{c},{t:.3},{:.4},{:.4},{:.4}", e[0], e[1], e[2]);
@@ -386,6 +403,7 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
         );
     }
     write(dir, "table1.csv", &t1)?;
+    write(dir, "events.csv", &events)?;
     write(dir, "fig5_estimates.csv", &f5)?;
     write(dir, "fig6_mean_error.csv", &f6)?;
     write(dir, "fig7_position_error.csv", &f7)?;
