@@ -12,7 +12,7 @@ use super::mixer_script::{MixerScript, UplinkModel};
 use super::EvaluateError;
 use crate::demo::scenario::TruthRow;
 use crate::estimate::config::EstimatorConfig;
-use crate::model::{Vehicle, MAX_MOTORS};
+use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
 use crate::run::events::{EventKind, IdentificationEvent};
 use crate::run::pipeline::{Pipeline, PipelineConfig};
 use crate::sim::{
@@ -156,11 +156,13 @@ pub struct FlightRecord {
     pub spec: FlightSpec,
     /// Simulated µs at which the route started.
     pub route_start_us: u64,
+    /// The vehicle's own mixer table, the one a revert restores.
+    pub nominal_table: FactorTable,
     pub truth: Vec<TruthRow>,
     pub bridge: Vec<BridgeRow>,
     pub events: Vec<ReportedEvent>,
-    /// When each mixer table was loaded, and whether it was the nominal one.
-    pub mixers_applied: Vec<(u64, bool)>,
+    /// Every mixer table loaded: simulated µs, whether it was the nominal one, the table.
+    pub mixers_applied: Vec<(u64, bool, FactorTable)>,
 }
 
 impl FlightRecord {
@@ -265,6 +267,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
     let mut rec = FlightRecord {
         spec: spec.clone(),
         route_start_us,
+        nominal_table: nominal,
         truth: Vec::with_capacity(rows),
         bridge: Vec::with_capacity(rows),
         events: Vec::new(),

@@ -47,8 +47,8 @@ pub struct MixerScript {
     next_loop_us: u64,
     feedforward: Option<Vector3<f64>>,
     last_ff_queued_us: Option<u64>,
-    /// Simulated µs at which each table was loaded, and whether it was the nominal one.
-    pub applied: Vec<(u64, bool)>,
+    /// Every table loaded: simulated µs, whether it was the nominal one, the table as loaded.
+    pub applied: Vec<(u64, bool, FactorTable)>,
 }
 
 impl MixerScript {
@@ -105,12 +105,12 @@ impl MixerScript {
             match c {
                 Command::Table(t) => {
                     if sim.set_factor_table(t) {
-                        self.applied.push((now, false));
+                        self.applied.push((now, false, t));
                     }
                 }
                 Command::Nominal => {
                     if sim.set_factor_table(self.nominal) {
-                        self.applied.push((now, true));
+                        self.applied.push((now, true, self.nominal));
                     }
                 }
                 Command::Feedforward(a) => self.feedforward = Some(a),

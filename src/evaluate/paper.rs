@@ -11,6 +11,7 @@ use super::metrics::{
     PeakTableRow,
 };
 use crate::demo::scenario::ScenarioConfig;
+use crate::model::FactorTable;
 use crate::sim::{FailureEvent, WindConfig};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -160,6 +161,8 @@ pub struct ControllerResult {
     pub estimates: Vec<EstimateRow>,
     /// When a mixer table was loaded (route s, nominal?).
     pub mixers_applied: Vec<(f64, bool)>,
+    /// Fig. 5(b): the tables loaded, (route s, table), starting from the nominal one.
+    pub factors: Vec<(f64, FactorTable)>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -216,7 +219,10 @@ impl ControllerResult {
             mixers_applied: rec
                 .mixers_applied
                 .iter()
-                .map(|&(t, n)| (route_s(t), n))
+                .map(|&(t, n, _)| (route_s(t), n))
+                .collect(),
+            factors: std::iter::once((route_s(0), rec.nominal_table))
+                .chain(rec.mixers_applied.iter().map(|&(t, _, f)| (route_s(t), f)))
                 .collect(),
         }
     }

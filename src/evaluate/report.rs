@@ -305,7 +305,7 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
             let _ = writeln!(s, "![{p}]({p})\n");
         }
     }
-    let _ = writeln!(s, "\nData: `table1.csv`, `events.csv` (per failure event), `fig5_estimates.csv`, `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
+    let _ = writeln!(s, "\nData: `table1.csv`, `events.csv` (per failure event), `fig5_estimates.csv`, `fig5_factors.csv`, `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
     s
 }
 
@@ -384,6 +384,29 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
             );
         }
     }
+    let mut f5b = String::from("set,controller,t_s,motor,throttle,roll,pitch,yaw\n");
+    for r in ev
+        .paper
+        .results
+        .iter()
+        .filter(|r| r.controller == Controller::Nfft)
+    {
+        for (t, table) in &r.factors {
+            for (i, f) in table.rows().iter().enumerate() {
+                let _ = writeln!(
+                    f5b,
+                    "{},nfft,{t:.3},{},{:.4},{:.4},{:.4},{:.4}",
+                    r.set.key(),
+                    i + 1,
+                    f.throttle,
+                    f.roll,
+                    f.pitch,
+                    f.yaw
+                );
+            }
+        }
+    }
+    write(dir, "fig5_factors.csv", &f5b)?;
     let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,first_false_motor,first_false_s,flown_s\n");
     for o in &ev.campaign {
         let (motor, kind) = o
