@@ -122,3 +122,61 @@ impl TelemetryFeed {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluate::EvalSetup;
+    use crate::sim::{SimConfig, SimVehicleConfig};
+
+    fn counts(rpm: bool) -> [usize; 6] {
+        let vehicle = EvalSetup::shipped().unwrap().vehicle;
+        let mut sim = SimVehicle::new(
+            vehicle,
+            SimVehicleConfig {
+                sim: SimConfig {
+                    esc_rpm_per_command: if rpm { 15_000.0 } else { 0.0 },
+                    ..SimConfig::default()
+                },
+                ..SimVehicleConfig::default()
+            },
+        );
+        let mut feed = TelemetryFeed::new(&TelemetryRates::default());
+        let mut out = Vec::new();
+        let mut n = [0; 6];
+        for _ in 0..1200 * 2 {
+            sim.step();
+            out.clear();
+            feed.due(&sim, &mut out);
+            for s in &out {
+                let k = match s.data {
+                    SampleData::Heartbeat(_) => 0,
+                    SampleData::Position(_) => 1,
+                    SampleData::Attitude(_) => 2,
+                    SampleData::Servo(_) => 3,
+                    SampleData::Esc(_) => 4,
+                    SampleData::Imu(_) => 5,
+                };
+                assert_eq!(s.time_boot_us, sim.time_us());
+                n[k] += 1;
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn two_seconds_of_telemetry_at_the_stream_rates() {
+        // Heartbeat 1 Hz, position 50, attitude 100, servo 100, ESC 2 × 50 (two messages for
+        // eight motors), IMU 400; one due time more or less for where the window falls.
+        let want = [2, 100, 200, 200, 200, 800];
+        let per_due = [1, 1, 1, 1, 2, 1];
+        let got = counts(true);
+        for k in 0..6 {
+            assert!(
+                got[k].abs_diff(want[k]) <= per_due[k],
+                "{got:?} vs {want:?}"
+            );
+        }
+        assert_eq!(counts(false)[4], 0, "no ESC telemetry without rpm");
+    }
+}

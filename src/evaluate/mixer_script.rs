@@ -121,3 +121,52 @@ impl MixerScript {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluate::EvalSetup;
+    use crate::sim::SimVehicleConfig;
+
+    #[test]
+    fn commands_land_on_the_first_script_loop_after_the_latency() {
+        let vehicle = EvalSetup::shipped().unwrap().vehicle;
+        let mut sim = SimVehicle::new(vehicle, SimVehicleConfig::default());
+        let nominal = *sim.fc().mixer.factors();
+        let mut script = MixerScript::new(&UplinkModel { latency_ms: 15.0 }, nominal);
+        let mut table = nominal;
+        table.rows_mut()[0].throttle = 0.5;
+        let sent_us = sim.time_us();
+        script.send_table(sent_us, &table, false);
+        script.send_feedforward(sent_us, Vector3::new(0.5, 0.0, 0.0));
+        // A second feed-forward within one loop is not sent again.
+        script.send_feedforward(sent_us + 1000, Vector3::new(9.0, 0.0, 0.0));
+        let mut loaded_us = None;
+        for _ in 0..120 {
+            script.step(&mut sim);
+            if loaded_us.is_none() && sim.fc().mixer.factors().rows()[0].throttle == 0.5 {
+                loaded_us = Some(sim.time_us());
+            }
+            sim.step();
+        }
+        let t = loaded_us.expect("table loaded") - sent_us;
+        assert!(
+            (15_000..15_000 + SCRIPT_LOOP_US).contains(&t),
+            "loaded {t} µs after"
+        );
+        assert_eq!(script.applied.len(), 1);
+        assert!(!script.applied[0].1);
+        let (_, _, a) = sim.fc().position.offsets();
+        assert_eq!(a, Vector3::new(0.5, 0.0, 0.0));
+        script.send_table(sim.time_us(), &table, true);
+        for _ in 0..60 {
+            script.step(&mut sim);
+            sim.step();
+        }
+        assert_eq!(
+            *sim.fc().mixer.factors(),
+            nominal,
+            "a revert restores the nominal table"
+        );
+    }
+}
