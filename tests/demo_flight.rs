@@ -1,10 +1,9 @@
 //! `nfft demo --json` end to end at a speedup: the embedded vehicle, the bridge over loopback
 //! MAVLink and the real Lua scripts.
 //!
-//! Asserted: the JSON keys the issue names, the failed motor identified from the aircraft's
-//! response alone (no rpm) within 0.5 s, and the Lua script acking a new mixer. Not yet
-//! asserted, because it does not hold yet: nfft's position and yaw errors at most 0.6× the
-//! baseline's. The failure-aware table loses yaw in 7.5 m/s forward flight (docs/allocation.md).
+//! Asserted, as issue 7 states them: the JSON keys, the failed motor identified from the
+//! aircraft's response alone (no rpm) within 0.5 s, the Lua script acking a new mixer, and
+//! nfft's mean position error and peak yaw error each at most 0.6× the baseline's.
 
 #[test]
 fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
@@ -44,6 +43,11 @@ fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
         }
         assert!(v[flight]["mean_position_error_m"].as_f64().unwrap() > 0.0);
     }
+    let ratio = |key: &dyn Fn(&serde_json::Value) -> f64| key(&v["nfft"]) / key(&v["baseline"]);
+    let pos = ratio(&|f| f["mean_position_error_m"].as_f64().unwrap());
+    let yaw = ratio(&|f| f["peak_error_deg"]["yaw"].as_f64().unwrap());
+    assert!(pos <= 0.6, "mean position error nfft/baseline = {pos:.2}");
+    assert!(yaw <= 0.6, "peak yaw error nfft/baseline = {yaw:.2}");
     assert!(out_dir.join("nfft_truth.csv").exists() && out_dir.join("baseline_truth.csv").exists());
     let _ = std::fs::remove_dir_all(&out_dir);
 }

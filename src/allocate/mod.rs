@@ -15,6 +15,7 @@ pub mod factors;
 pub mod program;
 pub mod reference_frames;
 pub mod stage;
+pub mod trim;
 pub mod yaw_column;
 
 pub use allocator::{Allocator, AllocatorSettings, Decision};

@@ -224,7 +224,8 @@ fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result
 
 pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let cfg = ScenarioConfig::default();
-    let window_s = cfg.failure_duration_s + 2.0;
+    // Table I's peaks are over the failure event; the recovery is reported on its own.
+    let window_s = cfg.failure_duration_s;
     let wall = Instant::now();
     let with = fly(&args, true, "nfft", args.json)?;
     let base = if args.no_baseline {

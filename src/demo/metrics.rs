@@ -14,19 +14,41 @@ pub struct PeakErrorDeg {
 pub struct FlightMetrics {
     pub peak_error_deg: PeakErrorDeg,
     pub mean_position_error_m: f64,
+    /// The same peaks over the `RECOVERY_WINDOW_S` after the motor came back.
+    pub recovery_peak_error_deg: PeakErrorDeg,
+}
+
+/// How long after the motor's restore the recovery transient is watched, s.
+pub const RECOVERY_WINDOW_S: f64 = 3.0;
+
+fn peak_errors(truth: &[TruthRow], from_us: u64, to_us: u64) -> PeakErrorDeg {
+    let mut peak = PeakErrorDeg::default();
+    for r in truth
+        .iter()
+        .filter(|r| r.time_us >= from_us && r.time_us <= to_us)
+    {
+        let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+        peak.roll = peak.roll.max(er.abs().to_degrees());
+        peak.pitch = peak.pitch.max(ep.abs().to_degrees());
+        peak.yaw = peak.yaw.max(ey.abs().to_degrees());
+    }
+    peak
 }
 
 /// Peak |roll|, |pitch|, |yaw| of the attitude error (target⁻¹·actual, as Euler angles) from
-/// the onset to `window_s` after it; mean ‖p − p_d‖ over the rectangle.
+/// the onset to `window_s` after it (the paper's Table I: the failure event), and over the
+/// recovery after the restore the truth records; mean ‖p − p_d‖ over the rectangle.
 pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) -> FlightMetrics {
     let mut peak = PeakErrorDeg::default();
+    let mut recovery = PeakErrorDeg::default();
     if let Some(t0) = onset_us {
-        let t1 = t0 + (window_s * 1e6) as u64;
-        for r in truth.iter().filter(|r| r.time_us >= t0 && r.time_us <= t1) {
-            let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
-            peak.roll = peak.roll.max(er.abs().to_degrees());
-            peak.pitch = peak.pitch.max(ep.abs().to_degrees());
-            peak.yaw = peak.yaw.max(ey.abs().to_degrees());
+        peak = peak_errors(truth, t0, t0 + (window_s * 1e6) as u64);
+        let restored = truth
+            .iter()
+            .find(|r| r.time_us > t0 && !r.failure_active)
+            .map(|r| r.time_us);
+        if let Some(t1) = restored {
+            recovery = peak_errors(truth, t1, t1 + (RECOVERY_WINDOW_S * 1e6) as u64);
         }
     }
     let rect: Vec<f64> = truth
@@ -42,5 +64,6 @@ pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) 
     FlightMetrics {
         peak_error_deg: peak,
         mean_position_error_m: mean,
+        recovery_peak_error_deg: recovery,
     }
 }

@@ -10,6 +10,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use crate::sim::trajectory::rounded_rectangle_perimeter;
 use crate::sim::Trajectory;
 use crate::sitl::embedded::EmbeddedVehicle;
 use crate::sitl::runner::SimulatedAutopilot;
@@ -25,6 +26,11 @@ pub struct ScenarioConfig {
     pub speed_mps: f64,
     pub north_m: f64,
     pub east_m: f64,
+    /// Corners are flown as arcs of this radius at constant speed (a sharp corner at 7.5 m/s
+    /// is no trajectory a multirotor can follow; its lag would swamp the failure's effect).
+    pub corner_radius_m: f64,
+    /// The speed ramps up from hover over this long at the start of the lap.
+    pub ramp_s: f64,
     /// Failure onset, seconds after the rectangle starts.
     pub failure_at_s: f64,
     pub failure_duration_s: f64,
@@ -41,6 +47,8 @@ impl Default for ScenarioConfig {
             speed_mps: 7.5,
             north_m: 90.0,
             east_m: 30.0,
+            corner_radius_m: 15.0,
+            ramp_s: 3.0,
             failure_at_s: 4.0,
             failure_duration_s: 5.0,
             record_hz: 50.0,
@@ -50,7 +58,22 @@ impl Default for ScenarioConfig {
 
 impl ScenarioConfig {
     pub fn lap_s(&self) -> f64 {
-        2.0 * (self.north_m + self.east_m) / self.speed_mps
+        self.ramp_s
+            + rounded_rectangle_perimeter(self.north_m, self.east_m, self.corner_radius_m)
+                / self.speed_mps
+    }
+
+    /// The lap as a guided trajectory, starting at the hover point `altitude_m` up.
+    pub fn trajectory(&self) -> Trajectory {
+        Trajectory::RoundedRectangle {
+            origin_ned_m: Vector3::new(0.0, 0.0, -self.altitude_m),
+            north_m: self.north_m,
+            east_m: self.east_m,
+            speed_mps: self.speed_mps,
+            corner_radius_m: self.corner_radius_m,
+            ramp_s: self.ramp_s,
+            yaw_rad: 0.0,
+        }
     }
 }
 
@@ -92,13 +115,7 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn new(vehicle: EmbeddedVehicle, cfg: ScenarioConfig) -> Scenario {
-        let trajectory = Trajectory::Rectangle {
-            origin_ned_m: Vector3::new(0.0, 0.0, -cfg.altitude_m),
-            north_m: cfg.north_m,
-            east_m: cfg.east_m,
-            speed_mps: cfg.speed_mps,
-            yaw_rad: 0.0,
-        };
+        let trajectory = cfg.trajectory();
         Scenario {
             vehicle,
             cfg,

@@ -54,6 +54,9 @@ pub struct ResidualConfig {
     pub attitude_stale_ms: f64,
     pub velocity_stale_ms: f64,
     pub rpm_stale_ms: f64,
+    /// Time constant of the low-passed moment residual the fault model leaves unexplained
+    /// (`Estimate::moment_disturbance_nm`), s: the allocation trims it out of the mixer.
+    pub moment_filter_s: f64,
 }
 
 impl Default for ResidualConfig {
@@ -66,6 +69,7 @@ impl Default for ResidualConfig {
             attitude_stale_ms: 100.0,
             velocity_stale_ms: 250.0,
             rpm_stale_ms: 250.0,
+            moment_filter_s: 0.1,
         }
     }
 }
@@ -263,6 +267,7 @@ impl EstimatorConfig {
         positive("residual.attitude_stale_ms", r.attitude_stale_ms)?;
         positive("residual.velocity_stale_ms", r.velocity_stale_ms)?;
         positive("residual.rpm_stale_ms", r.rpm_stale_ms)?;
+        positive("residual.moment_filter_s", r.moment_filter_s)?;
         let e = &self.effectiveness;
         positive(
             "effectiveness.forgetting_rate_per_s",

@@ -69,6 +69,10 @@ pub struct Estimate {
     pub residual_force_ned_n: Vector3<f64>,
     /// The residual wrench y of this update [thrust N, moments N·m].
     pub residual_wrench: Vector4<f64>,
+    /// Body moments (roll, pitch, yaw; N·m) that the fault model B0(Ĥ − I)u leaves
+    /// unexplained, low-passed: aerodynamic moments such as the asymmetric rotor drag of a
+    /// vehicle with a dead motor in forward flight.
+    pub moment_disturbance_nm: Vector3<f64>,
     pub status: Status,
 }
 
@@ -82,6 +86,7 @@ impl Estimate {
             residual_force_body_n: Vector3::zeros(),
             residual_force_ned_n: Vector3::zeros(),
             residual_wrench: Vector4::zeros(),
+            moment_disturbance_nm: Vector3::zeros(),
             status: Status::Held,
         }
     }
@@ -118,6 +123,7 @@ pub struct Estimator {
     phi: [f64; MAX_H],
     last: Estimate,
     counters: Counters,
+    moment_filter_s: f64,
 }
 
 impl Estimator {
@@ -157,7 +163,9 @@ impl Estimator {
         if let Some(prior) = basis.prior() {
             adaptation.set_prior(&prior);
         }
+        let moment_filter_s = cfg.residual.moment_filter_s;
         Ok(Estimator {
+            moment_filter_s,
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), m),
             adaptation,
@@ -241,14 +249,30 @@ impl Estimator {
                 self.counters.resets += 1;
                 est.eta = [1.0; MAX_MOTORS];
                 est.eta_raw = [1.0; MAX_MOTORS];
+                est.moment_disturbance_nm = Vector3::zeros();
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }
         }
 
         // â on y − B0(Ĥ − I)u: remove the fault model's thrust deficit from the force residual.
-        let mut fault_thrust = 0.0;
+        let mut fault = Vector4::<f64>::zeros();
         for i in 0..m {
-            fault_thrust += self.residual.b0_column(i)[0] * (est.eta[i] - 1.0) * z.u_filtered[i];
+            let c = self.residual.b0_column(i);
+            let k = (est.eta[i] - 1.0) * z.u_filtered[i];
+            for r in 0..4 {
+                fault[r] += c[r] * k;
+            }
+        }
+        let fault_thrust = fault[0];
+        // The same fault model's moments; what it leaves over, low-passed (exact first order).
+        let unexplained = Vector3::new(
+            z.wrench[1] - fault[1],
+            z.wrench[2] - fault[2],
+            z.wrench[3] - fault[3],
+        );
+        if unexplained.iter().all(|v| v.is_finite()) {
+            let alpha = 1.0 - (-z.dt_s.max(0.0) / self.moment_filter_s).exp();
+            est.moment_disturbance_nm += (unexplained - est.moment_disturbance_nm) * alpha;
         }
         let y_a_body = z.force_body_n + Vector3::new(0.0, 0.0, fault_thrust);
         let s_ned = z.tracking_error_ned.unwrap_or_else(Vector3::zeros);

@@ -4,19 +4,22 @@
 //!
 //! Data flows one way: telemetry → estimator (η̂, φâ) → allocation (B = B0·diag(η̂), eq. 4;
 //! eq. 32–33) → factor table for `Motors_dynamic:load_factors` plus the NED acceleration
-//! feed-forward φâ/m.
+//! feed-forward −φâ/m.
 
 use nalgebra::Vector3;
 
+use crate::allocate::attainable;
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
+use crate::allocate::trim::{fit_trim, TrimLimits};
 use crate::allocate::{
-    ActuationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority, MinimumNormYaw,
-    ProgramSettings,
+    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority,
+    MinimumNormYaw, ProgramSettings,
 };
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
 use crate::estimate::residual::VehicleParams;
 use crate::estimate::sample as es;
+use crate::model::vehicle::GRAVITY_MSS;
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
 use crate::telemetry::{Sample, SampleData};
 
@@ -38,7 +41,7 @@ pub struct PipelineConfig {
     pub eta_change: f64,
     /// Keep the failed motor's row at its nominal value (paper §IV-A, persistent excitation).
     pub keep_failed_rows_nominal: bool,
-    /// Send φâ/m as the position controller's acceleration offset (eq. 6's −φâ term).
+    /// Send −φâ/m as the position controller's acceleration offset (eq. 6's −φâ term).
     pub feedforward: bool,
     /// Largest feed-forward magnitude sent, m/s² (the Lua side bounds it again).
     pub feedforward_max_mps2: f64,
@@ -48,6 +51,18 @@ pub struct PipelineConfig {
     /// Estimation runs only while armed and at least this high above the take-off point:
     /// on the ground the ground's reaction is a residual no motor model explains.
     pub min_altitude_m: f64,
+    /// Carry the estimator's unexplained moment about these axes [roll, pitch, yaw] in the
+    /// failure table's thrust column (allocate/trim.rs); never in the nominal table. Yaw only
+    /// by default: ArduCopter's roll and pitch integrators hold a steady moment within a
+    /// fraction of a second, and their residual right after a failure is the failure's own
+    /// transient, which a trim would only echo (demo: roll/pitch peaks 10 → 12° with them).
+    pub moment_trim_axes: [bool; 3],
+    /// Largest trim per axis, as a fraction of the healthy vehicle's attainable moment on it.
+    pub moment_trim_max_fraction: f64,
+    /// The trimmed table must keep this fraction of the untrimmed table's moment range.
+    pub moment_trim_min_room: f64,
+    /// A trim that moved less than this on every axis is not a change, N·m.
+    pub moment_trim_change_nm: f64,
 }
 
 impl Default for PipelineConfig {
@@ -60,6 +75,10 @@ impl Default for PipelineConfig {
             feedforward_max_mps2: 3.0,
             min_altitude_m: 1.0,
             confirm_ms: super::events::DEFAULT_CONFIRM_MS,
+            moment_trim_axes: [false, false, true],
+            moment_trim_max_fraction: 0.5,
+            moment_trim_min_room: 0.25,
+            moment_trim_change_nm: 0.02,
         }
     }
 }
@@ -74,6 +93,9 @@ pub struct MixerCommand {
     pub eta: [f64; MAX_MOTORS],
     /// True when every motor is healthy and this is the vehicle's own nominal table.
     pub nominal: bool,
+    /// The moment (N·m, body roll/pitch/yaw) the thrust column makes at hover thrust: minus
+    /// the disturbance it cancels.
+    pub trim_nm: Vector3<f64>,
 }
 
 pub struct Pipeline {
@@ -94,6 +116,9 @@ pub struct Pipeline {
     armed: bool,
     last_alloc_us: Option<u64>,
     allocated_eta: [f64; MAX_MOTORS],
+    allocated_trim: Vector3<f64>,
+    trimmed: AllocationMatrix,
+    trim_limits: TrimLimits,
     latest: Option<Estimate>,
     detector: EventDetector,
     events: Vec<IdentificationEvent>,
@@ -123,6 +148,13 @@ impl Pipeline {
         )
         .map_err(|e| PipelineError::Allocation(e.to_string()))?;
         let nominal_a = program.nominal().clone();
+        let reach = attainable(&nominal_a, vehicle.mass_kg() * GRAVITY_MSS, 1e-9);
+        let trim_limits = TrimLimits {
+            max_nm: std::array::from_fn(|k| {
+                reach.positive_nm[k].min(reach.negative_nm[k]) * cfg.moment_trim_max_fraction
+            }),
+            min_room_fraction: cfg.moment_trim_min_room,
+        };
         // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
         let allocator = Allocator::new(
             MinimumNormYaw::new(program),
@@ -149,6 +181,9 @@ impl Pipeline {
             armed: false,
             last_alloc_us: None,
             allocated_eta: [1.0; MAX_MOTORS],
+            allocated_trim: Vector3::zeros(),
+            trimmed: AllocationMatrix::zeros(m),
+            trim_limits,
             latest: None,
             detector: EventDetector::new(zeta, cfg.confirm_ms),
             events: Vec::new(),
@@ -259,12 +294,13 @@ impl Pipeline {
         out.append(&mut self.events);
     }
 
-    /// The NED acceleration offset for the position controller: φâ/m, bounded.
+    /// The NED acceleration offset for the position controller: −φâ/m (eq. 25's −φâ: the
+    /// thrust must supply what the residual force takes away), bounded.
     pub fn feedforward_ned_mps2(&self, est: &Estimate) -> Option<Vector3<f64>> {
         if !self.cfg.feedforward {
             return None;
         }
-        let a = est.residual_force_ned_n / self.mass_kg;
+        let a = -est.residual_force_ned_n / self.mass_kg;
         if !a.iter().all(|v| v.is_finite()) {
             return None;
         }
@@ -289,7 +325,18 @@ impl Pipeline {
         let est = &Estimate { eta, ..*est };
         let changed =
             (0..m).any(|i| (est.eta[i] - self.allocated_eta[i]).abs() > self.cfg.eta_change);
-        if !changed {
+        let healthy = (0..m).all(|i| est.eta[i] >= 1.0);
+        let trim_on = self.cfg.moment_trim_axes.iter().any(|&a| a);
+        let mut disturbance = est.moment_disturbance_nm;
+        for (k, &on) in self.cfg.moment_trim_axes.iter().enumerate() {
+            if !on {
+                disturbance[k] = 0.0;
+            }
+        }
+        let trim_moved = trim_on
+            && !healthy
+            && (disturbance - self.allocated_trim).amax() > self.cfg.moment_trim_change_nm;
+        if !changed && !trim_moved {
             return None;
         }
         let period_us = (1e6 / self.cfg.allocation_rate_hz.max(0.1)) as u64;
@@ -301,24 +348,52 @@ impl Pipeline {
         }
         self.last_alloc_us = Some(est.time_us);
         self.allocated_eta = est.eta;
-        let healthy = (0..m).all(|i| est.eta[i] >= 1.0);
         if healthy {
+            self.allocated_trim = Vector3::zeros();
             return Some(MixerCommand {
                 time_us: est.time_us,
                 table: self.nominal,
                 decision: Decision::Applied,
                 eta: est.eta,
                 nominal: true,
+                trim_nm: Vector3::zeros(),
             });
         }
-        for i in 0..m {
-            for r in 0..4 {
-                self.b[(r, i)] = self.b0[(r, i)] * est.eta[i].clamp(0.0, 1.0);
+        // A trim alone re-uses the checked allocation; only a new η̂ re-solves.
+        let decision = if changed {
+            for i in 0..m {
+                for r in 0..4 {
+                    self.b[(r, i)] = self.b0[(r, i)] * est.eta[i].clamp(0.0, 1.0);
+                }
+            }
+            self.allocator.step(&self.b)
+        } else {
+            Decision::Applied
+        };
+        let current = self.allocator.current()?;
+        let untrimmed = table_for(&current.a, &self.gains).ok()?;
+        let mut trim = Vector3::zeros();
+        let mut table = untrimmed;
+        if trim_on {
+            let thrust_ref = self.mass_kg * GRAVITY_MSS;
+            if let Some(made) = fit_trim(
+                &current.a,
+                &current.envelope,
+                &disturbance,
+                thrust_ref,
+                &self.trim_limits,
+                &mut self.trimmed,
+            ) {
+                // A table with a negative throttle factor is not used.
+                if let Ok(t) = table_for(&self.trimmed, &self.gains) {
+                    if t.rows().iter().all(|r| r.throttle >= 0.0) {
+                        table = t;
+                        trim = made;
+                    }
+                }
             }
         }
-        let decision = self.allocator.step(&self.b);
-        let current = self.allocator.current()?;
-        let mut table = table_for(&current.a, &self.gains).ok()?;
+        self.allocated_trim = disturbance;
         if self.cfg.keep_failed_rows_nominal
             && keep_failed_rows_nominal(&mut table, &self.nominal, est.failed_mask()).is_err()
         {
@@ -330,6 +405,7 @@ impl Pipeline {
             decision,
             eta: est.eta,
             nominal: false,
+            trim_nm: trim,
         })
     }
 }
