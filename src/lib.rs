@@ -18,6 +18,7 @@ pub mod demo;
 pub mod estimate;
 pub mod link;
 pub mod model;
+pub mod plot;
 pub mod run;
 pub mod scripting;
 pub mod sim;
