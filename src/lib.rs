@@ -19,6 +19,7 @@ pub mod estimate;
 pub mod evaluate;
 pub mod link;
 pub mod model;
+pub mod plot;
 pub mod run;
 pub mod scripting;
 pub mod sim;

@@ -25,7 +25,6 @@ fn quick() -> &'static Evaluation {
 }
 
 #[test]
-#[ignore = "measured 23 % lower (7.16 m -> 5.50 m, outboard): see issue #8"]
 fn nfft_cuts_mean_position_error_by_40_percent_against_baseline() {
     let a = Acceptance::of(quick());
     assert!(
@@ -36,7 +35,6 @@ fn nfft_cuts_mean_position_error_by_40_percent_against_baseline() {
 }
 
 #[test]
-#[ignore = "measured 5 % lower (26.6 deg -> 25.1 deg): see issue #8"]
 fn nfft_cuts_outboard_mean_peak_yaw_by_40_percent_against_baseline() {
     let a = Acceptance::of(quick());
     assert!(

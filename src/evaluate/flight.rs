@@ -30,12 +30,9 @@ pub enum Route {
     Straight {
         speed_mps: f64,
     },
-    /// The paper's rectangle: north, east, south, west (§IV-B).
-    Rectangle {
-        north_m: f64,
-        east_m: f64,
-        speed_mps: f64,
-    },
+    /// A guided trajectory from the hover point, e.g. the demo's lap
+    /// (`demo::scenario::ScenarioConfig::trajectory`).
+    Path(Trajectory),
 }
 
 impl Route {
@@ -50,17 +47,7 @@ impl Route {
                 velocity_ned_mps: Vector3::new(speed_mps, 0.0, 0.0),
                 yaw_rad: 0.0,
             },
-            Route::Rectangle {
-                north_m,
-                east_m,
-                speed_mps,
-            } => Trajectory::Rectangle {
-                origin_ned_m: origin,
-                north_m,
-                east_m,
-                speed_mps,
-                yaw_rad: 0.0,
-            },
+            Route::Path(t) => t,
         }
     }
 

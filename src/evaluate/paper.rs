@@ -1,17 +1,18 @@
-//! The paper's scenario (§IV-B): a 90 × 30 m rectangle at 7.5 m/s, two laps, four 5-s
-//! failures of one motor, one on each long leg, flown once with an inboard and once with an
-//! outboard motor failing, by each controller, in the same wind.
+//! The paper's scenario (§IV-B): the demo's 90 × 30 m rectangle at 7.5 m/s, two laps, four
+//! 5-s failures of one motor, one on each long leg, flown once with an inboard and once with
+//! an outboard motor failing, by each controller, in the same wind.
 
 use nalgebra::Vector3;
 
 use super::controller::Controller;
-use super::flight::{FlightRecord, FlightSpec, Route};
+use super::flight::{FlightRecord, FlightSpec, Route, ALTITUDE_M};
 use super::metrics::{
     event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, EventMetrics, MaxMean,
     PeakTableRow,
 };
 use crate::demo::scenario::ScenarioConfig;
 use crate::model::FactorTable;
+use crate::sim::trajectory::rounded_rectangle_perimeter;
 use crate::sim::{FailureEvent, WindConfig};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -34,17 +35,14 @@ impl FailureSet {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PaperScenario {
-    pub north_m: f64,
-    pub east_m: f64,
-    pub speed_mps: f64,
+    /// The lap `nfft demo` flies (90 × 30 m at 7.5 m/s, corners rounded, speed ramped), and
+    /// its first failure's onset and duration.
+    pub lap: ScenarioConfig,
     pub laps: usize,
     /// ArduPilot motor numbers. The paper fails the rear-left outboard motor (6 on the
     /// shipped octocopter) and does not say which inboard one: 2 (rear) is assumed.
     pub inboard_motor: usize,
     pub outboard_motor: usize,
-    pub failure_s: f64,
-    /// Into each long leg, the failure starts this long after the leg began, s.
-    pub leg_offset_s: f64,
     pub settle_s: f64,
     pub seed: u64,
     pub wind: WindConfig,
@@ -52,17 +50,12 @@ pub struct PaperScenario {
 
 impl Default for PaperScenario {
     fn default() -> Self {
-        // The rectangle of `nfft demo` (demo::scenario), so both fly the same lap.
-        let demo = ScenarioConfig::default();
+        let lap = ScenarioConfig::default();
         PaperScenario {
-            north_m: demo.north_m,
-            east_m: demo.east_m,
-            speed_mps: demo.speed_mps,
+            outboard_motor: lap.failed_motor,
+            lap,
             laps: 2,
             inboard_motor: 2,
-            outboard_motor: demo.failed_motor,
-            failure_s: demo.failure_duration_s,
-            leg_offset_s: 3.5,
             settle_s: 3.0,
             seed: 1,
             // An outdoor day: a steady 2 m/s from the west-south-west and 0.5 m/s gusts.
@@ -76,8 +69,38 @@ impl Default for PaperScenario {
 }
 
 impl PaperScenario {
-    pub fn lap_s(&self) -> f64 {
-        2.0 * (self.north_m + self.east_m) / self.speed_mps
+    /// Route time of the whole flight: the ramp, then `laps` laps at speed.
+    pub fn route_s(&self) -> f64 {
+        let l = &self.lap;
+        l.ramp_s + self.laps as f64 * (l.lap_s() - l.ramp_s)
+    }
+
+    /// Failure onsets, route seconds: one on each long leg (north and south, every lap), at
+    /// the point along the leg where the demo's failure starts on the first north leg.
+    pub fn onsets_s(&self) -> Vec<f64> {
+        let l = &self.lap;
+        let v = l.speed_mps.max(0.1);
+        // Arc length flown by route time t once the ramp is over (Trajectory::RoundedRectangle).
+        let arc_at = |t: f64| v * (t - 0.5 * l.ramp_s);
+        let time_at = |s: f64| s / v + 0.5 * l.ramp_s;
+        // The lap's geometry as Trajectory::RoundedRectangle clamps it: straight north leg,
+        // then a quarter arc, the east leg, a quarter arc, then the south leg.
+        let r = l
+            .corner_radius_m
+            .min(0.5 * l.north_m.abs())
+            .min(0.5 * l.east_m.abs())
+            .max(1e-3);
+        let (long_m, short_m) = (l.north_m.abs() - 2.0 * r, l.east_m.abs() - 2.0 * r);
+        let quarter_m = 0.5 * std::f64::consts::PI * r;
+        let perimeter = rounded_rectangle_perimeter(l.north_m, l.east_m, l.corner_radius_m);
+        let into_leg_m = arc_at(l.failure_at_s.max(l.ramp_s));
+        (0..self.laps)
+            .flat_map(|lap| {
+                let north = lap as f64 * perimeter;
+                [north, north + long_m + 2.0 * quarter_m + short_m]
+            })
+            .map(|leg_start| time_at(leg_start + into_leg_m))
+            .collect()
     }
 
     pub fn motor(&self, set: FailureSet) -> usize {
@@ -87,36 +110,21 @@ impl PaperScenario {
         }
     }
 
-    /// Failure onsets, route seconds: `leg_offset_s` into the north and the south leg of
-    /// every lap (the two long legs), four events in two laps.
-    pub fn onsets_s(&self) -> Vec<f64> {
-        let north_leg_s = self.north_m / self.speed_mps;
-        let south_leg_start_s = (self.north_m + self.east_m) / self.speed_mps;
-        (0..self.laps)
-            .flat_map(|lap| {
-                let t0 = lap as f64 * self.lap_s();
-                [t0, t0 + south_leg_start_s]
-            })
-            .map(|t| t + self.leg_offset_s.min(north_leg_s - self.failure_s).max(0.0))
-            .collect()
-    }
-
     pub fn spec(&self, set: FailureSet, controller: Controller) -> FlightSpec {
         let motor = self.motor(set) as u8;
+        let mut lap = self.lap;
+        lap.altitude_m = ALTITUDE_M;
+        let d = self.lap.failure_duration_s;
         FlightSpec {
             seed: self.seed,
             controller,
-            route: Route::Rectangle {
-                north_m: self.north_m,
-                east_m: self.east_m,
-                speed_mps: self.speed_mps,
-            },
+            route: Route::Path(lap.trajectory()),
             settle_s: self.settle_s,
-            route_s: self.laps as f64 * self.lap_s(),
+            route_s: self.route_s(),
             failures: self
                 .onsets_s()
                 .into_iter()
-                .map(|t| FailureEvent::complete(motor, t, Some(t + self.failure_s)))
+                .map(|t| FailureEvent::complete(motor, t, Some(t + d)))
                 .collect(),
             wind: self.wind,
             rpm: false,

@@ -95,15 +95,16 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
     );
     let _ = writeln!(
         s,
-        "Scenario: the embedded octocopter, {:.0} × {:.0} m rectangle at {:.1} m/s, {} laps, \
-         four {:.0}-s complete failures of motor {} (inboard) or motor {} (outboard), one on each \
+        "Scenario: the embedded octocopter, the demo's {:.0} × {:.0} m rectangle (corners \
+         rounded to {:.0} m) at {:.1} m/s, {} laps, four {:.0}-s complete failures of motor {} (inboard) or motor {} (outboard), one on each \
          long leg; steady wind ({:.1}, {:.1}) m/s NE with {:.1} m/s gusts, seed {}. The paper's \
          numbers are from real flights of its octocopter.\n",
-        sc.north_m,
-        sc.east_m,
-        sc.speed_mps,
+        sc.lap.north_m,
+        sc.lap.east_m,
+        sc.lap.corner_radius_m,
+        sc.lap.speed_mps,
         sc.laps,
-        sc.failure_s,
+        sc.lap.failure_duration_s,
         sc.inboard_motor,
         sc.outboard_motor,
         sc.wind.steady_ned_mps.x,
