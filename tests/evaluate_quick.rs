@@ -222,5 +222,23 @@ fn cli_quick_json_has_the_issues_keys_and_writes_the_report() {
     ] {
         assert!(dir.join(f).exists(), "{f}");
     }
+    for png in [
+        "fig5_nfft_outboard.png",
+        "fig6_attitude_inboard.png",
+        "fig6_attitude_outboard.png",
+        "fig7_position_error.png",
+        "fig7_mean_position_error.png",
+        "table1_inboard.png",
+        "table1_outboard.png",
+        "isolation_histogram.png",
+    ] {
+        let bytes = std::fs::read(dir.join(png)).unwrap_or_default();
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{png}: {} bytes",
+            bytes.len()
+        );
+        assert!(report.contains(png), "report links {png}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

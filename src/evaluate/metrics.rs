@@ -122,9 +122,23 @@ pub fn mean_error_curves(rec: &FlightRecord) -> Vec<(f64, [f64; 3])> {
         .collect()
 }
 
-/// Time from the onset after which the mean yaw error of `curves` stays within 0.5° to the
-/// end of the window; `None` if it is still outside at the end (never recovered).
+/// Time from the onset at which the mean yaw error of `curves`, past its peak, is first back
+/// within 0.5° (the paper's "recovers to within 0.5° yaw error in 1.86 s"); `None` if never.
 pub fn yaw_recovery_s(curves: &[(f64, [f64; 3])]) -> Option<f64> {
+    let peak = curves
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1 .1[2].total_cmp(&b.1 .1[2]))
+        .map(|(k, _)| k)?;
+    curves[peak..]
+        .iter()
+        .find(|(_, e)| e[2] <= YAW_RECOVERED_DEG)
+        .map(|(t, _)| *t)
+}
+
+/// Time from the onset after which the mean yaw error stays within 0.5° to the end of the
+/// window; `None` if it is outside at the end.
+pub fn yaw_settled_s(curves: &[(f64, [f64; 3])]) -> Option<f64> {
     let last_out = curves.iter().rposition(|(_, e)| e[2] > YAW_RECOVERED_DEG);
     match last_out {
         None => curves.first().map(|(t, _)| *t),
@@ -161,9 +175,13 @@ mod tests {
                 .map(|(k, &y)| (k as f64 * 0.1, [0.0, 0.0, y]))
                 .collect()
         };
-        let r = yaw_recovery_s(&curve(&[3.0, 1.0, 0.4, 0.6, 0.3, 0.2])).unwrap();
-        assert!((r - 0.4).abs() < 1e-12, "{r}");
-        assert_eq!(yaw_recovery_s(&curve(&[0.1, 0.2])), Some(0.0));
+        let c = curve(&[0.2, 3.0, 1.0, 0.4, 0.6, 0.3, 0.2]);
+        let settled = yaw_settled_s(&c).unwrap();
+        assert!((settled - 0.5).abs() < 1e-12, "{settled}");
+        let back = yaw_recovery_s(&c).unwrap();
+        assert!((back - 0.3).abs() < 1e-12, "{back}");
+        assert_eq!(yaw_settled_s(&curve(&[0.1, 0.2])), Some(0.0));
+        assert_eq!(yaw_settled_s(&curve(&[0.1, 0.7])), None);
         assert_eq!(yaw_recovery_s(&curve(&[0.1, 0.7])), None);
         let m = MaxMean::of([1.0, 3.0]);
         assert_eq!((m.max, m.mean), (3.0, 2.0));

@@ -27,6 +27,8 @@ pub enum EvaluateError {
     EstimatorConfig(#[from] crate::estimate::config::ConfigError),
     #[error("bridge pipeline: {0}")]
     Pipeline(#[from] crate::run::PipelineError),
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     #[error("{path}: cannot write: {source}")]
     Write {
         path: std::path::PathBuf,

@@ -7,8 +7,8 @@ use nalgebra::Vector3;
 use super::controller::Controller;
 use super::flight::{FlightRecord, FlightSpec, Route, ALTITUDE_M};
 use super::metrics::{
-    event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, EventMetrics, MaxMean,
-    PeakTableRow,
+    event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, yaw_settled_s,
+    EventMetrics, MaxMean, PeakTableRow,
 };
 use crate::demo::scenario::ScenarioConfig;
 use crate::model::FactorTable;
@@ -162,6 +162,8 @@ pub struct ControllerResult {
     /// Fig. 6: the mean error curves and when the mean yaw error is back within 0.5°.
     pub curves: Vec<(f64, [f64; 3])>,
     pub yaw_recovery_s: Option<f64>,
+    /// When the mean yaw error is within 0.5° for the rest of the event.
+    pub yaw_settled_s: Option<f64>,
     /// Position error over the route (Fig. 7): (route s, north, east, down error m).
     pub position_error: Vec<(f64, [f64; 3])>,
     /// Fig. 5: (route s, true η of the failed motor, η̂ raw of every motor, φâ NED, true
@@ -201,6 +203,7 @@ impl ControllerResult {
             isolation_s: MaxMean::of(iso.iter().copied()),
             events_isolated: iso.len(),
             yaw_recovery_s: yaw_recovery_s(&curves),
+            yaw_settled_s: yaw_settled_s(&curves),
             curves,
             events,
             position_error: rec

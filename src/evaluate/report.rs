@@ -43,6 +43,7 @@ pub fn json(ev: &Evaluation) -> Value {
                     "events": r.events.len(),
                     "events_isolated": r.events_isolated,
                     "yaw_recovery_s": r.yaw_recovery_s,
+                    "yaw_settled_s": r.yaw_settled_s,
                 }),
             );
         }
@@ -182,19 +183,20 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
     }
 
     let _ = writeln!(s, "\n## Fig. 6: isolation and recovery per failure event\n");
-    let _ = writeln!(s, "Isolation: onset to the pipeline's confirmed identification (mean / max over the events). Yaw recovery: on the mean yaw-error curve of the four events, when it is back within 0.5° for the rest of the event (paper: NFFT {PAPER_NFFT_YAW_RECOVERY_S} s after an outboard failure; Baseline and Neural-Fly never).\n");
-    let _ = writeln!(s, "| | controller | isolated | isolation mean | isolation max | yaw within 0.5° |\n|---|---|---|---|---|---|");
+    let _ = writeln!(s, "Isolation: onset to the pipeline's confirmed identification (mean / max over the events). On the mean yaw-error curve of the four events (Fig. 6): when it is first back within 0.5° after its peak (paper: NFFT {PAPER_NFFT_YAW_RECOVERY_S} s after an outboard failure; Baseline and Neural-Fly never), and when it stays within 0.5° to the end of the event.\n");
+    let _ = writeln!(s, "| | controller | isolated | isolation mean | isolation max | yaw back within 0.5° | yaw stays within 0.5° |\n|---|---|---|---|---|---|---|");
     for r in &ev.paper.results {
         let _ = writeln!(
             s,
-            "| {} | {} | {} / {} | {} | {} | {} |",
+            "| {} | {} | {} / {} | {} | {} | {} | {} |",
             r.set.key(),
             r.controller.label(),
             r.events_isolated,
             r.events.len(),
             f2(r.isolation_s.mean),
             f2(r.isolation_s.max),
-            opt_s(r.yaw_recovery_s)
+            opt_s(r.yaw_recovery_s),
+            opt_s(r.yaw_settled_s)
         );
     }
 
