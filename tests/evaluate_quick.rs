@@ -122,6 +122,15 @@ fn every_controller_does_what_it_says() {
                 .map(|(t, _)| t - onset)
                 .expect("a table after the onset")
         };
+        // PX4-style zeroes the failed column and pseudo-inverts: another table than eq. 32–33's.
+        let px4 = ev.paper.get(set, Controller::Px4Style).expect("flown");
+        let first_table =
+            |r: &nfft::evaluate::paper::ControllerResult| r.factors.get(1).map(|f| f.1);
+        assert_ne!(
+            first_table(px4),
+            first_table(nfft),
+            "{set:?}: PX4-style flew NFFT's table"
+        );
         let (o, n) = (first(omni), first(nfft));
         println!("{set:?}: first table {o:.3} s (omniscient), {n:.3} s (NFFT) after the onset");
         assert!(o <= 0.04, "omniscient table {o} s after the onset");

@@ -17,6 +17,9 @@ use crate::sim::SimVehicle;
 /// lua/nfft_mixer.lua's LOOP_MS.
 pub const SCRIPT_LOOP_US: u64 = 10_000;
 
+/// NFFT_FF_MAX's default: the script refuses a feed-forward beyond this on any NED axis.
+pub const SCRIPT_FF_MAX_MPS2: f64 = 5.0;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UplinkModel {
     /// From the estimate that produced a command to the script holding it: one telemetry
@@ -113,7 +116,14 @@ impl MixerScript {
                         self.applied.push((now, true, self.nominal));
                     }
                 }
-                Command::Feedforward(a) => self.feedforward = Some(a),
+                // read_ff: a non-finite or out-of-bounds value is refused, the last one stays.
+                Command::Feedforward(a) => {
+                    if a.iter()
+                        .all(|v| v.is_finite() && v.abs() <= SCRIPT_FF_MAX_MPS2)
+                    {
+                        self.feedforward = Some(a);
+                    }
+                }
             }
         }
         if let Some(a) = self.feedforward {
@@ -156,6 +166,14 @@ mod tests {
         );
         assert_eq!(script.applied.len(), 1);
         assert!(!script.applied[0].1);
+        let (_, _, a) = sim.fc().position.offsets();
+        assert_eq!(a, Vector3::new(0.5, 0.0, 0.0));
+        // Beyond NFFT_FF_MAX the script refuses it and keeps the last one.
+        script.send_feedforward(sim.time_us(), Vector3::new(0.0, 6.0, 0.0));
+        for _ in 0..60 {
+            script.step(&mut sim);
+            sim.step();
+        }
         let (_, _, a) = sim.fc().position.offsets();
         assert_eq!(a, Vector3::new(0.5, 0.0, 0.0));
         script.send_table(sim.time_us(), &table, true);
