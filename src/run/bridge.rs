@@ -341,9 +341,23 @@ async fn uplink_task(
         let applied = uplink.applied_table().copied();
         if applied != last_applied {
             if let Some(table) = applied {
+                let is_nominal = table == crate::channel::uplink::quantised(&nominal);
+                // Trim updates re-send the failure table often; the GCS hears of the switches.
+                let announce = match report.applied.last() {
+                    Some(prev) => prev.nominal != is_nominal,
+                    None => !is_nominal,
+                };
+                if announce {
+                    let text = if is_nominal {
+                        "NFFT: nominal mixer restored"
+                    } else {
+                        "NFFT: failure mixer applied"
+                    };
+                    let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_WARNING, text));
+                }
                 report.applied.push(AppliedMixer {
                     time_boot_ms: *clock_rx.borrow(),
-                    nominal: table == crate::channel::uplink::quantised(&nominal),
+                    nominal: is_nominal,
                     table,
                 });
             }
