@@ -45,5 +45,27 @@ fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
         assert!(v[flight]["mean_position_error_m"].as_f64().unwrap() > 0.0);
     }
     assert!(out_dir.join("nfft_truth.csv").exists() && out_dir.join("baseline_truth.csv").exists());
+    // The Fig. 5 and Fig. 6 analogues, and the bridge's estimate log with the failure mixer in it.
+    for png in [
+        "fig5_eta.png",
+        "fig5_allocation.png",
+        "fig5_residual_force.png",
+        "fig6_attitude_error.png",
+    ] {
+        let bytes = std::fs::read(out_dir.join(png)).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 50_000,
+            "{png}"
+        );
+    }
+    let log = std::fs::read_to_string(out_dir.join("nfft_estimates.csv")).unwrap();
+    assert_eq!(
+        log.lines().next(),
+        Some(nfft::run::estimate_log::csv_header(8).as_str())
+    );
+    assert!(log.lines().count() > 1000);
+    assert!(log
+        .lines()
+        .any(|l| l.contains(",applied,") || l.contains(",dropped_")));
     let _ = std::fs::remove_dir_all(&out_dir);
 }

@@ -228,3 +228,72 @@ fn errors_name_the_file() {
     assert!(!missing.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn replay_out_writes_the_estimate_log_and_its_three_plots() {
+    let dir = out_dir("replay");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
+        .args([
+            "replay",
+            "--tlog",
+            "tests/data/sitl/hover-m1-dead.tlog",
+            "--vehicle",
+            "params/sitl-octa.toml",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for name in ["eta.png", "allocation.png", "residual_force.png"] {
+        let (w, h, pixels) = decode(&dir.join(name));
+        assert_eq!(w, nfft::run::estimate_plots::FIGURE_WIDTH_PX, "{name}");
+        assert!(h > 700 && inked(&pixels) > 20_000, "{name}: {h} px high");
+    }
+    let csv = std::fs::read_to_string(dir.join("estimates.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert_eq!(header, nfft::run::estimate_log::csv_header(8));
+    let cols: Vec<&str> = header.split(',').collect();
+    let at = |name: &str| cols.iter().position(|c| *c == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.len() > 1000, "{} rows", rows.len());
+    // The dead motor 1 is identified: a row allocates for it and the mixer in effect moves
+    // away from the nominal one (row 0); once motor 1 is cleared it is the nominal one again.
+    let k = rows
+        .iter()
+        .position(|r| {
+            r[at("allocation")] == "applied" || r[at("allocation")].starts_with("dropped_")
+        })
+        .expect("an allocation for the failure");
+    let eta_1: f64 = rows[k][at("eta_1")].parse().unwrap();
+    assert!(eta_1 < 0.45, "η̂1 {eta_1} at the allocation");
+    let factors = |r: &[&str]| -> Vec<f64> {
+        (at("roll_1")..at("estimator_us"))
+            .map(|c| r[c].parse().unwrap())
+            .collect()
+    };
+    let change = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    let nominal = factors(&rows[0]);
+    assert!(
+        change(&factors(&rows[k]), &nominal) > 0.1,
+        "the failure mixer equals the nominal one"
+    );
+    let back = rows[k..]
+        .iter()
+        .position(|r| r[at("allocation")] == "nominal")
+        .expect("motor 1 cleared")
+        + k;
+    assert!(change(&factors(&rows[back]), &nominal) < 1e-3);
+    assert!(rows[k][at("allocation_us")].parse::<f64>().unwrap() > 0.0);
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -11,12 +11,14 @@ use tokio::sync::watch;
 
 use super::assets::resolve;
 use super::sim::{build_vehicle, SimArgs};
-use crate::demo::metrics::{flight_metrics, FlightMetrics};
+use crate::demo::figures::save_demo_pngs;
+use crate::demo::metrics::{attitude_error_deg, flight_metrics, FlightMetrics};
 use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
 use crate::estimate::config::EstimatorConfig;
 use crate::link::{LinkAddress, LinkConfig, VehicleRequirements};
 use crate::model::Vehicle;
-use crate::run::bridge::{run_bridge, BridgeConfig, BridgeReport};
+use crate::run::bridge::{run_bridge_logged, BridgeConfig, BridgeReport};
+use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogRow, EstimateLogger};
 use crate::run::PipelineConfig;
 use crate::sitl::runner::{serve, RunnerConfig, RunnerStats};
 use crate::sitl::SitlEndpoint;
@@ -52,6 +54,8 @@ struct Flight {
     truth: Vec<TruthRow>,
     onset_us: Option<u64>,
     report: Option<BridgeReport>,
+    /// The bridge's estimate log (also written to `nfft_estimates.csv`); empty without it.
+    estimates: Vec<EstimateLogRow>,
 }
 
 fn sim_args(args: &DemoArgs) -> SimArgs {
@@ -113,19 +117,21 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
         .enable_all()
         .build()?;
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
-    let est = match &args.estimator {
-        Some(p) => EstimatorConfig::load(&resolve(p))?,
-        None => {
-            // The paper's claim is identification from the aircraft's response alone: the demo's
-            // bridge ignores the simulated ESC rpm.
-            let mut c = EstimatorConfig::default();
-            c.rpm.enabled = false;
-            c
-        }
-    };
+    let est = estimator_config(args)?;
     let (report_tx, report_rx) = watch::channel(BridgeReport::default());
-    let report = rt.block_on(async {
+    let motor_count = vehicle.motor_count();
+    let (report, estimates) = rt.block_on(async {
         let (bridge_stop_tx, bridge_stop_rx) = watch::channel(false);
+        let logger = if with_bridge {
+            let (handle, logger) = EstimateLogger::new(EstimateLogConfig {
+                keep_rows: true,
+                ..EstimateLogConfig::csv(args.out.join("nfft_estimates.csv"), motor_count)
+            })?;
+            Some((handle, logger.spawn()))
+        } else {
+            None
+        };
+        let (log_handle, log_task) = logger.unzip();
         let bridge = with_bridge.then(|| {
             let address: LinkAddress = format!("udpout:127.0.0.1:{port}")
                 .parse()
@@ -145,7 +151,12 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 shadow: false,
                 requirements,
             };
-            tokio::spawn(run_bridge(cfg, bridge_stop_rx, report_tx))
+            tokio::spawn(run_bridge_logged(
+                cfg,
+                log_handle,
+                bridge_stop_rx,
+                report_tx,
+            ))
         });
         let wall = Instant::now();
         let mut last_line = Instant::now();
@@ -173,11 +184,17 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
             }
         }
         let _ = bridge_stop_tx.send(true);
-        match bridge {
+        let report = match bridge {
             Some(b) => b.await.ok().and_then(|r| r.ok()),
             None => None,
-        }
-    });
+        };
+        // The bridge dropped its log handle when it stopped, which ends the logger.
+        let estimates = match log_task {
+            Some(t) => estimate_log::finish(t).await?.rows,
+            None => Vec::new(),
+        };
+        anyhow::Ok((report, estimates))
+    })?;
     let _ = stop_tx.send(true);
     let (truth, onset_us) = sim_thread
         .join()
@@ -189,6 +206,20 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
         truth,
         onset_us,
         report,
+        estimates,
+    })
+}
+
+fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
+    Ok(match &args.estimator {
+        Some(p) => EstimatorConfig::load(&resolve(p))?,
+        None => {
+            // The paper's claim is identification from the aircraft's response alone: the demo's
+            // bridge ignores the simulated ESC rpm.
+            let mut c = EstimatorConfig::default();
+            c.rpm.enabled = false;
+            c
+        }
     })
 }
 
@@ -198,7 +229,7 @@ fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result
     );
     writeln!(f, "time_s,rectangle,failure,roll_err_deg,pitch_err_deg,yaw_err_deg,pos_err_m,n_m,e_m,d_m,eta_6,aero_n_n,aero_e_n,aero_d_n")?;
     for r in truth {
-        let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+        let (er, ep, ey) = attitude_error_deg(r);
         let p = r.position_ned_m;
         writeln!(
             f,
@@ -206,9 +237,9 @@ fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result
             r.time_us as f64 * 1e-6,
             u8::from(r.phase_rectangle),
             u8::from(r.failure_active),
-            er.to_degrees(),
-            ep.to_degrees(),
-            ey.to_degrees(),
+            er,
+            ep,
+            ey,
             (r.position_ned_m - r.position_target_ned_m).norm(),
             p.x,
             p.y,
@@ -226,18 +257,27 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let cfg = ScenarioConfig::default();
     let window_s = cfg.failure_duration_s + 2.0;
     let wall = Instant::now();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let with = fly(&args, true, "nfft", args.json)?;
     let base = if args.no_baseline {
         None
     } else {
         Some(fly(&args, false, "baseline", args.json)?)
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
     write_truth_csv(&args.out.join("nfft_truth.csv"), &with.truth)?;
     if let Some(b) = &base {
         write_truth_csv(&args.out.join("baseline_truth.csv"), &b.truth)?;
     }
+    let est = estimator_config(&args)?;
+    let pngs = save_demo_pngs(
+        &args.out,
+        &with.estimates,
+        Vehicle::load(resolve(&args.vehicle))?.motor_count(),
+        (est.effectiveness.zeta, est.effectiveness.xi),
+        &with.truth,
+        base.as_ref().map(|b| b.truth.as_slice()),
+    )?;
     let m_nfft: FlightMetrics = flight_metrics(&with.truth, with.onset_us, window_s);
     let m_base: Option<FlightMetrics> = base
         .as_ref()
@@ -315,6 +355,11 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             wall.elapsed().as_secs_f64(),
             args.out.display()
         );
+        let names: Vec<String> = pngs
+            .iter()
+            .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        println!("  plots: {}", names.join(", "));
     }
     Ok(())
 }

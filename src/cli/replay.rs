@@ -1,15 +1,17 @@
 //! `nfft replay --tlog FILE --vehicle FILE [--out DIR] [--json]`.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
 use super::assets::resolve;
 use crate::estimate::config::EstimatorConfig;
 use crate::model::Vehicle;
-use crate::run::events::EventKind;
-use crate::run::replay::replay;
+use crate::run::estimate_log::{csv_header, write_csv_row};
+use crate::run::estimate_plots::{save_estimate_pngs, FigureContext};
+use crate::run::events::{EventKind, IdentificationEvent};
+use crate::run::replay::{replay, ReplayOutcome};
 use crate::run::PipelineConfig;
 
 #[derive(clap::Args, Clone, Debug)]
@@ -21,7 +23,8 @@ pub struct ReplayArgs {
     /// Estimator tuning (TOML); the built-in defaults when absent.
     #[arg(long)]
     pub estimator: Option<PathBuf>,
-    /// Write the estimate history here as CSV (estimates.csv).
+    /// Write the estimate log (estimates.csv, the columns of `nfft run --estimates-csv`) and
+    /// PNG plots (eta.png, allocation.png, residual_force.png) into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print one JSON object: {"events": [{motor, kind, time_boot_ms, effectiveness}], ...}.
@@ -35,40 +38,10 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => EstimatorConfig::default(),
     };
-    let out = replay(&args.tlog, &vehicle, est, PipelineConfig::default())
+    let out = replay(&args.tlog, &vehicle, est.clone(), PipelineConfig::default())
         .with_context(|| format!("replaying {}", args.tlog.display()))?;
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join("estimates.csv");
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
-        );
-        let m = out.motor_count;
-        let header: Vec<String> = (1..=m)
-            .map(|i| format!("eta_raw_{i}"))
-            .chain((1..=m).map(|i| format!("eta_{i}")))
-            .collect();
-        writeln!(
-            f,
-            "time_boot_ms,flying,{},force_n_n,force_e_n,force_d_n",
-            header.join(",")
-        )?;
-        for r in &out.history {
-            let cols: Vec<String> = r.eta_raw[..m]
-                .iter()
-                .chain(&r.eta[..m])
-                .map(|v| format!("{v:.4}"))
-                .collect();
-            let [fx, fy, fz] = r.residual_force_ned_n;
-            writeln!(
-                f,
-                "{},{},{},{fx:.3},{fy:.3},{fz:.3}",
-                r.time_boot_ms,
-                u8::from(r.armed),
-                cols.join(",")
-            )?;
-        }
-        eprintln!("wrote {}", path.display());
+        write_outputs(dir, &out, &est)?;
     }
     if args.json {
         let v = serde_json::json!({
@@ -95,6 +68,51 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
         if out.events.is_empty() {
             println!("no failure identified in {} records", out.records);
         }
+    }
+    Ok(())
+}
+
+/// From each identification to the same motor's clearing (or the log's end), in seconds.
+fn identified_spans_s(events: &[IdentificationEvent], end_ms: u64) -> Vec<(f64, f64)> {
+    let s = |ms: u64| ms as f64 / 1000.0;
+    events
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.kind == EventKind::Identified)
+        .map(|(k, e)| {
+            let cleared = events[k + 1..]
+                .iter()
+                .find(|c| c.motor == e.motor && c.kind == EventKind::Cleared)
+                .map_or(end_ms, |c| c.time_boot_ms);
+            (s(e.time_boot_ms), s(cleared))
+        })
+        .collect()
+}
+
+fn write_outputs(dir: &Path, out: &ReplayOutcome, est: &EstimatorConfig) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join("estimates.csv");
+    let m = out.motor_count;
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    writeln!(f, "{}", csv_header(m))?;
+    for row in &out.log {
+        write_csv_row(&mut f, row, m)?;
+    }
+    f.flush()
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    let end_ms = out.log.last().map_or(0, |r| r.time_us / 1000);
+    let ctx = FigureContext {
+        motor_count: m,
+        zeta: Some(est.effectiveness.zeta),
+        xi: Some(est.effectiveness.xi),
+        spans_s: identified_spans_s(&out.events, end_ms),
+        true_force_ned_n: None,
+    };
+    for png in save_estimate_pngs(dir, "", "nfft replay", &out.log, &ctx)? {
+        eprintln!("wrote {}", png.display());
     }
     Ok(())
 }

@@ -1,6 +1,5 @@
 //! `nfft run`: the bridge against a flight controller (a Cube, ArduPilot SITL or `nfft sim`).
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -11,7 +10,8 @@ use super::link_args::LinkArgs;
 use crate::estimate::config::EstimatorConfig;
 use crate::link::VehicleRequirements;
 use crate::model::Vehicle;
-use crate::run::bridge::{eta_text, run_bridge, BridgeConfig, BridgeReport};
+use crate::run::bridge::{eta_text, run_bridge_logged, BridgeConfig, BridgeReport};
+use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogger};
 use crate::run::PipelineConfig;
 
 #[derive(clap::Args, Clone, Debug)]
@@ -28,9 +28,14 @@ pub struct RunArgs {
     /// any frame class: the way to fly the bridge first.
     #[arg(long)]
     pub shadow: bool,
-    /// Write the estimates here as CSV, one row per 20 ms.
+    /// Write the estimate log here as CSV: η̂ raw and shaped, φâ, the mixer in effect, the
+    /// allocation's decision and the update timings (columns: docs/bridge.md).
     #[arg(long)]
     pub estimates_csv: Option<PathBuf>,
+    /// Rows per second of vehicle time in the estimate log (0: every estimate). A row where the
+    /// allocation did something is always written.
+    #[arg(long, default_value_t = crate::run::estimate_log::DEFAULT_RATE_HZ)]
+    pub estimates_hz: f64,
 }
 
 pub fn main(args: RunArgs) -> anyhow::Result<()> {
@@ -53,6 +58,7 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         &vehicle_path.display().to_string(),
         args.shadow,
     );
+    let motor_count = vehicle.motor_count();
     let cfg = BridgeConfig {
         link: args.link.link_config()?,
         telemetry: args.link.telemetry_config()?,
@@ -70,15 +76,18 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         eprintln!("\nnfft run: stopping: restoring the nominal mixer");
         let _ = stop_tx.send(true);
     });
-    let mut csv = match &args.estimates_csv {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
-        None => None,
+    let (log_handle, log_task) = match &args.estimates_csv {
+        Some(p) => {
+            let (handle, logger) = EstimateLogger::new(EstimateLogConfig {
+                rate_hz: args.estimates_hz,
+                ..EstimateLogConfig::csv(p, motor_count)
+            })?;
+            (Some(handle), Some(logger.spawn()))
+        }
+        None => (None, None),
     };
-    let bridge = tokio::spawn(run_bridge(cfg, stop_rx, report_tx));
+    let bridge = tokio::spawn(run_bridge_logged(cfg, log_handle, stop_rx, report_tx));
     let mut seen_events = 0;
-    let mut last_time_us = 0;
     while report_rx.changed().await.is_ok() {
         let r = report_rx.borrow_and_update().clone();
         for e in &r.events[seen_events..] {
@@ -91,23 +100,6 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
             );
         }
         seen_events = r.events.len();
-        if let (Some(f), Some(e)) = (csv.as_mut(), r.latest) {
-            if e.time_us >= last_time_us + 20_000 {
-                last_time_us = e.time_us;
-                let m = e.motor_count;
-                let eta: Vec<String> = e.eta_raw[..m].iter().map(|v| format!("{v:.4}")).collect();
-                let fo = e.residual_force_ned_n;
-                writeln!(
-                    f,
-                    "{},{},{:.3},{:.3},{:.3}",
-                    e.time_us / 1000,
-                    eta.join(","),
-                    fo.x,
-                    fo.y,
-                    fo.z
-                )?;
-            }
-        }
         if let Some(e) = r.latest {
             eprint!(
                 "\rnfft run: {:?} {:>9.1} s η̂ [{}] mixers {} acked {}   ",
@@ -120,6 +112,13 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         }
     }
     let report = bridge.await.context("the bridge task")??;
+    if let (Some(task), Some(path)) = (log_task, &args.estimates_csv) {
+        let summary = estimate_log::finish(task).await?;
+        eprintln!(
+            "\nnfft run: estimate log {}",
+            estimate_log::describe(path, &summary)
+        );
+    }
     eprintln!(
         "\nnfft run: stopped; {} estimates, {} failure events, uplink {:?}",
         report.estimates,

@@ -16,6 +16,12 @@ pub struct FlightMetrics {
     pub mean_position_error_m: f64,
 }
 
+/// Roll, pitch and yaw of the attitude error target⁻¹·actual, degrees.
+pub fn attitude_error_deg(r: &TruthRow) -> (f64, f64, f64) {
+    let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+    (er.to_degrees(), ep.to_degrees(), ey.to_degrees())
+}
+
 /// Peak |roll|, |pitch|, |yaw| of the attitude error (target⁻¹·actual, as Euler angles) from
 /// the onset to `window_s` after it; mean ‖p − p_d‖ over the rectangle.
 pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) -> FlightMetrics {
@@ -23,10 +29,10 @@ pub fn flight_metrics(truth: &[TruthRow], onset_us: Option<u64>, window_s: f64) 
     if let Some(t0) = onset_us {
         let t1 = t0 + (window_s * 1e6) as u64;
         for r in truth.iter().filter(|r| r.time_us >= t0 && r.time_us <= t1) {
-            let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
-            peak.roll = peak.roll.max(er.abs().to_degrees());
-            peak.pitch = peak.pitch.max(ep.abs().to_degrees());
-            peak.yaw = peak.yaw.max(ey.abs().to_degrees());
+            let (er, ep, ey) = attitude_error_deg(r);
+            peak.roll = peak.roll.max(er.abs());
+            peak.pitch = peak.pitch.max(ep.abs());
+            peak.yaw = peak.yaw.max(ey.abs());
         }
     }
     let rect: Vec<f64> = truth

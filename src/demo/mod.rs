@@ -1,4 +1,5 @@
 //! `nfft demo`: the paper's experiment on the embedded vehicle, with and without the bridge.
 
+pub mod figures;
 pub mod metrics;
 pub mod scenario;

@@ -33,12 +33,13 @@ fn with_margin((lo, hi): (f64, f64), fraction: f64) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// The x axis: every finite x of the series, and the shaded spans.
+/// The x axis: every finite x of the series (a gap in y still spans its time), and the
+/// shaded spans.
 pub(super) fn x_range(panel: &Panel) -> (f64, f64) {
     let xs = panel
         .series
         .iter()
-        .flat_map(|s| s.points.iter().filter(|p| p.1.is_finite()).map(|p| p.0))
+        .flat_map(|s| s.points.iter().map(|p| p.0))
         .chain(panel.vspans.iter().flat_map(|&(a, b)| [a, b]));
     let (lo, hi) = finite_bounds(xs).unwrap_or((0.0, 1.0));
     widened(lo, hi)

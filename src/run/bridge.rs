@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
 use tokio::sync::{mpsc, watch};
 
+use super::estimate_log::{EstimateLogHandle, RowRecorder};
 use super::events::{EventKind, IdentificationEvent};
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
 use super::startup::{connect_and_check, StartupConfig};
@@ -75,6 +76,17 @@ pub struct BridgeReport {
 /// Runs the bridge until `stop` turns true; returns the final report.
 pub async fn run_bridge(
     cfg: BridgeConfig,
+    stop: watch::Receiver<bool>,
+    report_tx: watch::Sender<BridgeReport>,
+) -> anyhow::Result<BridgeReport> {
+    run_bridge_logged(cfg, None, stop, report_tx).await
+}
+
+/// [`run_bridge`] with the estimator also feeding an estimate log (`run::estimate_log`); the
+/// log's task ends when the bridge does.
+pub async fn run_bridge_logged(
+    cfg: BridgeConfig,
+    estimate_log: Option<EstimateLogHandle>,
     mut stop: watch::Receiver<bool>,
     report_tx: watch::Sender<BridgeReport>,
 ) -> anyhow::Result<BridgeReport> {
@@ -116,6 +128,8 @@ pub async fn run_bridge(
         ff_tx,
         clock_tx,
         est_report_tx,
+        estimate_log,
+        nominal,
     ));
     let (up_report_tx, mut up_report_rx) = watch::channel(UplinkReport::default());
     let uplink_task = (!cfg.shadow).then(|| {
@@ -202,18 +216,26 @@ async fn estimator_task(
     ff_tx: watch::Sender<Option<[f32; 3]>>,
     clock_tx: watch::Sender<u64>,
     report_tx: watch::Sender<EstimatorReport>,
+    log: Option<EstimateLogHandle>,
+    nominal: FactorTable,
 ) {
     let mut report = EstimatorReport::default();
     let mut new_events = Vec::new();
     let mut isolated: Option<usize> = None;
     let mut last_publish = Instant::now();
+    let mut recorder = RowRecorder::starting_with(nominal);
     while let Some(s) = samples.recv().await {
+        let started = Instant::now();
         let Some(e) = pipeline.push(&s) else { continue };
+        let estimator_us = micros(started);
         let t_ms = e.time_us / 1000;
         let _ = clock_tx.send(e.time_us / 1000);
         report.estimates += 1;
         report.latest = Some(e);
         if !pipeline.flying() {
+            if let Some(log) = &log {
+                log.log(recorder.row(&e, false, estimator_us, None));
+            }
             continue;
         }
         pipeline.take_events(&mut new_events);
@@ -238,7 +260,13 @@ async fn estimator_task(
             }
             isolated = iso;
         }
-        if let Some(cmd) = pipeline.allocate(&e) {
+        let alloc_started = Instant::now();
+        let command = pipeline.allocate(&e);
+        if let Some(log) = &log {
+            let allocation = command.as_ref().map(|c| (c, micros(alloc_started)));
+            log.log(recorder.row(&e, true, estimator_us, allocation));
+        }
+        if let Some(cmd) = command {
             report.mixers += 1;
             if let crate::allocate::Decision::DroppedAxis(axis) = cmd.decision {
                 let _ = link.try_send(statustext(
@@ -359,6 +387,10 @@ async fn uplink_task(
             }
         }
     }
+}
+
+fn micros(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e6
 }
 
 /// The motors of `eta` as a short text: `1.00 0.00 ...`.

@@ -3,6 +3,8 @@
 //! channels and watches.
 
 pub mod bridge;
+pub mod estimate_log;
+pub mod estimate_plots;
 pub mod events;
 pub mod pipeline;
 pub mod replay;

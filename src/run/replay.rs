@@ -11,6 +11,7 @@ use crate::link::tlog::{Tlog, TlogError};
 use crate::model::{Vehicle, MAX_MOTORS};
 use crate::telemetry::{StreamMonitor, TelemetryIngest, ALL_STREAMS};
 
+use super::estimate_log::{EstimateLogRow, RowRecorder};
 use super::events::IdentificationEvent;
 use super::pipeline::{Pipeline, PipelineConfig, PipelineError};
 
@@ -41,6 +42,8 @@ pub struct ReplayOutcome {
     pub records: u64,
     pub undecodable: u64,
     pub mixer_updates: u64,
+    /// Every estimate as `nfft run`'s estimate log holds it (allocation and timings included).
+    pub log: Vec<EstimateLogRow>,
 }
 
 /// Replays `tlog` through the pipeline for `vehicle`. Estimation counts only while the
@@ -59,6 +62,7 @@ pub fn replay(
         motor_count: m,
         ..ReplayOutcome::default()
     };
+    let mut recorder = RowRecorder::starting_with(*pipeline.nominal_table());
     for rec in log.raw_records() {
         out.records += 1;
         let Some((_, message)) = rec.decode() else {
@@ -68,9 +72,11 @@ pub fn replay(
         let Some(sample) = ingest.step(rec.time_us, &message) else {
             continue;
         };
+        let started = std::time::Instant::now();
         let Some(e) = pipeline.push(&sample) else {
             continue;
         };
+        let estimator_us = started.elapsed().as_secs_f64() * 1e6;
         let t_ms = e.time_us / 1000;
         let armed = pipeline.flying();
         out.history.push(EstimateRow {
@@ -85,9 +91,18 @@ pub fn replay(
             armed,
         });
         pipeline.take_events(&mut out.events);
-        if armed && pipeline.allocate(&e).is_some() {
+        let alloc_started = std::time::Instant::now();
+        let command = armed.then(|| pipeline.allocate(&e)).flatten();
+        let allocation_us = alloc_started.elapsed().as_secs_f64() * 1e6;
+        if command.is_some() {
             out.mixer_updates += 1;
         }
+        out.log.push(recorder.row(
+            &e,
+            armed,
+            estimator_us,
+            command.as_ref().map(|c| (c, allocation_us)),
+        ));
     }
     Ok(out)
 }
