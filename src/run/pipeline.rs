@@ -119,6 +119,8 @@ pub struct Pipeline {
     allocated_trim: Vector3<f64>,
     trimmed: AllocationMatrix,
     trim_limits: TrimLimits,
+    /// ξ of eq. 24: a failed motor whose raw η̂ is back above it is coming back.
+    xi: f64,
     latest: Option<Estimate>,
     detector: EventDetector,
     events: Vec<IdentificationEvent>,
@@ -131,6 +133,7 @@ impl Pipeline {
         cfg: PipelineConfig,
     ) -> Result<Pipeline, PipelineError> {
         let zeta = est.effectiveness.zeta;
+        let xi = est.effectiveness.xi;
         let b0 = vehicle.b0();
         let m = vehicle.motor_count();
         // The estimator's prior on the drag basis comes from the vehicle file's aero model.
@@ -186,6 +189,7 @@ impl Pipeline {
             trim_limits,
             latest: None,
             detector: EventDetector::new(zeta, cfg.confirm_ms),
+            xi,
             events: Vec::new(),
         })
     }
@@ -332,6 +336,12 @@ impl Pipeline {
             if !on {
                 disturbance[k] = 0.0;
             }
+        }
+        // A failed motor coming back takes the asymmetry the trim was for with it, and the
+        // fault model, still counting it out, would read its thrust as a disturbance.
+        let recovering = (0..m).any(|i| est.eta[i] <= 0.0 && est.eta_raw[i] > self.xi);
+        if recovering {
+            disturbance = Vector3::zeros();
         }
         let trim_moved = trim_on
             && !healthy
