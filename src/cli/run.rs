@@ -28,6 +28,9 @@ pub struct RunArgs {
     /// any frame class: the way to fly the bridge first.
     #[arg(long)]
     pub shadow: bool,
+    /// Most mixer tables per second; the allocation runs when the estimate changes.
+    #[arg(long, default_value_t = 50.0, value_parser = parse_rate_hz)]
+    pub allocation_hz: f64,
     /// Write the estimate log here as CSV: η̂ raw and shaped, φâ, the mixer in effect, the
     /// allocation's decision and the update timings (columns: docs/bridge.md).
     #[arg(long)]
@@ -64,7 +67,10 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         telemetry: args.link.telemetry_config()?,
         vehicle,
         estimator,
-        pipeline: PipelineConfig::default(),
+        pipeline: PipelineConfig {
+            allocation_rate_hz: args.allocation_hz,
+            ..PipelineConfig::default()
+        },
         uplink: Default::default(),
         shadow: args.shadow,
         requirements,
@@ -147,5 +153,13 @@ async fn wait_for_shutdown_signal() {
     #[cfg(not(unix))]
     {
         let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+fn parse_rate_hz(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.1..=400.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} Hz is outside 0.1..400")),
+        Err(e) => Err(format!("not a number: {e}")),
     }
 }
