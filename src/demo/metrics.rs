@@ -21,24 +21,24 @@ pub struct FlightMetrics {
 /// How long after the motor's restore the recovery transient is watched, s.
 pub const RECOVERY_WINDOW_S: f64 = 3.0;
 
-/// The attitude error of one row, target⁻¹·actual as (roll, pitch, yaw) Euler angles, degrees.
-pub fn attitude_error_deg(r: &TruthRow) -> [f64; 3] {
-    let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
-    [er.to_degrees(), ep.to_degrees(), ey.to_degrees()]
-}
-
 fn peak_errors(truth: &[TruthRow], from_us: u64, to_us: u64) -> PeakErrorDeg {
     let mut peak = PeakErrorDeg::default();
     for r in truth
         .iter()
         .filter(|r| r.time_us >= from_us && r.time_us <= to_us)
     {
-        let [er, ep, ey] = attitude_error_deg(r);
+        let (er, ep, ey) = attitude_error_deg(r);
         peak.roll = peak.roll.max(er.abs());
         peak.pitch = peak.pitch.max(ep.abs());
         peak.yaw = peak.yaw.max(ey.abs());
     }
     peak
+}
+
+/// Roll, pitch and yaw of the attitude error target⁻¹·actual, degrees.
+pub fn attitude_error_deg(r: &TruthRow) -> (f64, f64, f64) {
+    let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+    (er.to_degrees(), ep.to_degrees(), ey.to_degrees())
 }
 
 /// Peak |roll|, |pitch|, |yaw| of the attitude error (target⁻¹·actual, as Euler angles) from

@@ -111,7 +111,8 @@ pub fn mean_error_curves(rec: &FlightRecord) -> Vec<(f64, [f64; 3])> {
         .map(|k| {
             let mut sum = [0.0; 3];
             for rows in &per_event {
-                let e = attitude_error_deg(rows[k]);
+                let (er, ep, ey) = attitude_error_deg(rows[k]);
+                let e = [er, ep, ey];
                 for a in 0..3 {
                     sum[a] += e[a].abs();
                 }
