@@ -124,8 +124,19 @@ fn every_controller_does_what_it_says() {
         };
         // PX4-style zeroes the failed column and pseudo-inverts: another table than eq. 32–33's.
         let px4 = ev.paper.get(set, Controller::Px4Style).expect("flown");
-        let first_table =
-            |r: &nfft::evaluate::paper::ControllerResult| r.factors.get(1).map(|f| f.1);
+        // The first table the allocation produced that is not the nominal one.
+        let first_table = |r: &nfft::evaluate::paper::ControllerResult| {
+            let nominal = r.estimates.first().and_then(|f| f.table);
+            r.estimates
+                .iter()
+                .map(|row| row.table)
+                .find(|t| t.is_some() && *t != nominal)
+                .flatten()
+        };
+        assert!(
+            first_table(px4).is_some(),
+            "{set:?}: PX4-style produced no table"
+        );
         assert_ne!(
             first_table(px4),
             first_table(nfft),
@@ -224,7 +235,7 @@ fn cli_quick_json_has_the_issues_keys_and_writes_the_report() {
     assert!(report.contains("Table I") && report.contains("Monte Carlo"));
     for f in [
         "table1.csv",
-        "fig5_estimates.csv",
+        "fig5_nfft_outboard.csv",
         "fig6_mean_error.csv",
         "fig7_position_error.csv",
         "monte_carlo.csv",
@@ -232,7 +243,9 @@ fn cli_quick_json_has_the_issues_keys_and_writes_the_report() {
         assert!(dir.join(f).exists(), "{f}");
     }
     for png in [
-        "fig5_nfft_outboard.png",
+        "fig5_nfft_outboard_eta.png",
+        "fig5_nfft_outboard_allocation.png",
+        "fig5_nfft_outboard_residual_force.png",
         "fig6_attitude_inboard.png",
         "fig6_attitude_outboard.png",
         "fig7_position_error.png",

@@ -42,6 +42,9 @@ impl EvaluationPlan {
 pub struct Evaluation {
     pub plan: EvaluationPlan,
     pub motor_count: usize,
+    /// ζ and ξ of eq. 24 the estimator ran with (drawn on Fig. 5).
+    pub zeta: f64,
+    pub xi: f64,
     pub paper: PaperResults,
     pub campaign: Vec<RunOutcome>,
     pub summary: CampaignSummary,
@@ -70,6 +73,8 @@ pub fn evaluate(
     Ok(Evaluation {
         plan: plan.clone(),
         motor_count: setup.vehicle.motor_count(),
+        zeta: setup.estimator.effectiveness.zeta,
+        xi: setup.estimator.effectiveness.xi,
         paper: PaperResults {
             scenario: plan.scenario.clone(),
             results,

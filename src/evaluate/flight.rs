@@ -12,7 +12,8 @@ use super::mixer_script::{MixerScript, UplinkModel};
 use super::EvaluateError;
 use crate::demo::scenario::TruthRow;
 use crate::estimate::config::EstimatorConfig;
-use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
+use crate::model::{FactorTable, Vehicle};
+use crate::run::estimate_log::{EstimateLogRow, RowRecorder};
 use crate::run::events::{EventKind, IdentificationEvent};
 use crate::run::pipeline::{Pipeline, PipelineConfig};
 use crate::sim::{
@@ -122,15 +123,6 @@ pub struct FlightSpec {
     pub rpm: bool,
 }
 
-/// Per recorded instant, what the bridge believed.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BridgeRow {
-    /// η̂ before eq. 24 (1 when the pipeline does not run).
-    pub eta_raw: [f64; MAX_MOTORS],
-    /// φâ, NED, N.
-    pub residual_force_ned_n: Vector3<f64>,
-}
-
 /// An identification event with the simulated time the pipeline reported it (confirmed).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReportedEvent {
@@ -146,7 +138,9 @@ pub struct FlightRecord {
     /// The vehicle's own mixer table, the one a revert restores.
     pub nominal_table: FactorTable,
     pub truth: Vec<TruthRow>,
-    pub bridge: Vec<BridgeRow>,
+    /// What the bridge believed at each recorded instant that it had an estimate (its
+    /// estimate log's rows: η̂, φâ, the table the allocation produced); empty for Baseline.
+    pub bridge: Vec<EstimateLogRow>,
     pub events: Vec<ReportedEvent>,
     /// Every mixer table loaded: simulated µs, whether it was the nominal one, the table.
     pub mixers_applied: Vec<(u64, bool, FactorTable)>,
@@ -264,10 +258,8 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
     let mut new_events = Vec::new();
     let mut on_route = false;
     let mut next_record_us = 0;
-    let mut last = BridgeRow {
-        eta_raw: [1.0; MAX_MOTORS],
-        residual_force_ned_n: Vector3::zeros(),
-    };
+    let mut recorder = RowRecorder::starting_with(nominal);
+    let mut last: Option<EstimateLogRow> = None;
     while sim.time_us() < end_us {
         if !on_route && sim.time_us() >= route_start_us {
             sim.set_trajectory(trajectory);
@@ -284,11 +276,8 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
             feed.due(&sim, &mut samples);
             for s in &samples {
                 let Some(est) = p.push(s) else { continue };
-                last = BridgeRow {
-                    eta_raw: est.eta_raw,
-                    residual_force_ned_n: est.residual_force_ned_n,
-                };
                 if !p.flying() {
+                    last = Some(recorder.row(&est, false, f64::NAN, None));
                     continue;
                 }
                 p.take_events(&mut new_events);
@@ -297,11 +286,14 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
                         reported_us: now,
                         event,
                     }));
-                if let Some(cmd) = p.allocate(&est) {
+                let cmd = p.allocate(&est);
+                if let Some(cmd) = &cmd {
                     if c.applies_mixer() {
                         script.send_table(now, &cmd.table, cmd.nominal);
                     }
                 }
+                let allocation = cmd.as_ref().map(|c| (c, f64::NAN));
+                last = Some(recorder.row(&est, true, f64::NAN, allocation));
                 if let Some(a) = p.feedforward_ned_mps2(&est) {
                     script.send_feedforward(now, a);
                 }
@@ -316,7 +308,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
             let failing = sim.truth().eta[..m].iter().any(|&e| e < 1.0);
             rec.truth
                 .push(TruthRow::of(&sim, on_route, failing, target));
-            rec.bridge.push(last);
+            rec.bridge.extend(last);
         }
     }
     rec.mixers_applied = script.applied;

@@ -10,8 +10,9 @@ use super::metrics::{
     event_metrics, mean_error_curves, mean_position_error_m, yaw_recovery_s, yaw_settled_s,
     EventMetrics, MaxMean, PeakTableRow,
 };
+use crate::demo::figures::true_force;
 use crate::demo::scenario::ScenarioConfig;
-use crate::model::FactorTable;
+use crate::run::estimate_log::EstimateLogRow;
 use crate::sim::trajectory::rounded_rectangle_perimeter;
 use crate::sim::{FailureEvent, WindConfig};
 
@@ -166,22 +167,12 @@ pub struct ControllerResult {
     pub yaw_settled_s: Option<f64>,
     /// Position error over the route (Fig. 7): (route s, north, east, down error m).
     pub position_error: Vec<(f64, [f64; 3])>,
-    /// Fig. 5: (route s, true η of the failed motor, η̂ raw of every motor, φâ NED, true
-    /// residual force NED).
-    pub estimates: Vec<EstimateRow>,
+    /// Fig. 5: the bridge's estimate-log rows (vehicle time) and the simulator's true
+    /// residual force (vehicle s, NED N).
+    pub estimates: Vec<EstimateLogRow>,
+    pub true_force_ned_n: Vec<(f64, [f64; 3])>,
     /// When a mixer table was loaded (route s, nominal?).
     pub mixers_applied: Vec<(f64, bool)>,
-    /// Fig. 5(b): the tables loaded, (route s, table), starting from the nominal one.
-    pub factors: Vec<(f64, FactorTable)>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EstimateRow {
-    pub t_s: f64,
-    pub eta_true: f64,
-    pub eta_raw: [f64; crate::model::MAX_MOTORS],
-    pub residual_force_ned_n: [f64; 3],
-    pub aero_force_ned_n: [f64; 3],
 }
 
 impl ControllerResult {
@@ -190,11 +181,6 @@ impl ControllerResult {
         let iso: Vec<f64> = events.iter().filter_map(|e| e.isolation_s).collect();
         let curves = mean_error_curves(rec);
         let route_s = |t_us: u64| (t_us as f64 - rec.route_start_us as f64) * 1e-6;
-        let motor = rec
-            .spec
-            .failures
-            .first()
-            .map_or(0, |f| usize::from(f.motor));
         ControllerResult {
             set,
             controller: rec.spec.controller,
@@ -215,25 +201,12 @@ impl ControllerResult {
                     (route_s(r.time_us), [e.x, e.y, e.z])
                 })
                 .collect(),
-            estimates: rec
-                .truth
-                .iter()
-                .zip(&rec.bridge)
-                .map(|(t, b)| EstimateRow {
-                    t_s: route_s(t.time_us),
-                    eta_true: motor.checked_sub(1).map_or(1.0, |i| t.eta[i]),
-                    eta_raw: b.eta_raw,
-                    residual_force_ned_n: b.residual_force_ned_n.into(),
-                    aero_force_ned_n: t.aero_force_ned_n.into(),
-                })
-                .collect(),
+            estimates: rec.bridge.clone(),
+            true_force_ned_n: true_force(&rec.truth),
             mixers_applied: rec
                 .mixers_applied
                 .iter()
                 .map(|&(t, n, _)| (route_s(t), n))
-                .collect(),
-            factors: std::iter::once((route_s(0), rec.nominal_table))
-                .chain(rec.mixers_applied.iter().map(|&(t, _, f)| (route_s(t), f)))
                 .collect(),
         }
     }

@@ -8,8 +8,8 @@ use super::controller::Controller;
 use super::evaluation::Evaluation;
 use super::paper::{ControllerResult, FailureSet};
 use super::EvaluateError;
-use crate::model::FactorTable;
 use crate::plot::{save_bars_png, save_histogram_png, save_panels_png, Panel, Series};
+use crate::run::estimate_plots::{save_estimate_pngs, FigureContext};
 
 /// Failure windows of the scenario in route seconds.
 fn failure_spans(ev: &Evaluation) -> Vec<(f64, f64)> {
@@ -22,95 +22,32 @@ fn failure_spans(ev: &Evaluation) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// A step line through the tables loaded, one per motor, of one factor.
-fn factor_steps(
-    r: &ControllerResult,
-    motors: usize,
-    end_s: f64,
-    pick: fn(&FactorTable, usize) -> f32,
-) -> Vec<Series> {
-    (0..motors)
-        .map(|i| {
-            let mut pts = Vec::with_capacity(2 * r.factors.len() + 1);
-            for (k, (t, table)) in r.factors.iter().enumerate() {
-                let v = f64::from(pick(table, i));
-                if k > 0 {
-                    let prev = f64::from(pick(&r.factors[k - 1].1, i));
-                    pts.push((*t, prev));
-                }
-                pts.push((*t, v));
-            }
-            if let Some((_, last)) = r.factors.last() {
-                pts.push((end_s, f64::from(pick(last, i))));
-            }
-            Series::new(format!("motor {}", i + 1), pts)
-        })
-        .collect()
-}
-
-fn fig5(ev: &Evaluation, r: &ControllerResult, path: &Path) -> Result<(), EvaluateError> {
-    let spans = failure_spans(ev);
-    let m = ev.motor_count;
-    let end_s = r.estimates.last().map_or(0.0, |e| e.t_s);
-    let mut eta = Panel::new(
-        "(a) effectiveness estimate η̂ (before eq. 24)",
-        "route time (s)",
-        "η̂",
-    );
-    eta.series = (0..m)
-        .map(|i| {
-            Series::new(
-                format!("motor {}", i + 1),
-                r.estimates.iter().map(|e| (e.t_s, e.eta_raw[i])).collect(),
-            )
-        })
-        .collect();
-    eta.series.push(Series::new(
-        "true η, failed motor",
-        r.estimates.iter().map(|e| (e.t_s, e.eta_true)).collect(),
-    ));
-    eta.vspans = spans.clone();
-    let mut throttle = Panel::new("(b) throttle factors loaded", "route time (s)", "factor");
-    throttle.series = factor_steps(r, m, end_s, |t, i| {
-        t.rows().get(i).map_or(0.0, |f| f.throttle)
-    });
-    throttle.vspans = spans.clone();
-    let mut yaw = Panel::new("(b) yaw factors loaded", "route time (s)", "factor");
-    yaw.series = factor_steps(r, m, end_s, |t, i| t.rows().get(i).map_or(0.0, |f| f.yaw));
-    yaw.vspans = spans.clone();
-    let mut force = Panel::new(
-        "(c) φâ against the true residual force",
-        "route time (s)",
-        "N",
-    );
-    for (k, axis) in ["north", "east", "down"].iter().enumerate() {
-        force.series.push(Series::new(
-            format!("φâ {axis}"),
-            r.estimates
-                .iter()
-                .map(|e| (e.t_s, e.residual_force_ned_n[k]))
-                .collect(),
-        ));
-        force.series.push(Series::new(
-            format!("true {axis}"),
-            r.estimates
-                .iter()
-                .map(|e| (e.t_s, e.aero_force_ned_n[k]))
-                .collect(),
-        ));
-    }
-    force.vspans = spans;
-    save_panels_png(
-        path,
-        &format!(
-            "Fig. 5: NFFT, motor {} failures at 7.5 m/s",
-            r.events.first().map_or(0, |e| e.motor)
-        ),
-        &[eta, throttle, yaw, force],
-        1400,
-        1800,
+/// Fig. 5 through the bridge's own estimate figures (`run::estimate_plots`, as `nfft replay`
+/// and `nfft demo` draw them): η̂, the allocation's factors, φâ against the true force.
+fn fig5(ev: &Evaluation, r: &ControllerResult, dir: &Path) -> Result<Vec<String>, EvaluateError> {
+    let settle_s = ev.paper.scenario.settle_s;
+    let ctx = FigureContext {
+        motor_count: ev.motor_count,
+        zeta: Some(ev.zeta),
+        xi: Some(ev.xi),
+        spans_s: failure_spans(ev)
+            .into_iter()
+            .map(|(a, b)| (a + settle_s, b + settle_s))
+            .collect(),
+        true_force_ned_n: Some(&r.true_force_ned_n),
+    };
+    let motor = r.events.first().map_or(0, |e| e.motor);
+    let paths = save_estimate_pngs(
+        dir,
+        &format!("fig5_nfft_{}_", r.set.key()),
+        &format!("Fig. 5: NFFT, motor {motor} failures at 7.5 m/s"),
+        &r.estimates,
+        &ctx,
     )?;
-    Ok(())
+    Ok(paths
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect())
 }
 
 fn fig6(ev: &Evaluation, set: FailureSet, path: &Path) -> Result<(), EvaluateError> {
@@ -230,8 +167,7 @@ pub fn write_all(ev: &Evaluation, dir: &Path) -> Result<Vec<String>, EvaluateErr
     let mut out = Vec::new();
     bars(ev, dir, &mut out)?;
     if let Some(r) = ev.paper.get(FailureSet::Outboard, Controller::Nfft) {
-        fig5(ev, r, &dir.join("fig5_nfft_outboard.png"))?;
-        out.push("fig5_nfft_outboard.png".into());
+        out.extend(fig5(ev, r, dir)?);
     }
     for set in FailureSet::ALL {
         let name = format!("fig6_attitude_{}.png", set.key());

@@ -13,6 +13,7 @@ use super::paper::{
     paper_position_error_ratio, paper_table1, FailureSet, PAPER_NFFT_YAW_RECOVERY_S,
 };
 use super::EvaluateError;
+use crate::run::estimate_log;
 
 fn max_mean(m: &MaxMean) -> Value {
     json!({"max": m.max, "mean": m.mean})
@@ -308,7 +309,7 @@ pub fn markdown(ev: &Evaluation, command: &str, wall_s: f64, plots: &[String]) -
             let _ = writeln!(s, "![{p}]({p})\n");
         }
     }
-    let _ = writeln!(s, "\nData: `table1.csv`, `events.csv` (per failure event), `fig5_estimates.csv`, `fig5_factors.csv`, `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
+    let _ = writeln!(s, "\nData: `table1.csv`, `events.csv` (per failure event), `fig5_nfft_inboard.csv` and `fig5_nfft_outboard.csv` (the bridge's estimate log), `fig6_mean_error.csv`, `fig7_position_error.csv`, `monte_carlo.csv`.");
     s
 }
 
@@ -326,12 +327,6 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
     );
     let mut f6 = String::from("set,controller,t_s,roll_deg,pitch_deg,yaw_deg\n");
     let mut f7 = String::from("set,controller,t_s,north_m,east_m,down_m\n");
-    let mut f5 = String::from("set,controller,t_s,eta_true_failed");
-    let motors = ev.motor_count;
-    for i in 1..=motors {
-        let _ = write!(f5, ",eta_raw_{i}");
-    }
-    f5.push_str(",phi_a_n,phi_a_e,phi_a_d,true_n,true_e,true_d\n");
     for r in &ev.paper.results {
         let (set, c) = (r.set.key(), r.controller.key());
         let p = paper_table1(r.set, r.controller);
@@ -368,48 +363,23 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
         for (t, e) in &r.position_error {
             let _ = writeln!(f7, "{set},{c},{t:.3},{:.4},{:.4},{:.4}", e[0], e[1], e[2]);
         }
-        // Fig. 5 is NFFT's own estimate.
-        let fig5 = if r.controller == Controller::Nfft {
-            &r.estimates[..]
-        } else {
-            &[]
-        };
-        for e in fig5 {
-            let _ = write!(f5, "{set},{c},{:.3},{:.3}", e.t_s, e.eta_true);
-            for v in &e.eta_raw[..motors] {
-                let _ = write!(f5, ",{v:.4}");
-            }
-            let (a, b) = (e.residual_force_ned_n, e.aero_force_ned_n);
-            let _ = writeln!(
-                f5,
-                ",{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
-                a[0], a[1], a[2], b[0], b[1], b[2]
-            );
-        }
     }
-    let mut f5b = String::from("set,controller,t_s,motor,throttle,roll,pitch,yaw\n");
+    // Fig. 5: NFFT's estimate log, in the bridge's own CSV format (run::estimate_log).
     for r in ev
         .paper
         .results
         .iter()
         .filter(|r| r.controller == Controller::Nfft)
     {
-        for (t, table) in &r.factors {
-            for (i, f) in table.rows().iter().enumerate() {
-                let _ = writeln!(
-                    f5b,
-                    "{},nfft,{t:.3},{},{:.4},{:.4},{:.4},{:.4}",
-                    r.set.key(),
-                    i + 1,
-                    f.throttle,
-                    f.roll,
-                    f.pitch,
-                    f.yaw
-                );
-            }
+        let mut f5 = estimate_log::csv_header(ev.motor_count);
+        f5.push('\n');
+        let mut buf = Vec::new();
+        for row in &r.estimates {
+            let _ = estimate_log::write_csv_row(&mut buf, row, ev.motor_count);
         }
+        f5.push_str(&String::from_utf8_lossy(&buf));
+        write(dir, &format!("fig5_nfft_{}.csv", r.set.key()), &f5)?;
     }
-    write(dir, "fig5_factors.csv", &f5b)?;
     let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,first_false_motor,first_false_s,flown_s\n");
     for o in &ev.campaign {
         let (motor, kind) = o
@@ -430,7 +400,6 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
     }
     write(dir, "table1.csv", &t1)?;
     write(dir, "events.csv", &events)?;
-    write(dir, "fig5_estimates.csv", &f5)?;
     write(dir, "fig6_mean_error.csv", &f6)?;
     write(dir, "fig7_position_error.csv", &f7)?;
     write(dir, "monte_carlo.csv", &mc)
