@@ -452,12 +452,14 @@ fn allocation_keeps_all_axes(vehicle: &Vehicle, a: usize, b: usize) -> bool {
 
 #[test]
 fn closed_loop_double_failures_where_the_allocation_keeps_control() {
-    // Every pair the allocation can still fly on all four axes, except the opposite rotors of
-    // one spin direction (1+2, 7+8, 3+6, 4+5): in steady hover their loss produces exactly the
-    // residual of the other opposite pair of that spin, so no estimator can separate them
-    // without excitation (docs/estimator.md).
+    // Every pair the allocation can still fly on all four axes, except the two opposite
+    // outboard CCW diagonals (3+6, 4+5): in steady hover the loss of one produces exactly the
+    // residual of the other, so no estimator can separate them without excitation, and in
+    // 20 s of hover the estimator named the wrong motors for both (docs/estimator.md). The
+    // inboard CW pairs 1+2 and 7+8 are ambiguous the same way, but the closed loop's own
+    // motion separates them (isolated in 0.30 and 0.35 s), so they are tested.
     let vehicle = octocopter();
-    let unobservable = [(1, 2), (7, 8), (3, 6), (4, 5)];
+    let unobservable = [(3, 6), (4, 5)];
     let mut report = Vec::new();
     for a in 1..=M {
         for b in a + 1..=M {
