@@ -29,6 +29,10 @@ pub struct IdentificationEvent {
 pub struct EventDetector {
     zeta: f64,
     confirm_ms: u64,
+    /// Within `settle_ms` of another motor's identification, a new one needs η̂ below this.
+    xi: f64,
+    settle_ms: u64,
+    last_identified_ms: Option<u64>,
     degraded: [bool; MAX_MOTORS],
     /// Since when the estimate has been on the other side of ζ, if it has.
     crossing_since_ms: [Option<u64>; MAX_MOTORS],
@@ -37,14 +41,33 @@ pub struct EventDetector {
 /// How long a crossing of ζ must hold before it is an event.
 pub const DEFAULT_CONFIRM_MS: u64 = 50;
 
+/// How long after an identification a further one needs the stronger evidence of ξ.
+pub const DEFAULT_SETTLE_MS: u64 = 1000;
+
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
         EventDetector {
             zeta,
             confirm_ms,
+            xi: zeta,
+            settle_ms: 0,
+            last_identified_ms: None,
             degraded: [false; MAX_MOTORS],
             crossing_since_ms: [None; MAX_MOTORS],
         }
+    }
+
+    /// For `settle_ms` after a motor is identified, another one is identified only below ξ
+    /// (eq. 24's "failed" threshold) instead of ζ. Why: a rotor's failure transient shakes the
+    /// estimates of the rotors that share its thrust and yaw columns (the opposite rotor of the
+    /// same spin on its diagonal): in the Monte-Carlo campaign motor 3 failing at 3 m/s held
+    /// motor 6 at 0.55–0.6 for 100 ms, motor 4 at 10 m/s motor 5 at 0.57–0.65. A second
+    /// complete failure falls below ξ anyway; a second partial one is reported once the first
+    /// has settled. The allocation is not gated: it follows the shaped η̂ throughout.
+    pub fn with_second_failure_threshold(mut self, xi: f64, settle_ms: u64) -> Self {
+        self.xi = xi.min(self.zeta);
+        self.settle_ms = settle_ms;
+        self
     }
 
     pub fn is_degraded(&self, motor_index: usize) -> bool {
@@ -58,8 +81,16 @@ impl EventDetector {
         eta_raw: &[f64],
         out: &mut Vec<IdentificationEvent>,
     ) {
+        let settling = self
+            .last_identified_ms
+            .is_some_and(|t| time_boot_ms < t + self.settle_ms);
         for (i, &e) in eta_raw.iter().enumerate().take(MAX_MOTORS) {
-            let below = e < self.zeta;
+            let threshold = if settling && !self.degraded[i] {
+                self.xi
+            } else {
+                self.zeta
+            };
+            let below = e < threshold;
             if below == self.degraded[i] {
                 self.crossing_since_ms[i] = None;
                 continue;
@@ -69,6 +100,7 @@ impl EventDetector {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
                 let kind = if below {
+                    self.last_identified_ms = Some(time_boot_ms);
                     EventKind::Identified
                 } else {
                     EventKind::Cleared

@@ -209,7 +209,8 @@ impl Pipeline {
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
-            detector: EventDetector::new(zeta, cfg.confirm_ms),
+            detector: EventDetector::new(zeta, cfg.confirm_ms)
+                .with_second_failure_threshold(xi, super::events::DEFAULT_SETTLE_MS),
             xi,
             events: Vec::new(),
             known_eta: None,
