@@ -16,6 +16,7 @@ pub mod channel;
 pub mod cli;
 pub mod demo;
 pub mod estimate;
+pub mod learn;
 pub mod link;
 pub mod model;
 pub mod run;

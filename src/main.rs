@@ -20,6 +20,10 @@ enum Command {
     Demo(nfft::cli::demo::DemoArgs),
     /// Re-run the estimator offline on a recorded .tlog and report what it identified.
     Replay(nfft::cli::replay::ReplayArgs),
+    /// Fly the embedded vehicle on random trajectories at several winds, writing training data for `nfft train`.
+    Record(nfft::cli::record::RecordArgs),
+    /// Train Neural-Fly's basis φ (DAIML) from flight logs; needs `--features train`.
+    Train(nfft::cli::train::TrainArgs),
     /// Time every hot path.
     Bench {
         /// Print one JSON object instead of a table.
@@ -36,6 +40,8 @@ fn main() -> anyhow::Result<()> {
         Command::Run(args) => nfft::cli::run::main(args),
         Command::Inject(args) => nfft::cli::inject::main(args),
         Command::Replay(args) => nfft::cli::replay::main(args),
+        Command::Record(args) => nfft::cli::record::main(args),
+        Command::Train(args) => nfft::cli::train::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();
             if json {

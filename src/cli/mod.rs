@@ -4,6 +4,8 @@ pub mod assets;
 pub mod demo;
 pub mod inject;
 pub mod link_args;
+pub mod record;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod train;

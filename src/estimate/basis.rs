@@ -115,7 +115,7 @@ pub enum InputGroup {
 }
 
 impl InputGroup {
-    fn parse(token: &str) -> Option<Self> {
+    pub fn parse(token: &str) -> Option<Self> {
         Some(match token.trim() {
             "v_ned" => InputGroup::VelocityNed,
             "v_body" => InputGroup::VelocityBody,
@@ -126,13 +126,44 @@ impl InputGroup {
         })
     }
 
-    fn width(self, motors: usize) -> usize {
+    pub fn width(self, motors: usize) -> usize {
         match self {
             InputGroup::VelocityNed | InputGroup::VelocityBody => 3,
             InputGroup::QuaternionWxyz => 4,
             InputGroup::PwmDiv1000 | InputGroup::ThrustFraction => motors,
         }
     }
+}
+
+/// Writes the MLP's raw inputs (before normalisation) for `layout` into `out`; returns how
+/// many. The trainer (`nfft train`) builds its inputs with this too, so they match in flight.
+pub fn raw_inputs(layout: &[InputGroup], motors: usize, x: &BasisInput, out: &mut [f64]) -> usize {
+    let mut n = 0;
+    let q = x.body_to_ned.quaternion();
+    for g in layout {
+        match g {
+            InputGroup::VelocityNed => {
+                out[n..n + 3].copy_from_slice(x.velocity_ned_mps.as_slice());
+            }
+            InputGroup::VelocityBody => {
+                let v = x.body_to_ned.inverse_transform_vector(&x.velocity_ned_mps);
+                out[n..n + 3].copy_from_slice(v.as_slice());
+            }
+            InputGroup::QuaternionWxyz => {
+                out[n..n + 4].copy_from_slice(&[q.w, q.i, q.j, q.k]);
+            }
+            InputGroup::PwmDiv1000 => {
+                for i in 0..motors {
+                    out[n + i] = x.pwm_us[i] / 1000.0;
+                }
+            }
+            InputGroup::ThrustFraction => {
+                out[n..n + motors].copy_from_slice(&x.thrust_fraction[..motors]);
+            }
+        }
+        n += g.width(motors);
+    }
+    n
 }
 
 struct Layer {
@@ -315,32 +346,7 @@ impl Basis for MlpBasis {
     }
 
     fn eval(&mut self, x: &BasisInput, out: &mut [f64]) {
-        let mut n = 0;
-        let q = x.body_to_ned.quaternion();
-        for g in &self.layout {
-            match g {
-                InputGroup::VelocityNed => {
-                    self.buf_a[n..n + 3].copy_from_slice(x.velocity_ned_mps.as_slice());
-                }
-                InputGroup::VelocityBody => {
-                    let v = x.body_to_ned.inverse_transform_vector(&x.velocity_ned_mps);
-                    self.buf_a[n..n + 3].copy_from_slice(v.as_slice());
-                }
-                InputGroup::QuaternionWxyz => {
-                    self.buf_a[n..n + 4].copy_from_slice(&[q.w, q.i, q.j, q.k]);
-                }
-                InputGroup::PwmDiv1000 => {
-                    for i in 0..self.motors {
-                        self.buf_a[n + i] = x.pwm_us[i] / 1000.0;
-                    }
-                }
-                InputGroup::ThrustFraction => {
-                    self.buf_a[n..n + self.motors]
-                        .copy_from_slice(&x.thrust_fraction[..self.motors]);
-                }
-            }
-            n += g.width(self.motors);
-        }
+        let n = raw_inputs(&self.layout, self.motors, x, &mut self.buf_a);
         for i in 0..n {
             self.buf_a[i] = (self.buf_a[i] - self.mean[i]) * self.inv_std[i];
         }

@@ -14,7 +14,7 @@ use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasi
 use super::config::EstimatorConfig;
 use super::effectiveness::{EffectivenessError, EffectivenessEstimator, RpmModel};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
-use super::residual::{ResidualMeter, Skip, VehicleError, VehicleParams};
+use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
 use super::sample::Sample;
 use crate::model::MAX_MOTORS;
 
@@ -117,6 +117,9 @@ pub struct Estimator {
     basis: Box<dyn Basis>,
     phi: [f64; MAX_H],
     last: Estimate,
+    /// The residual of the last update: `nfft train` takes its labels from here, so training
+    /// and flight measure the residual with the same code.
+    last_measurement: Option<ResidualMeasurement>,
     counters: Counters,
 }
 
@@ -164,6 +167,7 @@ impl Estimator {
             basis,
             phi: [0.0; MAX_H],
             last: Estimate::healthy(0, m),
+            last_measurement: None,
             counters: Counters::default(),
             residual,
         })
@@ -175,6 +179,11 @@ impl Estimator {
 
     pub fn last(&self) -> &Estimate {
         &self.last
+    }
+
+    /// The residual measurement behind the last `Updated` estimate.
+    pub fn last_measurement(&self) -> Option<&ResidualMeasurement> {
+        self.last_measurement.as_ref()
     }
 
     pub fn effectiveness(&self) -> &EffectivenessEstimator {
@@ -199,6 +208,7 @@ impl Estimator {
                 return self.last;
             }
         };
+        self.last_measurement = Some(z);
         let m = self.residual.motor_count();
         let mut est = self.last;
         est.time_us = z.time_us;
