@@ -2,7 +2,7 @@
 //! weights file, load it back through the estimator's own loader and score it.
 
 use std::collections::BTreeMap;
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -106,25 +106,29 @@ pub fn run(job: &TrainJob) -> anyhow::Result<TrainReport> {
 
     let started = Instant::now();
     let epochs = job.daiml.epochs;
+    // A live line on a terminal; in a log, one line per 100 epochs.
+    let tty = std::io::stderr().is_terminal();
     let trained = daiml::train(&sets, &val_sets, layout.width(), &job.daiml, |e| {
-        if job.progress {
+        if job.progress && (tty || e.epoch % 100 == 0) {
             let v = e
                 .val_mse
                 .map(|v| format!("{v:.3}"))
                 .unwrap_or_else(|| "-".into());
             eprint!(
-                "\rnfft train: epoch {:>5}/{epochs}  train MSE {:8.3} N²  disc CE {:5.3}  val MSE {:>8} N²  {:5.1} s ",
+                "{}nfft train: epoch {:>5}/{epochs}  train MSE {:8.3} N²  disc CE {:5.3}  val MSE {:>8} N²  {:5.1} s {}",
+                if tty { "\r" } else { "" },
                 e.epoch,
                 e.train_mse,
                 e.disc_ce,
                 v,
-                started.elapsed().as_secs_f64()
+                started.elapsed().as_secs_f64(),
+                if tty { "" } else { "\n" }
             );
             let _ = std::io::stderr().flush();
         }
     })?;
     let train_seconds = started.elapsed().as_secs_f64();
-    if job.progress {
+    if job.progress && tty {
         eprintln!();
     }
 
