@@ -9,6 +9,7 @@
 //! 3. with probability `disc_prob`, one Adam step on the discriminator h on the same CE;
 //! 4. every weight matrix of φ whose largest singular value exceeds `spectral_max` is scaled
 //!    back to it (biases untouched).
+//!
 //! Early stopping keeps the φ with the lowest validation MSE (a fitted per validation
 //! condition by least squares, the acceptance metric).
 //!
