@@ -80,6 +80,12 @@ fn short_training_lowers_the_loss_and_writes_a_file_the_estimator_loads() {
             .count()
             > 100
     );
+    let png = std::fs::read(&report.loss_png).unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{} bytes",
+        png.len()
+    );
 
     // The estimator's loader takes it, and the estimator runs with it.
     let mut phi = MlpBasis::load(&out, 8).unwrap();

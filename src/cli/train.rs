@@ -100,9 +100,10 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             report.best_val_mse
         );
         println!(
-            "weights: {}   loss curves: {}",
+            "weights: {}   loss curves: {}, {}",
             report.weights.display(),
-            report.loss_csv.display()
+            report.loss_csv.display(),
+            report.loss_png.display()
         );
         print!("{}", evaluate::table(&report.scores));
     }

@@ -34,6 +34,7 @@ pub struct TrainJob {
 pub struct TrainReport {
     pub weights: PathBuf,
     pub loss_csv: PathBuf,
+    pub loss_png: PathBuf,
     pub train_rows: usize,
     pub epochs_run: usize,
     pub best_epoch: usize,
@@ -167,6 +168,8 @@ pub fn run(job: &TrainJob) -> anyhow::Result<TrainReport> {
     weights::write(&job.out, &trained.layers, &meta)?;
     let loss_csv = sibling(&job.out, "loss.csv");
     loss_curves::write_csv(&loss_csv, &trained.log)?;
+    let loss_png = sibling(&job.out, "loss.png");
+    loss_curves::write_png(&loss_png, &trained.log, sets.len())?;
 
     // Scored with the file as the estimator loads it.
     let mut phi = MlpBasis::load(&job.out, m)?;
@@ -176,6 +179,7 @@ pub fn run(job: &TrainJob) -> anyhow::Result<TrainReport> {
     Ok(TrainReport {
         weights: job.out.clone(),
         loss_csv,
+        loss_png,
         train_rows,
         epochs_run: trained.log.last().map_or(0, |e| e.epoch),
         best_epoch: trained.best_epoch,
