@@ -55,12 +55,11 @@ fn trainer_phi(
     norm.apply(&mut x);
     for (k, l) in layers.iter().enumerate() {
         let mut y = l.bias.clone();
-        for o in 0..l.outputs {
-            for i in 0..l.inputs {
-                y[o] += l.weight[o * l.inputs + i] * x[i];
-            }
+        for (o, yo) in y.iter_mut().enumerate() {
+            let row = &l.weight[o * l.inputs..(o + 1) * l.inputs];
+            *yo += row.iter().zip(&x).map(|(w, v)| w * v).sum::<f64>();
             if k + 1 < layers.len() {
-                y[o] = y[o].max(0.0);
+                *yo = yo.max(0.0);
             }
         }
         x = y;
