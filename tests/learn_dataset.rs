@@ -92,18 +92,8 @@ fn flight_with_failure(path: &Path) {
     for k in 0..(40 * 1200) {
         sim.step();
         if k % 6 == 0 {
-            let t = sim.telemetry();
-            out.write(&TelemetryRow {
-                time_us: t.time_us,
-                specific_force_body_mps2: t.specific_force_body_mps2,
-                gyro_body_radps: t.gyro_body_radps,
-                attitude: t.attitude,
-                position_ned_m: t.position_ned_m,
-                velocity_ned_mps: t.velocity_ned_mps,
-                pwm_us: t.pwm_us,
-                condition: None,
-            })
-            .unwrap();
+            out.write(&TelemetryRow::from_sim(&sim.telemetry()))
+                .unwrap();
         }
     }
     out.finish().unwrap();

@@ -125,17 +125,7 @@ pub fn record_condition(
         }
         sim.step();
         if k % every == 0 {
-            let t = sim.telemetry();
-            out.write(&TelemetryRow {
-                time_us: t.time_us,
-                specific_force_body_mps2: t.specific_force_body_mps2,
-                gyro_body_radps: t.gyro_body_radps,
-                attitude: t.attitude,
-                position_ned_m: t.position_ned_m,
-                velocity_ned_mps: t.velocity_ned_mps,
-                pwm_us: t.pwm_us,
-                condition: None,
-            })?;
+            out.write(&TelemetryRow::from_sim(&sim.telemetry()))?;
             rows += 1;
             force_sum += sim.truth().aero_force_ned_n.norm();
         }

@@ -74,6 +74,20 @@ pub struct TelemetryRow {
 }
 
 impl TelemetryRow {
+    /// What the embedded vehicle reports, as one row.
+    pub fn from_sim(t: &crate::sim::Telemetry) -> Self {
+        TelemetryRow {
+            time_us: t.time_us,
+            specific_force_body_mps2: t.specific_force_body_mps2,
+            gyro_body_radps: t.gyro_body_radps,
+            attitude: t.attitude,
+            position_ned_m: t.position_ned_m,
+            velocity_ned_mps: t.velocity_ned_mps,
+            pwm_us: t.pwm_us,
+            condition: None,
+        }
+    }
+
     /// The telemetry samples this row stands for, in the order a link delivers them (the IMU
     /// last, so that it sees the others fresh). The vehicle counts as armed throughout.
     pub fn samples(&self, first: bool) -> impl Iterator<Item = Sample> {
