@@ -18,6 +18,8 @@ enum Command {
     Inject(nfft::cli::inject::InjectArgs),
     /// Fly the paper's experiment on the embedded vehicle, with and without the bridge.
     Demo(nfft::cli::demo::DemoArgs),
+    /// Reproduce the paper's Table I and Figs. 5–7 in simulation, plus a Monte-Carlo campaign.
+    Evaluate(nfft::cli::evaluate::EvaluateArgs),
     /// Re-run the estimator offline on a recorded .tlog and report what it identified.
     Replay(nfft::cli::replay::ReplayArgs),
     /// Fly the embedded vehicle on random trajectories at several winds, writing training data for `nfft train`.
@@ -42,6 +44,7 @@ fn main() -> anyhow::Result<()> {
         Command::Replay(args) => nfft::cli::replay::main(args),
         Command::Record(args) => nfft::cli::record::main(args),
         Command::Train(args) => nfft::cli::train::main(args),
+        Command::Evaluate(args) => nfft::cli::evaluate::main(args),
         Command::Bench { json } => {
             let report = nfft::bench::run_all();
             if json {

@@ -27,12 +27,18 @@ fn peak_errors(truth: &[TruthRow], from_us: u64, to_us: u64) -> PeakErrorDeg {
         .iter()
         .filter(|r| r.time_us >= from_us && r.time_us <= to_us)
     {
-        let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
-        peak.roll = peak.roll.max(er.abs().to_degrees());
-        peak.pitch = peak.pitch.max(ep.abs().to_degrees());
-        peak.yaw = peak.yaw.max(ey.abs().to_degrees());
+        let (er, ep, ey) = attitude_error_deg(r);
+        peak.roll = peak.roll.max(er.abs());
+        peak.pitch = peak.pitch.max(ep.abs());
+        peak.yaw = peak.yaw.max(ey.abs());
     }
     peak
+}
+
+/// Roll, pitch and yaw of the attitude error target⁻¹·actual, degrees.
+pub fn attitude_error_deg(r: &TruthRow) -> (f64, f64, f64) {
+    let (er, ep, ey) = (r.attitude_target.inverse() * r.attitude).euler_angles();
+    (er.to_degrees(), ep.to_degrees(), ey.to_degrees())
 }
 
 /// Peak |roll|, |pitch|, |yaw| of the attitude error (target⁻¹·actual, as Euler angles) from

@@ -2,7 +2,9 @@
 //! weights file, load it back through the estimator's own loader and score it.
 
 use std::collections::BTreeMap;
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -107,31 +109,39 @@ pub fn run(job: &TrainJob) -> anyhow::Result<TrainReport> {
 
     let started = Instant::now();
     let epochs = job.daiml.epochs;
-    // A live line on a terminal; in a log, one line per 100 epochs.
+    // A progress bar on a terminal; in a log, one line per 100 epochs.
     let tty = std::io::stderr().is_terminal();
-    let trained = daiml::train(&sets, &val_sets, layout.width(), &job.daiml, |e| {
-        if job.progress && (tty || e.epoch % 100 == 0) {
-            let v = e
-                .val_mse
-                .map(|v| format!("{v:.3}"))
-                .unwrap_or_else(|| "-".into());
-            eprint!(
-                "{}nfft train: epoch {:>5}/{epochs}  train MSE {:8.3} N²  disc CE {:5.3}  val MSE {:>8} N²  {:5.1} s {}",
-                if tty { "\r" } else { "" },
-                e.epoch,
-                e.train_mse,
-                e.disc_ce,
-                v,
-                started.elapsed().as_secs_f64(),
-                if tty { "" } else { "\n" }
-            );
-            let _ = std::io::stderr().flush();
+    let bar = if job.progress && tty {
+        let b = ProgressBar::with_draw_target(Some(epochs as u64), ProgressDrawTarget::stderr());
+        if let Ok(style) =
+            ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} epochs {msg}")
+        {
+            b.set_style(style.progress_chars("=> "));
         }
-    })?;
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let trained = daiml::train(&sets, &val_sets, layout.width(), &job.daiml, |e| {
+        let v = e
+            .val_mse
+            .map(|v| format!("{v:.3}"))
+            .unwrap_or_else(|| "-".into());
+        let line = format!(
+            "train MSE {:.3} N², disc CE {:.3}, val MSE {v} N²",
+            e.train_mse, e.disc_ce
+        );
+        if job.progress && !tty && e.epoch % 100 == 0 {
+            eprintln!("nfft train: epoch {}/{epochs}: {line}", e.epoch);
+        }
+        bar.set_position(e.epoch as u64);
+        if e.val_mse.is_some() {
+            bar.set_message(line);
+        }
+    });
+    bar.finish_and_clear();
+    let trained = trained?;
     let train_seconds = started.elapsed().as_secs_f64();
-    if job.progress && tty {
-        eprintln!();
-    }
 
     let cfg = &job.daiml;
     let mut extra = BTreeMap::new();
