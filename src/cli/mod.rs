@@ -5,6 +5,8 @@ pub mod demo;
 pub mod evaluate;
 pub mod inject;
 pub mod link_args;
+pub mod record;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod train;
