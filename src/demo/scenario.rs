@@ -226,7 +226,10 @@ impl Scenario {
                 .unwrap_or(truth.state.position_ned_m),
             None => sim.fc().position.pos_target(),
         };
-        let row = TruthRow::of(sim, self.phase == Phase::Rectangle, self.failure_on, target);
+        let mut row = TruthRow::of(sim, self.phase == Phase::Rectangle, self.failure_on, target);
+        // On the vehicle's clock, as the onset and the bridge's events are (the embedded
+        // vehicle's clock runs ahead of its simulator's by the boot time).
+        row.time_us = now;
         self.truth.push(row);
     }
 }
