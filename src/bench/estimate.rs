@@ -39,7 +39,6 @@ fn octo() -> VehicleParams {
         inertia_kgm2: Matrix3::from_diagonal(&Vector3::new(0.75, 0.75, 1.35)),
         motor_time_constant_s: 0.04,
         thrust_curve: Box::new(MotThrustCurve::default()),
-        rotor_drag_k: 0.0,
     }
 }
 

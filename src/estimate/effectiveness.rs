@@ -213,24 +213,7 @@ impl EffectivenessEstimator {
         u: &[f64; MAX_MOTORS],
         rpm: Option<&RpmEvidence>,
     ) -> Result<EtaEstimate, EffectivenessError> {
-        self.update_with_yaw_drag(dt_s, y, u, &[0.0; MAX_MOTORS], rpm)
-    }
-
-    /// `update` with each rotor's column extended by `yaw_drag[i]`, the yaw moment its
-    /// momentum drag makes at its present thrust (N·m): column i = u_i·B0_i + yaw_drag_i·e_Y,
-    /// so η_i = 0 takes the rotor's drag away with its thrust. `y` must then be the residual
-    /// against a nominal model that includes Σ yaw_drag (the caller subtracts it). With the
-    /// continuous law the drag term is not used.
-    pub fn update_with_yaw_drag(
-        &mut self,
-        dt_s: f64,
-        y: &Vector4<f64>,
-        u: &[f64; MAX_MOTORS],
-        yaw_drag: &[f64; MAX_MOTORS],
-        rpm: Option<&RpmEvidence>,
-    ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
-        let w_yaw = self.cfg.row_weights[3];
         let mut decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
         // A motor whose rpm starts (or stops) saying "failed" marks a change point: the data
         // from before it describes another vehicle and would drag the fit (a dead rotor cannot
@@ -246,22 +229,9 @@ impl EffectivenessEstimator {
         }
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
-            let di = if yaw_drag[i].is_finite() {
-                yaw_drag[i]
-            } else {
-                0.0
-            };
-            self.sum_b[i] = decay * self.sum_b[i] + dt_s * (u[i] * wy + di * w_yaw * y[3]);
+            self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
             for j in 0..m {
-                let dj = if yaw_drag[j].is_finite() {
-                    yaw_drag[j]
-                } else {
-                    0.0
-                };
-                // cᵢᵀ W cⱼ with cᵢ = uᵢ·B0ᵢ + dᵢ·e_Y.
-                let cross = u[i] * dj * self.wb0[i][3] + di * u[j] * self.wb0[j][3];
-                self.sum_m[i][j] = decay * self.sum_m[i][j]
-                    + dt_s * (u[i] * u[j] * self.g0[i][j] + cross + di * dj * w_yaw);
+                self.sum_m[i][j] = decay * self.sum_m[i][j] + dt_s * u[i] * u[j] * self.g0[i][j];
             }
         }
         let iterations = match self.cfg.method {
@@ -341,33 +311,40 @@ impl EffectivenessEstimator {
         )?;
         let mut iterations = report.iterations;
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
-        // their estimate towards 1 by about γ/(2M_ii). Each motor the ℓ1 solution puts below ζ
-        // is re-estimated by the same least squares without its ℓ1 term, one at a time with the
-        // others held at their ℓ1 values; selection stays the ℓ1 one, the level becomes
-        // unbiased. One at a time because two selected rotors of one spin on one diagonal have
-        // the same thrust and yaw columns: re-fitted jointly without ℓ1, a transient could split
-        // one rotor's loss between them and name the healthy one (Monte Carlo: motor 3 failing
-        // at 3 m/s put motor 6 at 0.39 for 95 ms).
-        self.debiased = self.eta_bar;
+        // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
+        // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
+        // held at their ℓ1 value; selection stays the ℓ1 one, the level becomes unbiased.
+        let mut debias = [0.0; MAX_MOTORS];
+        let mut any = false;
+        let mut lo_d = [0.0; MAX_MOTORS];
+        let mut hi_d = [0.0; MAX_MOTORS];
         for i in 0..m {
-            if 1.0 + self.eta_bar[i] >= self.cfg.zeta || self.hess[i][i] <= 0.0 {
-                continue;
-            }
-            let mut gi = -2.0 * self.sum_b[i];
+            let selected = 1.0 + self.eta_bar[i] < self.cfg.zeta;
+            any |= selected;
+            debias[i] = self.eta_bar[i];
+            lo_d[i] = if selected { -1.0 } else { self.eta_bar[i] };
+            hi_d[i] = if selected { 0.0 } else { self.eta_bar[i] };
+            g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { gamma[i] };
             if let Some(ev) = rpm {
                 if ev.eta[i].is_finite() {
-                    gi -= 2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
+                    g[i] -=
+                        2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
                 }
             }
-            let coupling: f64 = (0..m)
-                .filter(|&j| j != i)
-                .map(|j| self.hess[i][j] * self.eta_bar[j])
-                .sum();
-            let v = -(gi + coupling) / self.hess[i][i];
-            if v.is_finite() {
-                self.debiased[i] = v.clamp(-1.0, 0.0);
-            }
-            iterations += 1;
+        }
+        if any {
+            iterations += box_qp::solve(
+                m,
+                &self.hess,
+                &g[..m],
+                &lo_d[..m],
+                &hi_d[..m],
+                &mut debias[..m],
+            )?
+            .iterations;
+            self.debiased = debias;
+        } else {
+            self.debiased = self.eta_bar;
         }
         Ok(iterations)
     }

@@ -127,9 +127,6 @@ pub struct Estimator {
     last_measurement: Option<ResidualMeasurement>,
     counters: Counters,
     moment_filter_s: f64,
-    /// Per rotor (x, y) position (m) and maximum thrust (N), from B0, for the drag yaw term.
-    rotor_xy_tmax: [[f64; 3]; MAX_MOTORS],
-    rotor_drag_k: f64,
 }
 
 impl Estimator {
@@ -160,11 +157,6 @@ impl Estimator {
         if h == 0 || h > MAX_H {
             return Err(EstimatorError::BasisSize(h));
         }
-        let rotor_drag_k = if vehicle.rotor_drag_k.is_finite() {
-            vehicle.rotor_drag_k.max(0.0)
-        } else {
-            0.0
-        };
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
@@ -175,16 +167,8 @@ impl Estimator {
             adaptation.set_prior(&prior);
         }
         let moment_filter_s = cfg.residual.moment_filter_s;
-        let mut rotor_xy_tmax = [[0.0; 3]; MAX_MOTORS];
-        for (i, c) in cols.iter().enumerate() {
-            if c[0] > 0.0 {
-                rotor_xy_tmax[i] = [c[2] / c[0], -c[1] / c[0], c[0]];
-            }
-        }
         Ok(Estimator {
             moment_filter_s,
-            rotor_xy_tmax,
-            rotor_drag_k,
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), m),
             adaptation,
@@ -261,26 +245,10 @@ impl Estimator {
         let rpm = z
             .rpm
             .map(|r| self.rpm.evidence(z.dt_s, &r, &z.u_lagged, &self.last.eta));
-        // Each rotor's momentum-drag yaw moment, −k·√T·(x·v_y − y·v_x) in body axes (ground
-        // velocity: the wind is unknown), and the healthy sum the nominal model expects.
-        let mut yaw_drag = [0.0; MAX_MOTORS];
-        let mut y_eta = y_eta;
-        if self.rotor_drag_k > 0.0 {
-            let v = z.body_to_ned.inverse_transform_vector(&z.velocity_ned_mps);
-            for i in 0..m {
-                let [x, yy, tmax] = self.rotor_xy_tmax[i];
-                let t = (z.u_filtered[i] * tmax).max(0.0);
-                yaw_drag[i] = -self.rotor_drag_k * t.sqrt() * (x * v.y - yy * v.x);
-                y_eta[3] -= yaw_drag[i];
-            }
-        }
-        match self.effectiveness.update_with_yaw_drag(
-            z.dt_s,
-            &y_eta,
-            &z.u_filtered,
-            &yaw_drag,
-            rpm.as_ref(),
-        ) {
+        match self
+            .effectiveness
+            .update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref())
+        {
             Ok(eta) => {
                 est.eta = eta.shaped;
                 est.eta_raw = eta.raw;

@@ -75,9 +75,6 @@ pub struct VehicleParams {
     pub motor_time_constant_s: f64,
     /// Turns PWM outputs into thrust fractions.
     pub thrust_curve: Box<dyn PwmToThrust + Send + Sync>,
-    /// Rotor momentum drag, N per (m/s·√N): each rotor drags −k·v·√T (SITL's model). In
-    /// forward flight it makes a yaw moment that changes when a rotor stops; 0: not modelled.
-    pub rotor_drag_k: f64,
 }
 
 impl VehicleParams {
@@ -94,7 +91,6 @@ impl VehicleParams {
             // A rotor without lag (0 in the file) still takes one IMU sample to show.
             motor_time_constant_s: tau.max(1e-3),
             thrust_curve: Box::new(*vehicle.output_chain()),
-            rotor_drag_k: vehicle.aero.rotor_drag_k,
         }
     }
 

@@ -41,8 +41,12 @@ pub struct EventDetector {
 /// How long a crossing of ζ must hold before it is an event.
 pub const DEFAULT_CONFIRM_MS: u64 = 50;
 
-/// How long after an identification a further one needs the stronger evidence of ξ.
+/// How long after an identification a further one needs stronger evidence.
 pub const DEFAULT_SETTLE_MS: u64 = 1000;
+
+/// That evidence: η̂ below this fraction of ξ. The deepest transient dips of healthy rotors in
+/// the Monte-Carlo campaign were 0.39 and 0.40 (ξ = 0.45); a second complete failure reads ~0.
+pub const SECOND_FAILURE_XI_FRACTION: f64 = 0.5;
 
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
@@ -57,15 +61,15 @@ impl EventDetector {
         }
     }
 
-    /// For `settle_ms` after a motor is identified, another one is identified only below ξ
-    /// (eq. 24's "failed" threshold) instead of ζ. Why: a rotor's failure transient shakes the
-    /// estimates of the rotors that share its thrust and yaw columns (the opposite rotor of the
-    /// same spin on its diagonal): in the Monte-Carlo campaign motor 3 failing at 3 m/s held
-    /// motor 6 at 0.55–0.6 for 100 ms, motor 4 at 10 m/s motor 5 at 0.57–0.65. A second
-    /// complete failure falls below ξ anyway; a second partial one is reported once the first
-    /// has settled. The allocation is not gated: it follows the shaped η̂ throughout.
-    pub fn with_second_failure_threshold(mut self, xi: f64, settle_ms: u64) -> Self {
-        self.xi = xi.min(self.zeta);
+    /// For `settle_ms` after a motor is identified, another one is identified only below
+    /// `threshold` (below ξ, eq. 24's "failed" level) instead of ζ. Why: a rotor's failure
+    /// transient shakes the estimates of the rotors that share its thrust and yaw columns (the
+    /// opposite rotor of the same spin on its diagonal): in the Monte-Carlo campaign motor 3
+    /// failing at 3 m/s put motor 6 at 0.39 for ~100 ms, motor 4 at 10 m/s motor 5 at 0.40 for
+    /// ~120 ms. A second complete failure falls to ~0 anyway; a second partial one is reported
+    /// once the first has settled. The allocation is not gated: it follows η̂ throughout.
+    pub fn with_second_failure_threshold(mut self, threshold: f64, settle_ms: u64) -> Self {
+        self.xi = threshold.min(self.zeta);
         self.settle_ms = settle_ms;
         self
     }

@@ -209,8 +209,10 @@ impl Pipeline {
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
-            detector: EventDetector::new(zeta, cfg.confirm_ms)
-                .with_second_failure_threshold(xi, super::events::DEFAULT_SETTLE_MS),
+            detector: EventDetector::new(zeta, cfg.confirm_ms).with_second_failure_threshold(
+                xi * super::events::SECOND_FAILURE_XI_FRACTION,
+                super::events::DEFAULT_SETTLE_MS,
+            ),
             xi,
             events: Vec::new(),
             known_eta: None,

@@ -91,7 +91,6 @@ pub fn vehicle() -> VehicleParams {
         inertia_kgm2: inertia(),
         motor_time_constant_s: TAU_MOTOR_S,
         thrust_curve: Box::new(MotThrustCurve::default()),
-        rotor_drag_k: 0.0,
     }
 }
 
