@@ -4,6 +4,7 @@
 pub mod clock;
 pub mod decode;
 pub mod ingest;
+pub mod rate;
 pub mod request;
 pub mod streams;
 pub mod task;
@@ -14,6 +15,7 @@ pub use decode::{
     PositionSample, RawSample, SampleData, ServoSample,
 };
 pub use ingest::{IngestCounters, Sample, TelemetryIngest};
+pub use rate::{RateMonitor, SlowStream};
 pub use request::{request_streams, RequestError, RequestTarget, StreamGrant};
 pub use streams::{interval_us, Stream, StreamHealth, StreamMonitor, StreamProblem, ALL_STREAMS};
 pub use task::{spawn_telemetry, TelemetryConfig, TelemetryHealth};

@@ -9,6 +9,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 use super::ingest::{IngestCounters, Sample, TelemetryIngest};
+use super::rate::{RateMonitor, SlowStream};
 use super::request::{request_streams, RequestTarget, StreamGrant};
 use super::streams::{Stream, StreamMonitor, StreamProblem};
 use crate::link::tlog_writer::unix_time_us;
@@ -54,6 +55,8 @@ pub struct TelemetryHealth {
     pub grants: Vec<StreamGrant>,
     /// The latest request failure, said in full.
     pub request_error: Option<String>,
+    /// Streams arriving below 3/4 of their granted rate (vehicle clock, `rate.rs`).
+    pub slow_streams: Vec<SlowStream>,
 }
 
 /// Spawns the task. Samples go to `samples`; when that receiver is dropped the task ends.
@@ -82,6 +85,7 @@ async fn run(
         config.stale_after.as_micros() as u64,
     ));
     let mut lagged = 0u64;
+    let mut rates = RateMonitor::default();
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     let mut last_problems: Vec<StreamProblem> = Vec::new();
     let mut requested_for_open = 0u32;
@@ -91,6 +95,22 @@ async fn run(
             r = inbound.recv() => match r {
                 Ok(frame) => {
                     if let Some(sample) = ingest.step(frame.host_time_us, &frame.message) {
+                        let id = mavlink::Message::message_id(&frame.message);
+                        if let Some(changed) = rates.observe(id, sample.time_boot_us) {
+                            let slow: Vec<SlowStream> = rates.slow().collect();
+                            for s in slow.iter().filter(|_| changed) {
+                                tracing::warn!("telemetry: {s}: the estimator runs on fewer samples");
+                                // The operator hears it too (issue 6: status on every change).
+                                let _ = link.try_send(crate::link::messages::statustext(
+                                    mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_WARNING,
+                                    &format!("NFFT: {s}"),
+                                ));
+                            }
+                            if changed && slow.is_empty() {
+                                tracing::info!("telemetry: every stream at its granted rate");
+                            }
+                            health_tx.send_modify(|h| h.slow_streams = slow);
+                        }
                         if samples.send(sample).await.is_err() {
                             return;
                         }
@@ -127,6 +147,7 @@ async fn run(
                 health_tx.send_modify(|h| match result {
                     Ok(grants) => {
                         tracing::info!("telemetry: {} streams granted", grants.len());
+                        rates.set_grants(&grants);
                         h.grants = grants;
                         h.request_error = None;
                     }
