@@ -40,7 +40,8 @@ const ONSET_S: f64 = 16.0;
 const FAILED_MOTOR: usize = 6;
 /// NFFT_TIMEOUT in params/sitl-octa.parm / lua/nfft_mixer.lua's default.
 const WATCHDOG_S: f64 = 0.5;
-const RESTORED_TEXT: &str = "nominal mixer restored";
+/// What lua/nfft_mixer.lua says when its watchdog reverts (not the bridge's own STATUSTEXT).
+const RESTORED_TEXT: &str = "nominal mixer restored: no valid frame";
 
 /// The bench flies one flight at a time: the machine's cores are shared.
 static BENCH: Mutex<()> = Mutex::new(());
