@@ -12,8 +12,8 @@ use crate::allocate::attainable;
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use crate::allocate::trim::{fit_trim, TrimLimits};
 use crate::allocate::{
-    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, Decision, MaxAuthority,
-    MinimumNormYaw, ProgramSettings,
+    ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, BaselineSettings, Decision,
+    MaxAuthority, Method, MinimumNormYaw, ProgramSettings, Px4Reinvert,
 };
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
@@ -31,6 +31,16 @@ pub enum PipelineError {
     Estimator(#[from] EstimatorError),
     #[error("allocation setup: {0}")]
     Allocation(String),
+}
+
+/// Which allocation turns B = B0·diag(η̂) into the mixer (`nfft evaluate` compares them).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AllocationMethod {
+    /// Eq. 32–33 for thrust, roll and pitch, the minimum-norm yaw column (the bridge's).
+    #[default]
+    MaxAuthority,
+    /// PX4's handling: a motor below ξ has its column zeroed, the rest pseudo-inverted.
+    Px4Reinvert,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -63,6 +73,7 @@ pub struct PipelineConfig {
     pub moment_trim_min_room: f64,
     /// A trim that moved less than this on every axis is not a change, N·m.
     pub moment_trim_change_nm: f64,
+    pub allocation: AllocationMethod,
 }
 
 impl Default for PipelineConfig {
@@ -79,6 +90,7 @@ impl Default for PipelineConfig {
             moment_trim_max_fraction: 0.5,
             moment_trim_min_room: 0.25,
             moment_trim_change_nm: 0.02,
+            allocation: AllocationMethod::MaxAuthority,
         }
     }
 }
@@ -104,7 +116,7 @@ pub struct Pipeline {
     make_estimator: Box<dyn Fn() -> Result<Estimator, EstimatorError> + Send>,
     altitude_m: f64,
     flying: bool,
-    allocator: Allocator<MinimumNormYaw<MaxAuthority>>,
+    allocator: Allocator<Box<dyn Method + Send>>,
     gains: AxisGains,
     b0: ActuationMatrix,
     b: ActuationMatrix,
@@ -124,6 +136,8 @@ pub struct Pipeline {
     latest: Option<Estimate>,
     detector: EventDetector,
     events: Vec<IdentificationEvent>,
+    /// η given from outside (`nfft evaluate`'s omniscient controller), replacing η̂ for the mixer.
+    known_eta: Option<[f64; MAX_MOTORS]>,
 }
 
 impl Pipeline {
@@ -158,12 +172,19 @@ impl Pipeline {
             }),
             min_room_fraction: cfg.moment_trim_min_room,
         };
-        // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
-        let allocator = Allocator::new(
-            MinimumNormYaw::new(program),
-            Some(nominal_a),
-            AllocatorSettings::default(),
-        );
+        let method: Box<dyn Method + Send> = match cfg.allocation {
+            // Eq. 32–33 for thrust, roll and pitch; the minimum-norm yaw column (allocate/yaw_column.rs).
+            AllocationMethod::MaxAuthority => Box::new(MinimumNormYaw::new(program)),
+            AllocationMethod::Px4Reinvert => Box::new(Px4Reinvert::new(
+                &b0,
+                BaselineSettings {
+                    hover_thrust_n: vehicle.mass_kg() * GRAVITY_MSS,
+                    max_condition: ProgramSettings::default().max_condition,
+                },
+                xi,
+            )),
+        };
+        let allocator = Allocator::new(method, Some(nominal_a), AllocatorSettings::default());
         let nominal = vehicle.nominal_factors();
         let gains =
             AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
@@ -191,7 +212,20 @@ impl Pipeline {
             detector: EventDetector::new(zeta, cfg.confirm_ms),
             xi,
             events: Vec::new(),
+            known_eta: None,
         })
+    }
+
+    /// Makes the mixer follow `eta` (index i = motor i+1) instead of the estimate, from the next
+    /// `allocate` on; `None` goes back to η̂. The estimator and its events run on regardless.
+    pub fn set_known_effectiveness(&mut self, eta: Option<&[f64]>) {
+        self.known_eta = eta.map(|e| {
+            let mut k = [1.0; MAX_MOTORS];
+            for (k, &e) in k.iter_mut().zip(e) {
+                *k = e.clamp(0.0, 1.0);
+            }
+            k
+        });
     }
 
     pub fn nominal_table(&self) -> &FactorTable {
@@ -325,6 +359,9 @@ impl Pipeline {
             if !self.detector.is_degraded(i) {
                 *e = 1.0;
             }
+        }
+        if let Some(known) = self.known_eta {
+            eta = known;
         }
         let est = &Estimate { eta, ..*est };
         let changed =
