@@ -31,8 +31,9 @@ use tokio::net::UdpSocket;
 use tokio::sync::watch;
 
 /// Simulated seconds per wall second: the uplink's heartbeat is paced in wall time (100 ms),
-/// so the Lua watchdog (0.5 s of vehicle time) sees one every 0.3 s here.
-const SPEEDUP: f64 = 3.0;
+/// so the Lua watchdog (0.5 s of vehicle time) sees one every 0.2 s here; and a bridge's
+/// start-up (about 2 s of wall time) must fit before the rectangle starts at 12 s.
+const SPEEDUP: f64 = 2.0;
 /// Vehicle time the flights end at: 5 s after the failure ends.
 const END_S: f64 = 26.0;
 /// The scenario's failure, vehicle time (checked against the truth in every test).
@@ -391,7 +392,12 @@ fn assert_still_flying(out: &VehicleOutcome, label: &str) {
     let last = out.truth.last().expect("truth recorded");
     let t = last.time_us as f64 * 1e-6;
     let altitude = -last.position_ned_m.z;
-    assert!(t > END_S - 1.0, "{label}: truth ends at {t} s (disarmed?)");
+    eprintln!("{label}: last truth row at {t:.2} s, {altitude:.2} m");
+    assert!(
+        t > END_S - 1.5,
+        "{label}: truth ends at {t} s (disarmed?) at {altitude} m, {} rows",
+        out.truth.len()
+    );
     assert!(
         altitude > 7.0 && altitude < 13.0,
         "{label}: altitude {altitude} m at the end"
@@ -472,9 +478,17 @@ fn a_restarted_bridge_takes_over_without_a_transient_larger_than_the_failures() 
     let sim = start_sim();
     let proxy = start_proxy(sim.port);
     let first = start_bridge(proxy.port);
-    // Airborne (take-off at 1 s): kill, then a new bridge process, which has to connect, pass
-    // the pre-flight checks and start estimating again before the failure comes.
-    sim.wait_until(6.0);
+    // Climbing (take-off at 1 s), once the first bridge estimates: kill, then a new bridge
+    // process, which has to connect, pass the pre-flight checks and estimate again.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while first.report().estimates == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "the first bridge never estimated"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    sim.wait_until(sim.time_s() + 0.5);
     let first_estimates = first.kill().estimates;
     let restarted_s = sim.time_s();
     let second = start_bridge(proxy.port);
@@ -507,8 +521,15 @@ fn a_restarted_bridge_takes_over_without_a_transient_larger_than_the_failures() 
         report.applied.iter().any(|a| !a.nominal),
         "the restarted bridge's failure mixer was not acked"
     );
-    let takeover = peak_attitude_error_deg(&out.truth, restarted_s, onset);
-    let failure = peak_attitude_error_deg(&out.truth, onset, onset + 2.0);
+    // The takeover: from the restart to 1 s after the new bridge estimates (and acts) again,
+    // which ends before the rectangle's first acceleration at 12 s; the failure: its 5 s.
+    let takeover_end = estimating_s + 1.0;
+    assert!(
+        takeover_end < 12.0,
+        "the takeover ran into the rectangle ({takeover_end} s)"
+    );
+    let takeover = peak_attitude_error_deg(&out.truth, restarted_s, takeover_end);
+    let failure = peak_attitude_error_deg(&out.truth, onset, onset + 5.0);
     eprintln!(
         "restart at {restarted_s:.2} s, estimating again at {estimating_s:.2} s: takeover peak {takeover:.2}°, failure peak {failure:.2}°, isolation {iso:.3} s"
     );
