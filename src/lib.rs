@@ -17,6 +17,7 @@ pub mod cli;
 pub mod demo;
 pub mod estimate;
 pub mod evaluate;
+pub mod learn;
 pub mod link;
 pub mod model;
 pub mod plot;
