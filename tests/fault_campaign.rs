@@ -394,7 +394,7 @@ fn assert_still_flying(out: &VehicleOutcome, label: &str) {
     let altitude = -last.position_ned_m.z;
     eprintln!("{label}: last truth row at {t:.2} s, {altitude:.2} m");
     assert!(
-        t > END_S - 1.5,
+        t > END_S - 0.5,
         "{label}: truth ends at {t} s (disarmed?) at {altitude} m, {} rows",
         out.truth.len()
     );
