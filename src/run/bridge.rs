@@ -268,7 +268,10 @@ async fn estimator_task(
         }
         if let Some(cmd) = command {
             report.mixers += 1;
-            if let crate::allocate::Decision::DroppedAxis(axis) = cmd.decision {
+            // A trim-only update repeats the last solve's decision; it was announced then.
+            if let (false, crate::allocate::Decision::DroppedAxis(axis)) =
+                (cmd.trim_only, cmd.decision)
+            {
                 let _ = link.try_send(statustext(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     &format!("NFFT: {axis} no longer controllable, dropped"),

@@ -108,6 +108,8 @@ pub struct MixerCommand {
     /// The moment (N·m, body roll/pitch/yaw) the thrust column makes at hover thrust: minus
     /// the disturbance it cancels.
     pub trim_nm: Vector3<f64>,
+    /// Only the trim moved: the allocation (and `decision`) are the previous solve's.
+    pub trim_only: bool,
 }
 
 pub struct Pipeline {
@@ -129,6 +131,8 @@ pub struct Pipeline {
     last_alloc_us: Option<u64>,
     allocated_eta: [f64; MAX_MOTORS],
     allocated_trim: Vector3<f64>,
+    /// The last solve's decision, which a trim-only update carries on.
+    last_decision: Decision,
     trimmed: AllocationMatrix,
     trim_limits: TrimLimits,
     /// ξ of eq. 24: a failed motor whose raw η̂ is back above it is coming back.
@@ -206,6 +210,7 @@ impl Pipeline {
             last_alloc_us: None,
             allocated_eta: [1.0; MAX_MOTORS],
             allocated_trim: Vector3::zeros(),
+            last_decision: Decision::Applied,
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
@@ -407,6 +412,7 @@ impl Pipeline {
                 eta: est.eta,
                 nominal: true,
                 trim_nm: Vector3::zeros(),
+                trim_only: false,
             });
         }
         // A trim alone re-uses the checked allocation; only a new η̂ re-solves.
@@ -416,9 +422,10 @@ impl Pipeline {
                     self.b[(r, i)] = self.b0[(r, i)] * est.eta[i].clamp(0.0, 1.0);
                 }
             }
-            self.allocator.step(&self.b)
+            self.last_decision = self.allocator.step(&self.b);
+            self.last_decision
         } else {
-            Decision::Applied
+            self.last_decision
         };
         let current = self.allocator.current()?;
         let untrimmed = table_for(&current.a, &self.gains).ok()?;
@@ -456,6 +463,7 @@ impl Pipeline {
             eta: est.eta,
             nominal: false,
             trim_nm: trim,
+            trim_only: !changed,
         })
     }
 }
