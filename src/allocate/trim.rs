@@ -37,14 +37,7 @@ pub fn fit_trim(
     limits: &TrimLimits,
     out: &mut AllocationMatrix,
 ) -> Option<Vector3<f64>> {
-    let mut d = bounded_moment(
-        d,
-        &Envelope {
-            torque_nm: limits.max_nm,
-            ..*envelope
-        },
-        1.0,
-    );
+    let mut d = bounded_moment(d, &limits.max_nm);
     for _ in 0..5 {
         if !trim_thrust_column(a, &d, thrust_ref_n, out) {
             return None;
@@ -63,12 +56,11 @@ pub fn fit_trim(
     None
 }
 
-/// `d` with each axis bounded to `fraction` of the envelope's moment on that axis (zero on a
-/// dropped axis) and non-finite axes zeroed.
-pub fn bounded_moment(d: &Vector3<f64>, envelope: &Envelope, fraction: f64) -> Vector3<f64> {
+/// `d` with each axis bounded to ±`max_nm` on that axis and non-finite axes zeroed.
+pub fn bounded_moment(d: &Vector3<f64>, max_nm: &[f64; 3]) -> Vector3<f64> {
     let mut out = Vector3::zeros();
     for k in 0..3 {
-        let lim = (envelope.torque_nm[k] * fraction).max(0.0);
+        let lim = max_nm[k].max(0.0);
         if d[k].is_finite() && lim.is_finite() {
             out[k] = d[k].clamp(-lim, lim);
         }
@@ -126,13 +118,70 @@ mod tests {
     }
 
     #[test]
-    fn bounds_follow_the_envelope_and_drop_non_finite_axes() {
-        let env = Envelope {
-            thrust_max_n: 200.0,
-            hover_thrust_n: 90.0,
-            torque_nm: [2.0, 2.0, 0.0],
-        };
-        let b = bounded_moment(&Vector3::new(5.0, f64::NAN, 1.0), &env, 0.5);
+    fn bounds_cap_each_axis_and_drop_non_finite_ones() {
+        let b = bounded_moment(&Vector3::new(5.0, f64::NAN, 1.0), &[1.0, 1.0, 0.0]);
         assert_eq!(b, Vector3::new(1.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn a_fitted_trim_keeps_every_motor_in_range_and_room_on_every_axis() {
+        use crate::allocate::reference_frames::with_effectiveness;
+        use crate::allocate::{Allocator, AllocatorSettings, MaxAuthority, ProgramSettings};
+        let v = Vehicle::load("params/octocopter.toml").unwrap();
+        let b0 = v.b0();
+        let program = MaxAuthority::new(
+            &b0,
+            ProgramSettings {
+                hover_throttle: v.hover_thrust_fraction(),
+                ..ProgramSettings::default()
+            },
+        )
+        .unwrap();
+        let nominal = program.nominal().clone();
+        let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
+        let mut eta = [1.0; 8];
+        eta[5] = 0.0;
+        alloc.step(&with_effectiveness(&b0, &eta));
+        let current = alloc.current().unwrap();
+        let thrust = v.mass_kg() * crate::model::vehicle::GRAVITY_MSS;
+        let limits = TrimLimits {
+            max_nm: [5.0, 5.0, 5.0],
+            min_room_fraction: 0.25,
+        };
+        let mut out = current.a.clone();
+        // No disturbance, no trim.
+        let none = fit_trim(
+            &current.a,
+            &current.envelope,
+            &Vector3::zeros(),
+            thrust,
+            &limits,
+            &mut out,
+        );
+        assert_eq!(none, Some(Vector3::zeros()));
+        // A yaw disturbance far beyond the motors' reach is halved until it fits.
+        let big = Vector3::new(0.0, 0.0, 50.0);
+        let made = fit_trim(
+            &current.a,
+            &current.envelope,
+            &big,
+            thrust,
+            &limits,
+            &mut out,
+        )
+        .unwrap();
+        assert!(made.z < 0.0 && made.z > -50.0, "{made}");
+        let reach = attainable(&out, thrust, 1e-9);
+        assert!(reach.thrust_feasible);
+        for k in 0..3 {
+            let need = current.envelope.torque_nm[k] * 0.25;
+            assert!(
+                reach.positive_nm[k] >= need && reach.negative_nm[k] >= need,
+                "{reach:?}"
+            );
+        }
+        // The thrust column makes exactly the trim at the reference thrust.
+        let ba = &with_effectiveness(&b0, &eta) * &out;
+        assert!((ba[(3, 0)] * thrust - made.z).abs() < 1e-9);
     }
 }

@@ -30,7 +30,7 @@ pub struct EventDetector {
     zeta: f64,
     confirm_ms: u64,
     /// Within `settle_ms` of another motor's identification, a new one needs η̂ below this.
-    xi: f64,
+    second_threshold: f64,
     settle_ms: u64,
     last_identified_ms: Option<u64>,
     degraded: [bool; MAX_MOTORS],
@@ -53,7 +53,7 @@ impl EventDetector {
         EventDetector {
             zeta,
             confirm_ms,
-            xi: zeta,
+            second_threshold: zeta,
             settle_ms: 0,
             last_identified_ms: None,
             degraded: [false; MAX_MOTORS],
@@ -69,7 +69,7 @@ impl EventDetector {
     /// ~120 ms. A second complete failure falls to ~0 anyway; a second partial one is reported
     /// once the first has settled. The allocation is not gated: it follows η̂ throughout.
     pub fn with_second_failure_threshold(mut self, threshold: f64, settle_ms: u64) -> Self {
-        self.xi = threshold.min(self.zeta);
+        self.second_threshold = threshold.min(self.zeta);
         self.settle_ms = settle_ms;
         self
     }
@@ -90,7 +90,7 @@ impl EventDetector {
             .is_some_and(|t| time_boot_ms < t + self.settle_ms);
         for (i, &e) in eta_raw.iter().enumerate().take(MAX_MOTORS) {
             let threshold = if settling && !self.degraded[i] {
-                self.xi
+                self.second_threshold
             } else {
                 self.zeta
             };

@@ -428,9 +428,8 @@ impl Pipeline {
             self.last_decision
         };
         let current = self.allocator.current()?;
-        let untrimmed = table_for(&current.a, &self.gains).ok()?;
+        let mut table = table_for(&current.a, &self.gains).ok()?;
         let mut trim = Vector3::zeros();
-        let mut table = untrimmed;
         if trim_on {
             let thrust_ref = self.mass_kg * GRAVITY_MSS;
             if let Some(made) = fit_trim(
