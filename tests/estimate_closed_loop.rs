@@ -2,7 +2,9 @@
 //! the ArduCopter-faithful controller and mixer) flying params/octocopter.toml, the estimator
 //! fed its telemetry at ArduPilot-like rates, and the allocation (src/allocate, eq. 32–33)
 //! re-mixing from η̂ at 10 Hz as in the paper (§IV-A), the failed motor's row kept nominal.
-//! Seeded and in simulated time: the figures are deterministic.
+//! As the bridge does (run/pipeline.rs), an ambiguous estimate is not acted on and the
+//! excitation of estimate/excitation.rs is added to the position controller's feed-forward
+//! until it resolves. Seeded and in simulated time: the figures are deterministic.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -11,8 +13,8 @@ use nfft::allocate::factors::{keep_failed_rows_nominal, table_for};
 use nfft::allocate::reference_frames::with_effectiveness;
 use nfft::allocate::{Allocator, AllocatorSettings, AxisGains, MaxAuthority, ProgramSettings};
 use nfft::estimate::{
-    AttitudeSample, Estimate, Estimator, EstimatorConfig, ImuSample, MotorOutputs, MotorSample,
-    RpmSample, Sample, VehicleParams, VelocitySample,
+    AttitudeSample, Estimate, Estimator, EstimatorConfig, Excitation, ImuSample, MotorOutputs,
+    MotorSample, RpmSample, Sample, VehicleParams, VelocitySample,
 };
 use nfft::model::{FactorTable, Vehicle, MAX_MOTORS};
 use nfft::sim::{
@@ -51,6 +53,10 @@ pub fn estimator_config(vehicle: &Vehicle) -> EstimatorConfig {
             cfg.neural_fly.q = v[7];
         }
     }
+    if let Ok(t) = std::env::var("NFFT_AMB") {
+        cfg.effectiveness.ambiguity_separation = t.parse().unwrap();
+        cfg.excitation.enabled = cfg.effectiveness.ambiguity_separation > 0.0;
+    }
     cfg
 }
 
@@ -67,6 +73,8 @@ pub struct Flight {
     pub reallocate: bool,
     /// Replace the trajectory by a figure-8 (aggressive nominal flight).
     pub figure8: Option<(f64, f64)>,
+    /// Excite while the identification is ambiguous (estimate/excitation.rs).
+    pub excite: bool,
 }
 
 impl Flight {
@@ -81,6 +89,7 @@ impl Flight {
             failures: Vec::new(),
             reallocate: true,
             figure8: None,
+            excite: true,
         }
     }
 
@@ -111,6 +120,8 @@ pub struct Record {
     pub tilt_deg: f64,
     /// Thrust fraction of each motor's current PWM.
     pub u: [f64; MAX_MOTORS],
+    /// The excitation was running.
+    pub exciting: bool,
 }
 
 pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
@@ -149,11 +160,9 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             yaw_rad: 0.0,
         });
     }
-    let mut est = Estimator::new(
-        VehicleParams::from_vehicle(&vehicle),
-        estimator_config(&vehicle),
-    )
-    .expect("estimator");
+    let cfg = estimator_config(&vehicle);
+    let mut excitation = Excitation::new(cfg.excitation.clone());
+    let mut est = Estimator::new(VehicleParams::from_vehicle(&vehicle), cfg).expect("estimator");
 
     let b0 = vehicle.b0();
     let program = MaxAuthority::new(
@@ -216,8 +225,12 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             specific_force_mps2: tel.specific_force_body_mps2,
             gyro_rps: tel.gyro_body_radps,
         }));
-        // The allocation follows η̂ at 10 Hz (the paper's Lua-side limit).
-        if f.reallocate && t_us >= last_alloc_us + 100_000 {
+        if f.excite {
+            sim.set_accel_offset_ned(excitation.step(t_us, e.ambiguous));
+        }
+        // The allocation follows η̂ at 10 Hz (the paper's Lua-side limit), unless it is
+        // ambiguous.
+        if f.reallocate && !e.ambiguous && t_us >= last_alloc_us + 100_000 {
             last_alloc_us = t_us;
             if e.eta != applied_eta {
                 applied_eta = e.eta;
@@ -250,18 +263,21 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             eta_true: truth.eta,
             tilt_deg: z.z.clamp(-1.0, 1.0).acos().to_degrees(),
             u,
+            exciting: excitation.active(),
         });
     }
 }
 
+/// Exactly `failed` (0-based) below ξ, every other motor above ζ, and not ambiguous.
 fn identified(e: &Estimate, failed: &[usize]) -> bool {
-    (0..M).all(|i| {
-        if failed.contains(&i) {
-            e.eta[i] <= 0.0
-        } else {
-            e.eta[i] >= 1.0
-        }
-    })
+    !e.ambiguous
+        && (0..M).all(|i| {
+            if failed.contains(&i) {
+                e.eta[i] <= 0.0
+            } else {
+                e.eta[i] >= 1.0
+            }
+        })
 }
 
 /// Isolation time after a single complete failure of `motor` (0-based) at `at_s`; the share of
@@ -452,49 +468,71 @@ fn allocation_keeps_all_axes(vehicle: &Vehicle, a: usize, b: usize) -> bool {
 
 #[test]
 fn closed_loop_double_failures_where_the_allocation_keeps_control() {
-    // Every pair the allocation can still fly on all four axes, except the two opposite
-    // outboard CCW diagonals (3+6, 4+5): in steady hover the loss of one produces exactly the
-    // residual of the other, so no estimator can separate them without excitation, and in
-    // 20 s of hover the estimator named the wrong motors for both (docs/estimator.md). The
-    // inboard CW pairs 1+2 and 7+8 are ambiguous the same way, but the closed loop's own
-    // motion separates them (isolated in 0.30 and 0.35 s), so they are tested.
+    // Every pair the allocation can still fly on all four axes. Four of them are ambiguous in
+    // steady hover: the opposite same-spin pairs 3+6 / 4+5 (outboard CCW) and 1+2 / 7+8
+    // (inboard CW) each produce the other's residual. The estimator reports that ambiguity,
+    // the mixer stays as it is, and the excitation separates them (docs/estimator.md).
     let vehicle = octocopter();
-    let unobservable = [(3, 6), (4, 5)];
+    let at = 6.0013;
     let mut report = Vec::new();
+    let mut excitation_s = Vec::new();
     for a in 1..=M {
         for b in a + 1..=M {
-            if unobservable.contains(&(a, b)) {
-                continue;
-            }
             if !allocation_keeps_all_axes(&vehicle, a, b) {
                 println!("motors {a} + {b}: the allocation gives up an axis; not tested");
                 continue;
             }
             let mut f = Flight::hover(1400 + (a * 8 + b) as u64)
-                .fail(a, 6.0013, 0.0)
-                .fail(b, 6.0013, 0.0);
-            f.duration_s = 8.0;
+                .fail(a, at, 0.0)
+                .fail(b, at, 0.0);
+            f.duration_s = 9.0;
             let mut iso = None;
+            let (mut excited_s, mut tilt, mut last_n, mut last_ok) = (0.0, 0.0f64, 0, 0);
             fly(&f, |r| {
-                if r.t_s >= 6.0013 && iso.is_none() && identified(&r.est, &[a - 1, b - 1]) {
-                    iso = Some(r.t_s - 6.0013);
+                if r.t_s < at {
+                    return;
+                }
+                let ok = identified(&r.est, &[a - 1, b - 1]);
+                if iso.is_none() && ok {
+                    iso = Some(r.t_s - at);
+                }
+                if r.exciting {
+                    excited_s += 1.0 / 400.0;
+                }
+                tilt = tilt.max(r.tilt_deg);
+                if r.t_s >= f.duration_s - 1.0 {
+                    last_n += 1;
+                    last_ok += usize::from(ok);
                 }
             });
+            let held = last_ok as f64 / last_n.max(1) as f64;
             println!(
-                "motors {a} + {b}: isolated in {:?} s",
-                iso.map(|t| (t * 1000.0).round() / 1000.0)
+                "motors {a} + {b}: isolated in {:?} s, excited {excited_s:.2} s, peak tilt {tilt:.1}°, identified {:.0} % of the last second",
+                iso.map(|t| (t * 1000.0).round() / 1000.0),
+                100.0 * held
             );
-            report.push(((a, b), iso));
+            report.push(((a, b), iso, held, tilt));
+            excitation_s.push(((a, b), excited_s));
         }
     }
     let missed: Vec<_> = report
         .iter()
-        .filter(|(_, t)| t.is_none_or(|t| t > 1.0))
+        .filter(|(_, t, _, _)| t.is_none_or(|t| t > 1.0))
         .collect();
+    let worst = report.iter().filter_map(|r| r.1).fold(0.0f64, f64::max);
     println!(
-        "{} pairs tested, {} not isolated within 1 s: {missed:?}",
+        "{} pairs tested, worst isolation {worst:.3} s, {} not isolated within 1 s: {missed:?}",
         report.len(),
         missed.len()
     );
+    assert!(report.len() >= 24, "only {} pairs flyable", report.len());
     assert!(missed.is_empty(), "not isolated within 1 s: {missed:?}");
+    // The four pairs that steady hover cannot separate were separated by the excitation.
+    for pair in [(1, 2), (7, 8), (3, 6), (4, 5)] {
+        let excited = excitation_s.iter().find(|(p, _)| *p == pair).map(|e| e.1);
+        assert!(
+            excited.is_some_and(|s| s > 0.5),
+            "{pair:?}: excitation {excited:?} s"
+        );
+    }
 }

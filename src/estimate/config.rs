@@ -97,6 +97,10 @@ pub struct EffectivenessConfig {
     pub epsilon: f64,
     /// Initial P_η of the continuous law, times identity.
     pub p0: f64,
+    /// The identification turns ambiguous when its separation (`EtaEstimate::separation`)
+    /// falls below half of this, and unambiguous again above it. While ambiguous the
+    /// allocation does not act on it and the bridge excites the vehicle to resolve it.
+    pub ambiguity_separation: f64,
 }
 
 impl Default for EffectivenessConfig {
@@ -105,13 +109,14 @@ impl Default for EffectivenessConfig {
             method: EffectivenessMethod::L1Exact,
             forgetting_rate_per_s: 5.0,
             l1_weight: 0.34,
-            row_weights: [0.15, 4.0, 4.0, 10.0],
+            row_weights: [0.15, 4.0, 4.0, 40.0],
             zeta: 0.75,
             xi: 0.45,
             ridge: 1e-6,
             continuous_l1_weight: 0.1,
             epsilon: 1e-2,
             p0: 0.05,
+            ambiguity_separation: 0.25,
         }
     }
 }
@@ -179,6 +184,40 @@ impl Default for NeuralFlyConfig {
     }
 }
 
+/// The excitation that resolves an ambiguous identification (estimate/excitation.rs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExcitationConfig {
+    pub enabled: bool,
+    /// Horizontal acceleration added to the feed-forward, m/s² (tilt ≈ amplitude/g).
+    pub amplitude_mps2: f64,
+    /// Turns per second of its direction.
+    pub frequency_hz: f64,
+    /// Ramp in, s.
+    pub ramp_s: f64,
+    /// Kept up (fading) this long after the last ambiguous update, s.
+    pub hold_s: f64,
+    /// Longest excitation for one ambiguity, s; after it the mixer stays nominal.
+    pub max_s: f64,
+}
+
+impl Default for ExcitationConfig {
+    fn default() -> Self {
+        ExcitationConfig {
+            enabled: true,
+            amplitude_mps2: 1.0,
+            frequency_hz: 2.0,
+            ramp_s: 0.2,
+            hold_s: 0.5,
+            max_s: 6.0,
+        }
+    }
+}
+
+/// The largest excitation accepted: ArduCopter's feed-forward is a position-controller input,
+/// and 3 m/s² (17° of tilt) is already a manoeuvre, not a probe.
+pub const MAX_EXCITATION_MPS2: f64 = 3.0;
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
@@ -186,6 +225,7 @@ pub struct EstimatorConfig {
     pub effectiveness: EffectivenessConfig,
     pub rpm: RpmConfig,
     pub neural_fly: NeuralFlyConfig,
+    pub excitation: ExcitationConfig,
 }
 
 impl EstimatorConfig {
@@ -290,6 +330,7 @@ impl EstimatorConfig {
         non_negative("effectiveness.continuous_l1_weight", e.continuous_l1_weight)?;
         positive("effectiveness.epsilon", e.epsilon)?;
         positive("effectiveness.p0", e.p0)?;
+        non_negative("effectiveness.ambiguity_separation", e.ambiguity_separation)?;
         let p = &self.rpm;
         non_negative("rpm.rpm_at_full_thrust", p.rpm_at_full_thrust)?;
         positive("rpm.relative_weight", p.relative_weight)?;
@@ -306,6 +347,23 @@ impl EstimatorConfig {
         positive("neural_fly.r", n.r)?;
         positive("neural_fly.q", n.q)?;
         positive("neural_fly.p0", n.p0)?;
+        let x = &self.excitation;
+        if !(x.amplitude_mps2.is_finite()
+            && x.amplitude_mps2 > 0.0
+            && x.amplitude_mps2 <= MAX_EXCITATION_MPS2)
+        {
+            return Err((
+                "excitation.amplitude_mps2",
+                format!(
+                    "expected a number in (0, {MAX_EXCITATION_MPS2}], got {}",
+                    x.amplitude_mps2
+                ),
+            ));
+        }
+        positive("excitation.frequency_hz", x.frequency_hz)?;
+        positive("excitation.ramp_s", x.ramp_s)?;
+        positive("excitation.hold_s", x.hold_s)?;
+        positive("excitation.max_s", x.max_s)?;
         let bound = n.q / (2.0 * n.lambda_per_s);
         if n.p0 > bound {
             return Err((

@@ -36,6 +36,14 @@ pub struct EtaEstimate {
     pub shaped: [f64; MAX_MOTORS],
     /// Active-set iterations of the solve (0 for the continuous law).
     pub iterations: usize,
+    /// How much worse the best explanation that clears every suspected motor fits, relative
+    /// to the data the best fit leaves unexplained (`ambiguity_separation`); +∞ when no motor
+    /// is suspected, or with the continuous law.
+    pub separation: f64,
+    /// The data cannot tell the suspected motors from another set of them: `separation`
+    /// fell below half of `EffectivenessConfig::ambiguity_separation` and has not yet risen
+    /// above it.
+    pub ambiguous: bool,
 }
 
 /// Eq. 24.
@@ -134,7 +142,14 @@ pub struct EffectivenessEstimator {
     wb0: [[f64; 4]; MAX_MOTORS],
     sum_m: Hessian,
     sum_b: [f64; MAX_MOTORS],
+    /// Σ yᵀWy with the same forgetting: with sum_m and sum_b it gives the least-squares
+    /// residual of any η̄, which the ambiguity test compares.
+    sum_yy: f64,
     eta_bar: [f64; MAX_MOTORS],
+    /// The alternative of the ambiguity test (warm start of its solve).
+    alternative: [f64; MAX_MOTORS],
+    separation: f64,
+    ambiguous: bool,
     continuous: ContinuousLaw,
     hess: Hessian,
     lin: [f64; MAX_MOTORS],
@@ -181,7 +196,11 @@ impl EffectivenessEstimator {
             wb0,
             sum_m: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             sum_b: [0.0; MAX_MOTORS],
+            sum_yy: 0.0,
             eta_bar: [0.0; MAX_MOTORS],
+            alternative: [0.0; MAX_MOTORS],
+            separation: f64::INFINITY,
+            ambiguous: false,
             continuous,
             hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             lin: [0.0; MAX_MOTORS],
@@ -198,7 +217,11 @@ impl EffectivenessEstimator {
     pub fn reset(&mut self) {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
+        self.sum_yy = 0.0;
         self.eta_bar = [0.0; MAX_MOTORS];
+        self.alternative = [0.0; MAX_MOTORS];
+        self.separation = f64::INFINITY;
+        self.ambiguous = false;
         self.debiased = [0.0; MAX_MOTORS];
         self.rpm_flagged = 0;
         self.continuous.reset();
@@ -227,6 +250,9 @@ impl EffectivenessEstimator {
             decay = 0.0;
             self.rpm_flagged = flagged;
         }
+        let w = self.cfg.row_weights;
+        let yy: f64 = (0..4).map(|r| w[r] * y[r] * y[r]).sum();
+        self.sum_yy = decay * self.sum_yy + dt_s * yy;
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
             self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
@@ -240,6 +266,8 @@ impl EffectivenessEstimator {
                 self.continuous
                     .step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
                 self.debiased = self.eta_bar;
+                self.separation = f64::INFINITY;
+                self.ambiguous = false;
                 0
             }
         };
@@ -247,6 +275,8 @@ impl EffectivenessEstimator {
             raw: [1.0; MAX_MOTORS],
             shaped: [1.0; MAX_MOTORS],
             iterations,
+            separation: self.separation,
+            ambiguous: self.ambiguous,
         };
         for i in 0..m {
             let eta = 1.0 + self.debiased[i];
@@ -309,7 +339,7 @@ impl EffectivenessEstimator {
             &hi[..m],
             &mut self.eta_bar[..m],
         )?;
-        let mut iterations = report.iterations;
+        let mut iterations = report.iterations + self.test_ambiguity()?;
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
         // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
         // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
@@ -347,6 +377,77 @@ impl EffectivenessEstimator {
             self.debiased = self.eta_bar;
         }
         Ok(iterations)
+    }
+
+    /// The ambiguity test (docs/estimator.md, "Ambiguous failures"). The same QP is solved
+    /// again with every motor the ℓ1 solution suspects (η̂ < ζ) held healthy. Its objective can
+    /// only be higher; by how much, relative to the least-squares residual the best fit leaves,
+    /// is the evidence that the suspected motors and no others lost their thrust. Some sets of
+    /// rotors produce the same wrench at a steady command (on the octocopter, the opposite
+    /// same-spin pairs 3+6 and 4+5, and 1+2 and 7+8), so in steady hover that evidence is nil
+    /// however long the data: only a varied command separates them.
+    fn test_ambiguity(&mut self) -> Result<usize, EffectivenessError> {
+        let m = self.m;
+        let suspected: [bool; MAX_MOTORS] =
+            std::array::from_fn(|i| i < m && 1.0 + self.eta_bar[i] < self.cfg.zeta);
+        // A lone suspect is never ambiguous: with every thrust entry of B0 positive, the losses
+        // of other motors reproduce one rotor's column only if that rotor's position and yaw
+        // sign are a convex mix of theirs, which no rotor of the shipped layouts is.
+        // Tested on one alone, the ratio reads the noise: in 7.5 m/s of turbulent flight a
+        // dead motor 6, never in doubt, scored 0.1–0.3.
+        if suspected.iter().filter(|&&s| s).count() < 2 {
+            self.separation = f64::INFINITY;
+            self.ambiguous = false;
+            return Ok(0);
+        }
+        let mut lo = [-1.0; MAX_MOTORS];
+        let hi = [0.0; MAX_MOTORS];
+        for i in 0..m {
+            if suspected[i] {
+                lo[i] = 0.0;
+                self.alternative[i] = 0.0;
+            }
+        }
+        let report = box_qp::solve(
+            m,
+            &self.hess,
+            &self.lin[..m],
+            &lo[..m],
+            &hi[..m],
+            &mut self.alternative[..m],
+        )?;
+        let objective = |x: &[f64; MAX_MOTORS]| -> f64 {
+            (0..m)
+                .map(|i| {
+                    let hx: f64 = (0..m).map(|j| self.hess[i][j] * x[j]).sum();
+                    x[i] * (0.5 * hx + self.lin[i])
+                })
+                .sum()
+        };
+        let residual = {
+            let x = &self.eta_bar;
+            let quad: f64 = (0..m)
+                .map(|i| x[i] * (0..m).map(|j| self.sum_m[i][j] * x[j]).sum::<f64>())
+                .sum();
+            let lin: f64 = (0..m).map(|i| self.sum_b[i] * x[i]).sum();
+            self.sum_yy - 2.0 * lin + quad
+        };
+        // Noise keeps the residual away from 0 in flight; the floor keeps a noiseless
+        // replay from dividing by it.
+        let floor = 1e-6 * self.sum_yy + 1e-12;
+        let gap = (objective(&self.alternative) - objective(&self.eta_bar)).max(0.0);
+        self.separation = gap / residual.max(floor);
+        if !self.separation.is_finite() {
+            self.separation = f64::INFINITY;
+        }
+        // Hysteresis: a separation that hovers about one threshold would toggle the mixer.
+        let exit = self.cfg.ambiguity_separation;
+        if self.separation < 0.5 * exit {
+            self.ambiguous = true;
+        } else if self.separation > exit {
+            self.ambiguous = false;
+        }
+        Ok(report.iterations)
     }
 
     /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a

@@ -14,6 +14,7 @@ pub mod box_qp;
 pub mod config;
 pub mod continuous;
 pub mod effectiveness;
+pub mod excitation;
 pub mod neural_fly;
 pub mod nfft;
 pub mod residual;
@@ -21,7 +22,8 @@ pub mod safetensors;
 pub mod sample;
 pub mod thrust_curve;
 
-pub use config::EstimatorConfig;
+pub use config::{EstimatorConfig, ExcitationConfig};
+pub use excitation::Excitation;
 pub use nfft::{Estimate, Estimator, EstimatorError, Status};
 pub use residual::{Skip, VehicleParams};
 pub use sample::{

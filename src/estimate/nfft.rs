@@ -73,6 +73,12 @@ pub struct Estimate {
     /// unexplained, low-passed: aerodynamic moments such as the asymmetric rotor drag of a
     /// vehicle with a dead motor in forward flight.
     pub moment_disturbance_nm: Vector3<f64>,
+    /// Another set of motors explains the residual about as well as the suspected ones
+    /// (`EffectivenessEstimator`'s ambiguity test): η̂ is not to be acted on until the
+    /// vehicle's motion separates them (estimate/excitation.rs).
+    pub ambiguous: bool,
+    /// The ambiguity test's separation (+∞ when no motor is suspected).
+    pub separation: f64,
     pub status: Status,
 }
 
@@ -87,6 +93,8 @@ impl Estimate {
             residual_force_ned_n: Vector3::zeros(),
             residual_wrench: Vector4::zeros(),
             moment_disturbance_nm: Vector3::zeros(),
+            ambiguous: false,
+            separation: f64::INFINITY,
             status: Status::Held,
         }
     }
@@ -252,6 +260,8 @@ impl Estimator {
             Ok(eta) => {
                 est.eta = eta.shaped;
                 est.eta_raw = eta.raw;
+                est.ambiguous = eta.ambiguous;
+                est.separation = eta.separation;
             }
             Err(e) => {
                 self.effectiveness.reset();
@@ -260,6 +270,8 @@ impl Estimator {
                 est.eta = [1.0; MAX_MOTORS];
                 est.eta_raw = [1.0; MAX_MOTORS];
                 est.moment_disturbance_nm = Vector3::zeros();
+                est.ambiguous = false;
+                est.separation = f64::INFINITY;
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }
         }

@@ -16,6 +16,7 @@ use crate::allocate::{
     MaxAuthority, Method, MinimumNormYaw, ProgramSettings, Px4Reinvert,
 };
 use crate::estimate::config::EstimatorConfig;
+use crate::estimate::excitation::Excitation;
 use crate::estimate::nfft::{Estimate, Estimator, EstimatorError, Status};
 use crate::estimate::residual::VehicleParams;
 use crate::estimate::sample as es;
@@ -142,6 +143,9 @@ pub struct Pipeline {
     events: Vec<IdentificationEvent>,
     /// η given from outside (`nfft evaluate`'s omniscient controller), replacing η̂ for the mixer.
     known_eta: Option<[f64; MAX_MOTORS]>,
+    /// Excites the vehicle while the identification is ambiguous; its current output, NED m/s².
+    excitation: Excitation,
+    excitation_ned: Vector3<f64>,
 }
 
 impl Pipeline {
@@ -156,6 +160,7 @@ impl Pipeline {
         let m = vehicle.motor_count();
         // The estimator's prior on the drag basis comes from the vehicle file's aero model.
         let est = est.with_vehicle_drag_prior(vehicle);
+        let excitation = Excitation::new(est.excitation.clone());
         let v = vehicle.clone();
         let make_estimator =
             Box::new(move || Estimator::new(VehicleParams::from_vehicle(&v), est.clone()));
@@ -221,6 +226,8 @@ impl Pipeline {
             xi,
             events: Vec::new(),
             known_eta: None,
+            excitation,
+            excitation_ned: Vector3::zeros(),
         })
     }
 
@@ -265,6 +272,8 @@ impl Pipeline {
             if let Ok(e) = (self.make_estimator)() {
                 self.estimator = e;
             }
+            self.excitation.reset();
+            self.excitation_ned = Vector3::zeros();
             self.allocated_eta = [1.0; MAX_MOTORS];
         }
         self.flying = flying;
@@ -324,11 +333,17 @@ impl Pipeline {
         let est = self.estimator.update(&sample);
         if matches!(est.status, Status::Updated | Status::Reset(_)) {
             self.latest = Some(est);
-            self.detector.observe(
-                est.time_us / 1000,
-                &est.eta_raw[..self.motor_count],
-                &mut self.events,
-            );
+            // An ambiguous η̂ names one of several sets of motors that fit equally: it is neither
+            // reported nor acted on, and the excitation runs until the data tells them apart.
+            let ambiguous = est.ambiguous && self.known_eta.is_none();
+            if !ambiguous {
+                self.detector.observe(
+                    est.time_us / 1000,
+                    &est.eta_raw[..self.motor_count],
+                    &mut self.events,
+                );
+            }
+            self.excitation_ned = self.excitation.step(est.time_us, ambiguous);
             Some(est)
         } else {
             None
@@ -340,16 +355,30 @@ impl Pipeline {
         out.append(&mut self.events);
     }
 
+    /// Whether the excitation of an ambiguous identification is running.
+    pub fn exciting(&self) -> bool {
+        self.excitation.active()
+    }
+
     /// The NED acceleration offset for the position controller: −φâ/m (eq. 25's −φâ: the
-    /// thrust must supply what the residual force takes away), bounded.
+    /// thrust must supply what the residual force takes away) plus the excitation of an
+    /// ambiguous identification, bounded. `None` when there is nothing to send.
     pub fn feedforward_ned_mps2(&self, est: &Estimate) -> Option<Vector3<f64>> {
-        if !self.cfg.feedforward {
+        let exciting = self.excitation.active();
+        if !self.cfg.feedforward && !exciting {
             return None;
         }
-        let a = -est.residual_force_ned_n / self.mass_kg;
-        if !a.iter().all(|v| v.is_finite()) {
-            return None;
+        let mut a = Vector3::zeros();
+        if self.cfg.feedforward {
+            a = -est.residual_force_ned_n / self.mass_kg;
+            if !a.iter().all(|v| v.is_finite()) {
+                if !exciting {
+                    return None;
+                }
+                a = Vector3::zeros();
+            }
         }
+        a += self.excitation_ned;
         let n = a.norm();
         Some(if n > self.cfg.feedforward_max_mps2 {
             a * (self.cfg.feedforward_max_mps2 / n)
@@ -361,6 +390,10 @@ impl Pipeline {
     /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
     pub fn allocate(&mut self, est: &Estimate) -> Option<MixerCommand> {
         let m = self.motor_count;
+        // The mixer in use stays until the identification is unambiguous (see `push`).
+        if est.ambiguous && self.known_eta.is_none() {
+            return None;
+        }
         // Only confirmed failures reach the mixer; an unconfirmed dip counts as healthy.
         let mut eta = est.eta;
         for (i, e) in eta.iter_mut().enumerate().take(m) {
