@@ -15,11 +15,13 @@ use crate::demo::figures::save_demo_pngs;
 use crate::demo::metrics::{attitude_error_deg, flight_metrics, FlightMetrics};
 use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
 use crate::estimate::config::EstimatorConfig;
+use crate::evaluate::paper::PaperScenario;
 use crate::link::{LinkAddress, LinkConfig, VehicleRequirements};
 use crate::model::Vehicle;
 use crate::run::bridge::{run_bridge_logged, BridgeConfig, BridgeReport};
 use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogRow, EstimateLogger};
 use crate::run::PipelineConfig;
+use crate::sim::WindConfig;
 use crate::sitl::runner::{serve, RunnerConfig, RunnerStats};
 use crate::sitl::SitlEndpoint;
 use crate::telemetry::TelemetryConfig;
@@ -42,9 +44,34 @@ pub struct DemoArgs {
     /// Estimator tuning (TOML); built-in defaults when absent.
     #[arg(long)]
     pub estimator: Option<PathBuf>,
+    /// A trained φ (nfft-phi-v1 safetensors, `nfft train`) in place of the estimator's
+    /// basis, e.g. params/phi-octocopter-h6.safetensors; the rest of the tuning is unchanged.
+    #[arg(long)]
+    pub phi: Option<PathBuf>,
+    /// Fly in still air instead of the paper scenario's outdoor wind.
+    #[arg(long)]
+    pub calm: bool,
     /// Fly only the flight with the bridge.
     #[arg(long)]
     pub no_baseline: bool,
+}
+
+/// The air the demo flies in: the evaluation's outdoor day (evaluate/paper.rs, a steady
+/// 2 m/s plus 0.5 m/s gusts; the paper flew outdoors at 7.5 m/s ground speed), or still air.
+pub fn demo_wind(calm: bool) -> WindConfig {
+    if calm {
+        WindConfig::default()
+    } else {
+        PaperScenario::default().wind
+    }
+}
+
+/// `--phi`: the trained basis replaces whatever `weights_file` the tuning named (found as
+/// given, else beside the crate, like the other shipped files).
+pub fn apply_phi(cfg: &mut EstimatorConfig, phi: Option<&std::path::Path>) {
+    if let Some(p) = phi {
+        cfg.neural_fly.weights_file = resolve(p).to_string_lossy().into_owned();
+    }
 }
 
 /// What the simulator thread hands back: the truth and the failure onset.
@@ -59,6 +86,7 @@ struct Flight {
 }
 
 fn sim_args(args: &DemoArgs) -> SimArgs {
+    let wind = demo_wind(args.calm);
     SimArgs {
         vehicle: args.vehicle.clone(),
         parm_files: vec![PathBuf::from("params/sitl-octa.parm")],
@@ -66,8 +94,8 @@ fn sim_args(args: &DemoArgs) -> SimArgs {
         listen: "127.0.0.1:0".parse().expect("literal address"),
         speedup: args.speedup,
         seed: args.seed,
-        wind: None,
-        gusts: 0.0,
+        wind: Some(vec![wind.steady_ned_mps.x, wind.steady_ned_mps.y]),
+        gusts: wind.turbulence_std_mps,
         duration: None,
         sysid: 1,
     }
@@ -211,7 +239,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
 }
 
 fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
-    Ok(match &args.estimator {
+    let mut cfg = match &args.estimator {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => {
             // The paper's claim is identification from the aircraft's response alone: the demo's
@@ -220,7 +248,9 @@ fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
             c.rpm.enabled = false;
             c
         }
-    })
+    };
+    apply_phi(&mut cfg, args.phi.as_deref());
+    Ok(cfg)
 }
 
 fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result<()> {
@@ -317,14 +347,26 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
         "baseline": m_base,
         "wall_s": wall.elapsed().as_secs_f64(),
         "speedup": args.speedup,
+        "wind_ned_mps": demo_wind(args.calm).steady_ned_mps.as_slice(),
+        "gusts_mps": demo_wind(args.calm).turbulence_std_mps,
+        "phi": args.phi.as_ref().map(|p| p.display().to_string()),
         "out": args.out.display().to_string(),
     });
     if args.json {
         println!("{out}");
     } else {
+        let wind = demo_wind(args.calm);
         println!(
-            "NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s",
-            cfg.failed_motor, cfg.failure_duration_s, cfg.speed_mps
+            "NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s, wind {:.1} m/s + {:.1} m/s gusts{}",
+            cfg.failed_motor,
+            cfg.failure_duration_s,
+            cfg.speed_mps,
+            wind.steady_ned_mps.norm(),
+            wind.turbulence_std_mps,
+            args.phi
+                .as_ref()
+                .map(|p| format!(", trained φ {}", p.display()))
+                .unwrap_or_default()
         );
         println!(
             "  identified motor: {:?}, isolation {:?} s, new mixer acked by Lua {:?} s after onset",

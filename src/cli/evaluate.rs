@@ -30,6 +30,10 @@ pub struct EvaluateArgs {
     /// Estimator tuning (TOML); the shipped params/estimator.toml when absent.
     #[arg(long)]
     pub estimator: Option<PathBuf>,
+    /// A trained φ (nfft-phi-v1 safetensors) in place of the estimator's basis, e.g.
+    /// params/phi-octocopter-h6.safetensors.
+    #[arg(long)]
+    pub phi: Option<PathBuf>,
     /// Seed of the paper scenario's wind and sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -52,6 +56,7 @@ fn setup(args: &EvaluateArgs) -> anyhow::Result<EvalSetup> {
     if let Some(p) = &args.estimator {
         setup.estimator = EstimatorConfig::load(&resolve(p))?;
     }
+    super::demo::apply_phi(&mut setup.estimator, args.phi.as_deref());
     if let Some(hz) = args.allocation_hz {
         anyhow::ensure!(
             hz.is_finite() && (0.1..=400.0).contains(&hz),
@@ -73,6 +78,9 @@ fn command_line(args: &EvaluateArgs) -> String {
     let mut c = String::from("cargo run --release -- evaluate");
     if args.quick {
         c.push_str(" --quick");
+    }
+    if let Some(p) = &args.phi {
+        c.push_str(&format!(" --phi {}", p.display()));
     }
     if args.seed != 1 {
         c.push_str(&format!(" --seed {}", args.seed));
