@@ -143,6 +143,13 @@ fn paper_scenario_position_error_is_lower_with_the_trained_phi() {
                 &p,
             );
             assert!(
+                p.failure_mean_m < d.failure_mean_m,
+                "{} seed {seed}, failure windows: trained φ {:.4} m against analytic {:.4} m",
+                set.key(),
+                p.failure_mean_m,
+                d.failure_mean_m
+            );
+            assert!(
                 p.mean_m < d.mean_m,
                 "{} seed {seed}: trained φ {:.4} m against analytic {:.4} m",
                 set.key(),
@@ -151,4 +158,41 @@ fn paper_scenario_position_error_is_lower_with_the_trained_phi() {
             );
         }
     }
+}
+
+fn evaluate_json(cwd: &Path, phi: Option<&str>) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"));
+    cmd.current_dir(cwd)
+        .args(["evaluate", "--quick", "--json", "--jobs", "1", "--out"])
+        .arg(cwd.join("out"));
+    if let Some(p) = phi {
+        cmd.args(["--phi", p]);
+    }
+    cmd.output().unwrap()
+}
+
+/// `nfft evaluate --phi` as a user runs it, from a directory that is not the crate's.
+#[test]
+fn evaluate_with_phi_flag_from_any_directory() {
+    let cwd = std::env::temp_dir().join(format!("nfft-learn-flight-{}", std::process::id()));
+    std::fs::create_dir_all(&cwd).unwrap();
+    let nfft_error = |out: &std::process::Output| {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["mean_position_error_m"]["nfft"].as_f64().unwrap()
+    };
+    let d = nfft_error(&evaluate_json(&cwd, None));
+    let p = nfft_error(&evaluate_json(&cwd, Some(PHI)));
+    eprintln!("nfft evaluate --quick: nfft mean position error, analytic {d:.4} m, --phi {p:.4} m");
+    assert!(p < d, "--phi {p:.4} m against analytic {d:.4} m");
+
+    let bad = evaluate_json(&cwd, Some("no-such-phi.safetensors"));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(err.contains("no-such-phi.safetensors"), "{err}");
+    let _ = std::fs::remove_dir_all(&cwd);
 }
