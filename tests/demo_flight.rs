@@ -23,8 +23,13 @@ fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
     assert_eq!(v["failed_motor"], 6);
     // The evaluation's outdoor day (docs/demo.md): both flights in wind.
     let wind = &v["wind_ned_mps"];
-    let w = (0..2).map(|i| wind[i].as_f64().unwrap().powi(2)).sum::<f64>();
-    assert!(w.sqrt() > 1.0 && v["gusts_mps"].as_f64().unwrap() > 0.0, "{wind}");
+    let w = (0..2)
+        .map(|i| wind[i].as_f64().unwrap().powi(2))
+        .sum::<f64>();
+    assert!(
+        w.sqrt() > 1.0 && v["gusts_mps"].as_f64().unwrap() > 0.0,
+        "{wind}"
+    );
     assert_eq!(v["identified_motor"], v["failed_motor"]);
     let iso = v["isolation_s"].as_f64().expect("isolated");
     assert!(iso <= 0.5, "isolation took {iso} s");
