@@ -194,5 +194,21 @@ fn evaluate_with_phi_flag_from_any_directory() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success());
     assert!(err.contains("no-such-phi.safetensors"), "{err}");
+
+    // The demo refuses it before it flies (it used to fly without its bridge).
+    let demo = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
+        .current_dir(&cwd)
+        .args([
+            "demo",
+            "--json",
+            "--no-baseline",
+            "--phi",
+            "no-such-phi.safetensors",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&demo.stderr);
+    assert!(!demo.status.success() && demo.stdout.is_empty());
+    assert!(err.contains("no-such-phi.safetensors"), "{err}");
     let _ = std::fs::remove_dir_all(&cwd);
 }

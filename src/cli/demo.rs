@@ -287,6 +287,15 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let cfg = ScenarioConfig::default();
     // Table I's peaks are over the failure event; the recovery is reported on its own.
     let window_s = cfg.failure_duration_s;
+    // A bad tuning or weights file is refused here, naming the file, not found out by a bridge
+    // that never starts while the vehicle flies on alone.
+    let vehicle = Vehicle::load(resolve(&args.vehicle))?;
+    crate::run::Pipeline::new(
+        &vehicle,
+        estimator_config(&args)?,
+        PipelineConfig::default(),
+    )
+    .context("the demo's estimator")?;
     let wall = Instant::now();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -304,7 +313,7 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let pngs = save_demo_pngs(
         &args.out,
         &with.estimates,
-        Vehicle::load(resolve(&args.vehicle))?.motor_count(),
+        vehicle.motor_count(),
         (est.effectiveness.zeta, est.effectiveness.xi),
         &with.truth,
         base.as_ref().map(|b| b.truth.as_slice()),
