@@ -224,6 +224,7 @@ async fn estimator_task(
     let mut isolated: Option<usize> = None;
     let mut last_publish = Instant::now();
     let mut recorder = RowRecorder::starting_with(nominal);
+    let mut was_exciting = false;
     while let Some(s) = samples.recv().await {
         let started = Instant::now();
         let Some(e) = pipeline.push(&s) else { continue };
@@ -249,6 +250,16 @@ async fn estimator_task(
             };
             let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_WARNING, &text));
             report.events.push(ev);
+        }
+        let exciting = pipeline.exciting();
+        if exciting != was_exciting {
+            was_exciting = exciting;
+            let text = if exciting {
+                "NFFT: failure ambiguous, exciting"
+            } else {
+                "NFFT: excitation ended"
+            };
+            let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_WARNING, text));
         }
         let iso = isolated_motor(&e);
         if iso != isolated {
