@@ -53,10 +53,6 @@ pub fn estimator_config(vehicle: &Vehicle) -> EstimatorConfig {
             cfg.neural_fly.q = v[7];
         }
     }
-    if let Ok(t) = std::env::var("NFFT_AMB") {
-        cfg.effectiveness.ambiguity_separation = t.parse().unwrap();
-        cfg.excitation.enabled = cfg.effectiveness.ambiguity_separation > 0.0;
-    }
     cfg
 }
 

@@ -25,6 +25,8 @@ fn row(t_ms: u64) -> EstimateLogRow {
         estimator_us: 12.0,
         allocation_us: f64::NAN,
         dropped: 0,
+        ambiguous: false,
+        separation: f64::INFINITY,
     }
 }
 
@@ -81,6 +83,9 @@ fn a_full_channel_drops_and_counts_rows_without_waiting() {
     // No allocation ran and no mixer is known: those cells are empty, not zero.
     assert_eq!(col(lines[5], "allocation_us"), "");
     assert_eq!(col(lines[5], "roll_1"), "");
+    // Fewer than two suspects: not ambiguous, no separation.
+    assert_eq!(col(lines[5], "ambiguous"), "0");
+    assert_eq!(col(lines[5], "separation"), "");
     std::fs::remove_file(path).unwrap();
 }
 

@@ -101,6 +101,10 @@ pub struct EffectivenessConfig {
     /// falls below half of this, and unambiguous again above it. While ambiguous the
     /// allocation does not act on it and the bridge excites the vehicle to resolve it.
     pub ambiguity_separation: f64,
+    /// A motor below ξ this long has an established failure, s ...
+    pub established_after_s: f64,
+    /// ... and its ℓ1 weight is multiplied by this (reweighted ℓ1; 1 turns it off).
+    pub established_l1_factor: f64,
 }
 
 impl Default for EffectivenessConfig {
@@ -117,6 +121,8 @@ impl Default for EffectivenessConfig {
             epsilon: 1e-2,
             p0: 0.05,
             ambiguity_separation: 0.25,
+            established_after_s: 0.3,
+            established_l1_factor: 0.3,
         }
     }
 }
@@ -331,6 +337,16 @@ impl EstimatorConfig {
         positive("effectiveness.epsilon", e.epsilon)?;
         positive("effectiveness.p0", e.p0)?;
         non_negative("effectiveness.ambiguity_separation", e.ambiguity_separation)?;
+        non_negative("effectiveness.established_after_s", e.established_after_s)?;
+        if !(e.established_l1_factor > 0.0 && e.established_l1_factor <= 1.0) {
+            return Err((
+                "effectiveness.established_l1_factor",
+                format!(
+                    "expected a number in (0, 1], got {}",
+                    e.established_l1_factor
+                ),
+            ));
+        }
         let p = &self.rpm;
         non_negative("rpm.rpm_at_full_thrust", p.rpm_at_full_thrust)?;
         positive("rpm.relative_weight", p.relative_weight)?;

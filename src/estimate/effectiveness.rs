@@ -150,6 +150,8 @@ pub struct EffectivenessEstimator {
     alternative: [f64; MAX_MOTORS],
     separation: f64,
     ambiguous: bool,
+    /// How long each motor's η̂ has been below ξ without a break, s.
+    failed_s: [f64; MAX_MOTORS],
     continuous: ContinuousLaw,
     hess: Hessian,
     lin: [f64; MAX_MOTORS],
@@ -201,6 +203,7 @@ impl EffectivenessEstimator {
             alternative: [0.0; MAX_MOTORS],
             separation: f64::INFINITY,
             ambiguous: false,
+            failed_s: [0.0; MAX_MOTORS],
             continuous,
             hess: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             lin: [0.0; MAX_MOTORS],
@@ -222,6 +225,7 @@ impl EffectivenessEstimator {
         self.alternative = [0.0; MAX_MOTORS];
         self.separation = f64::INFINITY;
         self.ambiguous = false;
+        self.failed_s = [0.0; MAX_MOTORS];
         self.debiased = [0.0; MAX_MOTORS];
         self.rpm_flagged = 0;
         self.continuous.reset();
@@ -285,6 +289,11 @@ impl EffectivenessEstimator {
             }
             out.raw[i] = eta.clamp(0.0, 1.0);
             out.shaped[i] = shape(out.raw[i], self.cfg.zeta, self.cfg.xi);
+            self.failed_s[i] = if out.raw[i] < self.cfg.xi {
+                self.failed_s[i] + dt_s
+            } else {
+                0.0
+            };
         }
         Ok(out)
     }
@@ -308,6 +317,16 @@ impl EffectivenessEstimator {
         if mean_scale > 0.0 {
             for i in 0..m {
                 gamma[i] = gamma_mean * self.sum_m[i][i].max(0.0).sqrt() / mean_scale;
+            }
+        }
+        // Reweighted ℓ1 (Candès, Wakin & Boyd 2008): a motor that has been below ξ for
+        // `established_after_s` pays less ℓ1 to stay there, so the support found holds through
+        // the re-allocation's transients instead of wandering to another set that fits the
+        // last 0.2 s about as well (double failures: held 0–100 % → 100 % of the last second).
+        // The data alone still brings a recovered motor back: the least squares want it at 1.
+        for i in 0..m {
+            if !self.ambiguous && self.failed_s[i] >= self.cfg.established_after_s {
+                gamma[i] *= self.cfg.established_l1_factor;
             }
         }
         for i in 0..m {
@@ -397,25 +416,10 @@ impl EffectivenessEstimator {
         // dead motor 6, never in doubt, scored 0.1–0.3.
         if suspected.iter().filter(|&&s| s).count() < 2 {
             self.separation = f64::INFINITY;
-            self.ambiguous = false;
+            self.settle_ambiguity(false, true);
             return Ok(0);
         }
-        let mut lo = [-1.0; MAX_MOTORS];
         let hi = [0.0; MAX_MOTORS];
-        for i in 0..m {
-            if suspected[i] {
-                lo[i] = 0.0;
-                self.alternative[i] = 0.0;
-            }
-        }
-        let report = box_qp::solve(
-            m,
-            &self.hess,
-            &self.lin[..m],
-            &lo[..m],
-            &hi[..m],
-            &mut self.alternative[..m],
-        )?;
         let objective = |x: &[f64; MAX_MOTORS]| -> f64 {
             (0..m)
                 .map(|i| {
@@ -424,6 +428,42 @@ impl EffectivenessEstimator {
                 })
                 .sum()
         };
+        let optimum = objective(&self.eta_bar);
+        // Alternative 0 clears every suspect; alternative k clears suspect k−1 alone, if it
+        // is below ξ: a wrong set that shares a motor with the right one (1, 4, 7 read for
+        // 4+5) is only caught that way.
+        let mut gap = f64::INFINITY;
+        let mut iterations = 0;
+        for k in 0..=m {
+            if k > 0 && !(suspected[k - 1] && 1.0 + self.eta_bar[k - 1] < self.cfg.xi) {
+                continue;
+            }
+            let mut lo = [-1.0; MAX_MOTORS];
+            let mut x = if k == 0 {
+                self.alternative
+            } else {
+                self.eta_bar
+            };
+            for i in 0..m {
+                if (k == 0 && suspected[i]) || k == i + 1 {
+                    lo[i] = 0.0;
+                    x[i] = 0.0;
+                }
+            }
+            iterations += box_qp::solve(
+                m,
+                &self.hess,
+                &self.lin[..m],
+                &lo[..m],
+                &hi[..m],
+                &mut x[..m],
+            )?
+            .iterations;
+            gap = gap.min((objective(&x) - optimum).max(0.0));
+            if k == 0 {
+                self.alternative = x;
+            }
+        }
         let residual = {
             let x = &self.eta_bar;
             let quad: f64 = (0..m)
@@ -435,19 +475,23 @@ impl EffectivenessEstimator {
         // Noise keeps the residual away from 0 in flight; the floor keeps a noiseless
         // replay from dividing by it.
         let floor = 1e-6 * self.sum_yy + 1e-12;
-        let gap = (objective(&self.alternative) - objective(&self.eta_bar)).max(0.0);
         self.separation = gap / residual.max(floor);
         if !self.separation.is_finite() {
             self.separation = f64::INFINITY;
         }
         // Hysteresis: a separation that hovers about one threshold would toggle the mixer.
         let exit = self.cfg.ambiguity_separation;
-        if self.separation < 0.5 * exit {
+        self.settle_ambiguity(self.separation < 0.5 * exit, self.separation > exit);
+        Ok(iterations)
+    }
+
+    /// Hysteresis on the separation.
+    fn settle_ambiguity(&mut self, enter: bool, clear: bool) {
+        if enter {
             self.ambiguous = true;
-        } else if self.separation > exit {
+        } else if clear {
             self.ambiguous = false;
         }
-        Ok(report.iterations)
     }
 
     /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a

@@ -88,6 +88,9 @@ pub struct EstimateLogRow {
     pub allocation_us: f64,
     /// Rows dropped so far because the logger was behind.
     pub dropped: u64,
+    /// The identification was ambiguous (`Estimate::ambiguous`) and its separation.
+    pub ambiguous: bool,
+    pub separation: f64,
 }
 
 impl EstimateLogRow {
@@ -100,6 +103,8 @@ impl EstimateLogRow {
             eta_raw: e.eta_raw,
             eta: e.eta,
             residual_force_ned_n: [f.x, f.y, f.z],
+            ambiguous: e.ambiguous,
+            separation: e.separation,
             table: None,
             allocation: AllocationEvent::None,
             estimator_us,
@@ -166,7 +171,16 @@ pub fn csv_header(m: usize) -> String {
     for (prefix, _) in FACTOR_COLUMNS {
         cols.extend((1..=m).map(|i| format!("{prefix}_{i}")));
     }
-    cols.extend(["estimator_us", "allocation_us", "dropped"].map(String::from));
+    cols.extend(
+        [
+            "estimator_us",
+            "allocation_us",
+            "dropped",
+            "ambiguous",
+            "separation",
+        ]
+        .map(String::from),
+    );
     cols.join(",")
 }
 
@@ -194,7 +208,13 @@ pub fn write_csv_row(out: &mut impl Write, row: &EstimateLogRow, m: usize) -> st
     } else {
         write!(out, ",")?;
     }
-    writeln!(out, ",{}", row.dropped)
+    write!(out, ",{},{}", row.dropped, u8::from(row.ambiguous))?;
+    // +∞ (no motor suspected) is written empty, like the other absent values.
+    if row.separation.is_finite() {
+        writeln!(out, ",{:.3}", row.separation)
+    } else {
+        writeln!(out, ",")
+    }
 }
 
 /// Keeps at most one row per `1 / rate_hz` of vehicle time, but always a row where the
@@ -439,6 +459,8 @@ mod tests {
             estimator_us: 3.0,
             allocation_us: f64::NAN,
             dropped: 0,
+            ambiguous: false,
+            separation: f64::INFINITY,
         }
     }
 
