@@ -16,6 +16,7 @@ fn bench_json_has_every_hot_path() {
     for key in [
         "allocation_solve_us",
         "estimator_update_us",
+        "estimator_update_ambiguous_us",
         "channel_encode_us",
         "pipeline_latency_us",
     ] {

@@ -6,6 +6,7 @@
 pub mod allocate;
 pub mod channel;
 pub mod estimate;
+pub mod estimate_ambiguous;
 pub mod pipeline;
 pub mod sim;
 pub mod stats;
@@ -38,6 +39,7 @@ pub fn run_all() -> Report {
     allocate::run(&mut report);
     channel::run(&mut report);
     estimate::run(&mut report);
+    estimate_ambiguous::run(&mut report);
     pipeline::run(&mut report);
     sim::run(&mut report);
     report
