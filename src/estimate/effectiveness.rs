@@ -36,9 +36,9 @@ pub struct EtaEstimate {
     pub shaped: [f64; MAX_MOTORS],
     /// Active-set iterations of the solve (0 for the continuous law).
     pub iterations: usize,
-    /// How much worse the best explanation that clears every suspected motor fits, relative
-    /// to the data the best fit leaves unexplained (`ambiguity_separation`); +∞ when no motor
-    /// is suspected, or with the continuous law.
+    /// How much worse the best explanation that clears the suspected motors (all of them, or
+    /// any one below ξ) fits, relative to the data the best fit leaves unexplained
+    /// (`ambiguity_separation`); +∞ with fewer than two suspects, or with the continuous law.
     pub separation: f64,
     /// The data cannot tell the suspected motors from another set of them: `separation`
     /// fell below half of `EffectivenessConfig::ambiguity_separation` and has not yet risen
@@ -358,7 +358,7 @@ impl EffectivenessEstimator {
             &hi[..m],
             &mut self.eta_bar[..m],
         )?;
-        let mut iterations = report.iterations + self.test_ambiguity()?;
+        let mut iterations = report.iterations + self.test_ambiguity();
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
         // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
         // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
@@ -399,13 +399,14 @@ impl EffectivenessEstimator {
     }
 
     /// The ambiguity test (docs/estimator.md, "Ambiguous failures"). The same QP is solved
-    /// again with every motor the ℓ1 solution suspects (η̂ < ζ) held healthy. Its objective can
-    /// only be higher; by how much, relative to the least-squares residual the best fit leaves,
-    /// is the evidence that the suspected motors and no others lost their thrust. Some sets of
+    /// again with the motors the ℓ1 solution suspects (η̂ < ζ) held healthy: all of them, and
+    /// each one below ξ alone. Each objective can only be higher; by how much at least,
+    /// relative to the least-squares residual the best fit leaves, is the evidence that the
+    /// suspected motors and no others lost their thrust. Some sets of
     /// rotors produce the same wrench at a steady command (on the octocopter, the opposite
     /// same-spin pairs 3+6 and 4+5, and 1+2 and 7+8), so in steady hover that evidence is nil
     /// however long the data: only a varied command separates them.
-    fn test_ambiguity(&mut self) -> Result<usize, EffectivenessError> {
+    fn test_ambiguity(&mut self) -> usize {
         let m = self.m;
         let suspected: [bool; MAX_MOTORS] =
             std::array::from_fn(|i| i < m && 1.0 + self.eta_bar[i] < self.cfg.zeta);
@@ -417,7 +418,7 @@ impl EffectivenessEstimator {
         if suspected.iter().filter(|&&s| s).count() < 2 {
             self.separation = f64::INFINITY;
             self.settle_ambiguity(false, true);
-            return Ok(0);
+            return 0;
         }
         let hi = [0.0; MAX_MOTORS];
         let objective = |x: &[f64; MAX_MOTORS]| -> f64 {
@@ -450,15 +451,20 @@ impl EffectivenessEstimator {
                     x[i] = 0.0;
                 }
             }
-            iterations += box_qp::solve(
+            // H restricted to fewer free variables stays positive definite, so this cannot
+            // fail where the main solve did not; if it does, that alternative is not counted
+            // rather than the whole estimate reset.
+            match box_qp::solve(
                 m,
                 &self.hess,
                 &self.lin[..m],
                 &lo[..m],
                 &hi[..m],
                 &mut x[..m],
-            )?
-            .iterations;
+            ) {
+                Ok(r) => iterations += r.iterations,
+                Err(_) => continue,
+            }
             gap = gap.min((objective(&x) - optimum).max(0.0));
             if k == 0 {
                 self.alternative = x;
@@ -482,7 +488,7 @@ impl EffectivenessEstimator {
         // Hysteresis: a separation that hovers about one threshold would toggle the mixer.
         let exit = self.cfg.ambiguity_separation;
         self.settle_ambiguity(self.separation < 0.5 * exit, self.separation > exit);
-        Ok(iterations)
+        iterations
     }
 
     /// Hysteresis on the separation.
