@@ -6,11 +6,10 @@
 //! says how many of them ran the test.
 
 use super::{time_us, Report};
-use crate::estimate::{
-    AttitudeSample, Estimator, EstimatorConfig, ImuSample, MotorOutputs, MotorSample, Sample,
-    VehicleParams, VelocitySample,
-};
+use crate::estimate::{Estimator, EstimatorConfig, Sample, VehicleParams};
+use crate::evaluate::feed::{TelemetryFeed, TelemetryRates};
 use crate::model::{Vehicle, MAX_MOTORS};
+use crate::run::pipeline::estimator_sample;
 use crate::sim::{FailureEvent, FailureScript, ImuConfig, SimConfig, SimVehicle, SimVehicleConfig};
 
 const OCTOCOPTER_TOML: &str = include_str!("../../params/octocopter.toml");
@@ -49,7 +48,8 @@ pub fn run(report: &mut Report) {
     );
 }
 
-/// The samples before the failure, and enough after it for the timed updates.
+/// The samples before the failure, and enough after it for the timed updates, as the bridge
+/// receives them (`evaluate::feed`, ArduCopter's stream rates) and hands them to the estimator.
 fn telemetry() -> Option<(Vehicle, Vec<Sample>, Vec<Sample>)> {
     let vehicle = Vehicle::from_toml_str(
         OCTOCOPTER_TOML,
@@ -71,53 +71,24 @@ fn telemetry() -> Option<(Vehicle, Vec<Sample>, Vec<Sample>)> {
             ..SimVehicleConfig::default()
         },
     );
-    let m = vehicle.motor_count();
-    let dt_us = (sim.dt_s() * 1e6).round() as u64;
+    let mut feed = TelemetryFeed::new(&TelemetryRates::default());
+    let mut rpm = [f64::NAN; MAX_MOTORS];
     let (mut before, mut after) = (Vec::new(), Vec::new());
     let needed = TIMED_UPDATES + TIMED_UPDATES / 10 + 10;
-    let mut imu_after = 0;
-    let mut k = 0u64;
+    let (mut due, mut imu_after) = (Vec::new(), 0);
     while imu_after < needed {
         sim.step();
-        let tel = sim.telemetry();
-        let t = tel.time_us;
-        let out = if (t as f64) * 1e-6 < FAIL_AT_S {
-            &mut before
-        } else {
-            &mut after
-        };
-        let every = |hz: u64| (k * dt_us) % (1_000_000 / hz) < dt_us;
-        if every(100) {
-            let mut pwm = [0u16; MAX_MOTORS];
-            for i in 0..m {
-                pwm[i] = tel.pwm_us[i].round() as u16;
-            }
-            out.push(Sample::Motors(MotorSample {
-                time_us: t,
-                outputs: MotorOutputs::PwmUs(pwm),
-            }));
-            out.push(Sample::Attitude(AttitudeSample {
-                time_us: t,
-                body_to_ned: tel.attitude,
-            }));
-        }
-        if every(50) {
-            out.push(Sample::Velocity(VelocitySample {
-                time_us: t,
-                velocity_ned_mps: tel.velocity_ned_mps,
-            }));
-        }
-        if every(400) {
-            out.push(Sample::Imu(ImuSample {
-                time_us: t,
-                specific_force_mps2: tel.specific_force_body_mps2,
-                gyro_rps: tel.gyro_body_radps,
-            }));
-            if (t as f64) * 1e-6 >= FAIL_AT_S {
-                imu_after += 1;
+        due.clear();
+        feed.due(&sim, &mut due);
+        let failed = sim.time_s() >= FAIL_AT_S;
+        for s in due.iter().filter_map(|s| estimator_sample(s, &mut rpm)) {
+            if failed {
+                imu_after += usize::from(matches!(s, Sample::Imu(_)));
+                after.push(s);
+            } else {
+                before.push(s);
             }
         }
-        k += 1;
     }
     Some((vehicle, before, after))
 }

@@ -113,6 +113,49 @@ pub struct MixerCommand {
     pub trim_only: bool,
 }
 
+/// The estimator's view of one telemetry sample; `None` for what it does not take (heartbeats,
+/// servo ports past the first). ESC telemetry comes four motors a message, so `rpm` holds the
+/// latest of every motor between messages.
+pub fn estimator_sample(s: &Sample, rpm: &mut [f64; MAX_MOTORS]) -> Option<es::Sample> {
+    let t = s.time_boot_us;
+    Some(match s.data {
+        SampleData::Imu(i) => es::Sample::Imu(es::ImuSample {
+            time_us: t,
+            specific_force_mps2: i.specific_force_body_mps2,
+            gyro_rps: i.gyro_body_radps,
+        }),
+        SampleData::Attitude(a) => es::Sample::Attitude(es::AttitudeSample {
+            time_us: t,
+            body_to_ned: a.attitude,
+        }),
+        SampleData::Position(p) => es::Sample::Velocity(es::VelocitySample {
+            time_us: t,
+            velocity_ned_mps: p.velocity_ned_mps,
+        }),
+        SampleData::Servo(sv) if sv.port == 0 => {
+            let mut pwm = [0u16; MAX_MOTORS];
+            pwm.copy_from_slice(&sv.pwm_us[..MAX_MOTORS]);
+            es::Sample::Motors(es::MotorSample {
+                time_us: t,
+                outputs: es::MotorOutputs::PwmUs(pwm),
+            })
+        }
+        SampleData::Esc(e) => {
+            let first = usize::from(e.first_motor);
+            for (k, &r) in e.rpm.iter().enumerate() {
+                if let Some(slot) = rpm.get_mut(first + k) {
+                    *slot = r;
+                }
+            }
+            es::Sample::Rpm(es::RpmSample {
+                time_us: t,
+                rpm: *rpm,
+            })
+        }
+        SampleData::Servo(_) | SampleData::Heartbeat(_) => return None,
+    })
+}
+
 pub struct Pipeline {
     estimator: Estimator,
     /// What a fresh estimator is built from at each take-off.
@@ -281,52 +324,18 @@ impl Pipeline {
 
     /// Feeds one telemetry sample; returns the estimate when it produced a new one.
     pub fn push(&mut self, s: &Sample) -> Option<Estimate> {
-        let t = s.time_boot_us;
-        let sample = match s.data {
-            SampleData::Imu(i) => es::Sample::Imu(es::ImuSample {
-                time_us: t,
-                specific_force_mps2: i.specific_force_body_mps2,
-                gyro_rps: i.gyro_body_radps,
-            }),
-            SampleData::Attitude(a) => es::Sample::Attitude(es::AttitudeSample {
-                time_us: t,
-                body_to_ned: a.attitude,
-            }),
+        match s.data {
             SampleData::Position(p) => {
                 self.altitude_m = -p.position_ned_m.z;
                 self.update_flying();
-                es::Sample::Velocity(es::VelocitySample {
-                    time_us: t,
-                    velocity_ned_mps: p.velocity_ned_mps,
-                })
-            }
-            SampleData::Servo(sv) if sv.port == 0 => {
-                let mut pwm = [0u16; MAX_MOTORS];
-                pwm.copy_from_slice(&sv.pwm_us[..MAX_MOTORS]);
-                es::Sample::Motors(es::MotorSample {
-                    time_us: t,
-                    outputs: es::MotorOutputs::PwmUs(pwm),
-                })
-            }
-            SampleData::Servo(_) => return None,
-            SampleData::Esc(e) => {
-                let first = usize::from(e.first_motor);
-                for (k, &r) in e.rpm.iter().enumerate() {
-                    if let Some(slot) = self.rpm.get_mut(first + k) {
-                        *slot = r;
-                    }
-                }
-                es::Sample::Rpm(es::RpmSample {
-                    time_us: t,
-                    rpm: self.rpm,
-                })
             }
             SampleData::Heartbeat(h) => {
                 self.armed = h.armed;
                 self.update_flying();
-                return None;
             }
-        };
+            _ => {}
+        }
+        let sample = estimator_sample(s, &mut self.rpm)?;
         if !self.flying && matches!(sample, es::Sample::Imu(_)) {
             return None;
         }
