@@ -2,6 +2,7 @@
 //! controller is not set up the way the bridge needs. Plain synchronous code over a readout.
 
 use super::params::ParamReadout;
+use crate::model::script_frame::{script_frame_of, ScriptFrame};
 use crate::model::Vehicle;
 
 /// FRAME_CLASS 17: the dynamic scripting matrix (AP_Motors_Class.h, MOTOR_FRAME_DYNAMIC_SCRIPTING_MATRIX),
@@ -20,6 +21,11 @@ pub struct VehicleRequirements {
     pub script_params: Vec<String>,
     /// `--shadow` sends nothing that changes the vehicle, so any frame class is allowed.
     pub shadow: bool,
+    /// The NFFT_FRAME the vehicle file's geometry is (None: it is none of the script's layouts,
+    /// or the requirements come from no vehicle file and the check is off).
+    pub script_frame: Option<u8>,
+    /// The vehicle file has a geometry but no NFFT_FRAME layout matches it.
+    pub unknown_frame: bool,
     /// The output chain the vehicle file assumes, and the file's name for messages. The
     /// flight controller's MOT_* must agree, or the model's thrust would be wrong.
     pub expected_output: Option<(OutputParams, String)>,
@@ -33,20 +39,25 @@ impl VehicleRequirements {
             motor_servos: (1..=motor_count as u8).collect(),
             script_params: Vec::new(),
             shadow: false,
+            script_frame: None,
+            unknown_frame: false,
             expected_output: None,
         }
     }
 
     /// What `vehicle` (loaded from `file`) needs: its motors on SERVOn for motor n, its
-    /// MOT_* chain, and the parameters lua/nfft_mixer.lua creates (NFFT_ENABLE).
+    /// MOT_* chain, and lua/nfft_mixer.lua running with the settings the bridge talks to.
     pub fn for_vehicle(vehicle: &Vehicle, file: &str, shadow: bool) -> Self {
         let chain = vehicle.output_chain();
         let motor_servos: Vec<u8> = vehicle.rotors().iter().map(|r| r.motor).collect();
+        let frame = script_frame_of(vehicle);
         Self {
             motor_count: vehicle.motor_count(),
             motor_servos: motor_servos.clone(),
-            script_params: vec!["NFFT_ENABLE".into()],
+            script_params: SCRIPT_PARAMS.iter().map(|s| s.to_string()).collect(),
             shadow,
+            script_frame: frame.map(|f| f.index),
+            unknown_frame: frame.is_none(),
             expected_output: Some((
                 OutputParams {
                     frame_class: FRAME_CLASS_DYNAMIC_SCRIPTING,
@@ -82,6 +93,10 @@ impl VehicleRequirements {
     }
 }
 
+/// Parameters lua/nfft_mixer.lua creates when it starts: their presence shows it runs, and
+/// their values say whether it listens to the bridge.
+pub const SCRIPT_PARAMS: [&str; 3] = ["NFFT_ENABLE", "NFFT_TRANSPORT", "NFFT_FRAME"];
+
 /// The output chain the model needs (MOT_* is ArduPilot's thrust curve, AP_MotorsMulticopter.cpp).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutputParams {
@@ -111,6 +126,21 @@ pub enum PreflightError {
     ScriptingOff { got: f32 },
     #[error("the bridge's Lua scripts are not running: their parameters {missing:?} are absent (are the scripts in APM/scripts/ and did they start?)")]
     ScriptsNotRunning { missing: Vec<String> },
+    #[error("NFFT_ENABLE is {got}: nfft_mixer.lua refuses every frame; set NFFT_ENABLE 1 (takes effect at once)")]
+    ScriptDisabled { got: f32 },
+    #[error("NFFT_TRANSPORT is {got} (scripting serial port only), but the bridge sends its frames in MAVLink TUNNEL: set NFFT_TRANSPORT 2 and reboot the flight controller (the script reads it at start)")]
+    ScriptTransport { got: f32 },
+    #[error("NFFT_FRAME is {got} ({got_name}), but {file} is a{article} {want_name} (NFFT_FRAME {want}): set NFFT_FRAME {want} and reboot the flight controller (the script reads it at start)")]
+    ScriptFrame {
+        got: f32,
+        got_name: &'static str,
+        want: u8,
+        want_name: &'static str,
+        article: &'static str,
+        file: String,
+    },
+    #[error("{file} is none of nfft_mixer.lua's layouts (NFFT_FRAME: octa plus, octa X, quad X, hexa X, with ArduPilot's motor order and spins), so its nominal mixer cannot be installed on the vehicle")]
+    UnknownFrame { file: String },
     #[error("motor {motor}: the vehicle file puts it on SERVO{expected}, but the vehicle drives it from {found}")]
     MotorMap {
         motor: usize,
@@ -221,6 +251,7 @@ pub fn check(
         if !missing.is_empty() {
             problems.push(PreflightError::ScriptsNotRunning { missing });
         }
+        check_script_settings(readout, req, &mut problems);
     }
 
     let pwm_min = ranged(
@@ -382,6 +413,57 @@ pub fn check(
     Ok(found)
 }
 
+/// The script's own parameters: present (else ScriptsNotRunning said so), and set so that it
+/// accepts the bridge's TUNNEL frames and reverts to this vehicle's nominal mixer.
+fn check_script_settings(
+    readout: &ParamReadout,
+    req: &VehicleRequirements,
+    problems: &mut Vec<PreflightError>,
+) {
+    let wanted = |name: &str| req.script_params.iter().any(|p| p == name);
+    if wanted("NFFT_ENABLE") {
+        if let Some(v) = readout.get("NFFT_ENABLE").filter(|v| *v != 1.0) {
+            problems.push(PreflightError::ScriptDisabled { got: v });
+        }
+    }
+    if wanted("NFFT_TRANSPORT") {
+        // 1: TUNNEL only, 2: serial port and TUNNEL (lua/nfft_mixer.md).
+        if let Some(v) = readout
+            .get("NFFT_TRANSPORT")
+            .filter(|v| *v != 1.0 && *v != 2.0)
+        {
+            problems.push(PreflightError::ScriptTransport { got: v });
+        }
+    }
+    let file = req
+        .expected_output
+        .as_ref()
+        .map(|(_, f)| f.clone())
+        .unwrap_or_else(|| "the vehicle file".into());
+    if req.unknown_frame {
+        problems.push(PreflightError::UnknownFrame { file });
+        return;
+    }
+    if let (true, Some(want), Some(got)) = (
+        wanted("NFFT_FRAME"),
+        req.script_frame,
+        readout.get("NFFT_FRAME"),
+    ) {
+        if got != f32::from(want) {
+            let want_frame = ScriptFrame::by_index(f32::from(want));
+            let want_name = want_frame.map_or("?", |f| f.name);
+            problems.push(PreflightError::ScriptFrame {
+                got,
+                got_name: ScriptFrame::by_index(got).map_or("no such layout", |f| f.name),
+                want,
+                want_name,
+                article: if want_name.starts_with('o') { "n" } else { "" },
+                file,
+            });
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,6 +479,8 @@ mod tests {
             ("MOT_SPIN_MAX", 0.95),
             ("MOT_THST_EXPO", 0.65),
             ("NFFT_ENABLE", 1.0),
+            ("NFFT_TRANSPORT", 2.0),
+            ("NFFT_FRAME", 0.0),
         ] {
             r.values.insert(k.into(), v);
         }
@@ -491,5 +575,36 @@ mod tests {
         // Without shadow, scripting off is its own complaint.
         let e = check(&r, &req()).unwrap_err().to_string();
         assert!(e.contains("SCR_ENABLE"), "{e}");
+    }
+
+    #[test]
+    fn the_scripts_settings_are_checked_and_each_says_how_to_fix_it() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/params/sitl-octa.toml");
+        let vehicle = Vehicle::load(path).unwrap();
+        let req = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+        assert_eq!(req.script_frame, Some(0));
+        let mut r = octa_scripting();
+        r.values.insert("NFFT_ENABLE".into(), 0.0);
+        r.values.insert("NFFT_TRANSPORT".into(), 0.0);
+        r.values.insert("NFFT_FRAME".into(), 3.0);
+        let e = check(&r, &req).unwrap_err();
+        let text = e.to_string();
+        for needle in [
+            "NFFT_ENABLE is 0: nfft_mixer.lua refuses every frame; set NFFT_ENABLE 1",
+            "NFFT_TRANSPORT is 0 (scripting serial port only), but the bridge sends its frames in MAVLink TUNNEL: set NFFT_TRANSPORT 2 and reboot",
+            "NFFT_FRAME is 3 (hexa X), but params/sitl-octa.toml is an octa plus (NFFT_FRAME 0): set NFFT_FRAME 0 and reboot",
+        ] {
+            assert!(text.contains(needle), "missing `{needle}` in:\n{text}");
+        }
+        assert_eq!(e.problems.len(), 3, "{text}");
+        // TUNNEL only is as good as both for the bridge.
+        let mut r = octa_scripting();
+        r.values.insert("NFFT_TRANSPORT".into(), 1.0);
+        assert!(check(&r, &req).is_ok());
+        // --shadow sends nothing, so it does not care how the script is set.
+        let mut r = octa_scripting();
+        r.values.insert("NFFT_TRANSPORT".into(), 0.0);
+        let shadow = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", true);
+        assert!(check(&r, &shadow).is_ok());
     }
 }

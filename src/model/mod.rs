@@ -8,6 +8,7 @@ pub mod error;
 pub mod factors;
 pub mod normalise;
 pub mod output_chain;
+pub mod script_frame;
 pub mod toml_spans;
 pub mod vehicle;
 
