@@ -18,6 +18,7 @@ use super::estimate_log::{EstimateLogHandle, RowRecorder};
 use super::events::{EventKind, IdentificationEvent};
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
 use super::startup::{connect_and_check, StartupConfig};
+use super::uplink_clock::UplinkClock;
 use crate::channel::uplink::{Uplink, UplinkConfig, UplinkStats};
 use crate::channel::{decode, tunnel};
 use crate::estimate::config::EstimatorConfig;
@@ -313,10 +314,6 @@ struct UplinkReport {
     stats: UplinkStats,
 }
 
-fn now_ms(start: Instant) -> u64 {
-    start.elapsed().as_millis() as u64
-}
-
 #[allow(clippy::too_many_arguments)]
 async fn uplink_task(
     mut uplink: Uplink,
@@ -331,7 +328,8 @@ async fn uplink_task(
 ) {
     // The Lua mixer script listens on the autopilot's component.
     const TARGET_COMPONENT: u8 = 1;
-    let start = Instant::now();
+    let mut clock = UplinkClock::new(Instant::now());
+    let vehicle_ms = |rx: &watch::Receiver<u64>| Some(*rx.borrow()).filter(|t| *t > 0);
     let mut inbound = link.subscribe();
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -361,7 +359,7 @@ async fn uplink_task(
                     if let MavMessage::TUNNEL(t) = &frame.message {
                         if let Ok(bytes) = tunnel::unwrap(t) {
                             if let Ok((_, msg)) = decode(bytes) {
-                                uplink.on_reply(now_ms(start), &msg);
+                                uplink.on_reply(clock.now_ms(vehicle_ms(&clock_rx), Instant::now()), &msg);
                             }
                         }
                     }
@@ -374,7 +372,7 @@ async fn uplink_task(
                 }
             }
         }
-        let now = now_ms(start);
+        let now = clock.now_ms(vehicle_ms(&clock_rx), Instant::now());
         while let Some(frame) = uplink.poll(now) {
             if let Ok(msg) = tunnel::wrap(frame, target_system, TARGET_COMPONENT) {
                 let _ = link.try_send(msg);

@@ -9,6 +9,7 @@ pub mod events;
 pub mod pipeline;
 pub mod replay;
 pub mod startup;
+pub mod uplink_clock;
 
 pub use pipeline::{MixerCommand, Pipeline, PipelineConfig, PipelineError};
 pub use startup::{connect_and_check, ConnectedVehicle, StartupConfig, StartupError};
