@@ -28,6 +28,8 @@ end
   // @Values: 0:Disabled,1:Enabled
   // @User: Advanced
 --]]
+-- 0 by default, on SITL as on hardware: a script's defaults are what a fresh flight controller
+-- runs with (a defaults-file line for it is ignored on first boot), and this one must be safe.
 local NFFI_ENABLE = bind_add_param("ENABLE", 1, 0)
 --[[
   // @Param: NFFI_MAX_MS
@@ -49,7 +51,7 @@ local NFFI_RC_SCR = bind_add_param("RC_SCR", 3, 0)
 --[[
   // @Param: NFFI_RC_MOT
   // @DisplayName: motor failed by the RC switch
-  // @Description: ArduPilot motor number (1-based)
+  // @Description: ArduPilot motor number (1-based); motors 9-12 are SERVOn_FUNCTION 82-85
   // @Range: 1 12
   // @User: Advanced
 --]]
@@ -89,7 +91,14 @@ bind_add_param("RES", 13, 0)
 
 local S = {APPLIED=0, MOTOR_COUNT=7, OUT_OF_BOUNDS=6, NOT_FINITE=5, DISABLED=9, BUSY=11}
 local LOOP_MS = 20
-local FIRST_MOTOR_FUNCTION = 33 -- SERVOn_FUNCTION 33..44 are Motor1..Motor12
+-- SERVOn_FUNCTION of ArduPilot motor n (SRV_Channel.h): Motor1..8 are 33..40, but Motor9..12
+-- were added later as 82..85 (41..44 are other functions).
+local function motor_function(motor)
+    if motor <= 8 then
+        return 32 + motor
+    end
+    return 73 + motor
+end
 
 local active = nil       -- {motor, chan, pwm, until_ms, source}
 local last_req_id = param:get("NFFI_REQ_ID") or 0
@@ -99,26 +108,64 @@ local function finite(x)
     return x == x and x ~= math.huge and x ~= -math.huge
 end
 
--- The PWM that leaves `eff` of the motor's hover thrust: MOT_PWM_MIN plus eff times the hover
--- throttle's share of the PWM range (linear in PWM; exact for eff = 0, the dead motor).
+local function clamp(x, lo, hi)
+    return math.min(math.max(x, lo), hi)
+end
+
+-- The PWM range ArduCopter's mixer outputs in (AP_MotorsMulticopter::get_pwm_output_min/max):
+-- MOT_PWM_MIN/MAX when both are set and ordered, else the throttle channel's RC range.
+local function pwm_range()
+    local pmin, pmax = param:get("MOT_PWM_MIN") or 1000, param:get("MOT_PWM_MAX") or 2000
+    if pmin > 0 and pmax > 0 and pmax > pmin then
+        return pmin, pmax
+    end
+    local thr = math.floor(param:get("RCMAP_THROTTLE") or 3)
+    return param:get("RC" .. thr .. "_MIN") or 1100, param:get("RC" .. thr .. "_MAX") or 1900
+end
+
+-- The PWM at which the motor gives `eff` times its hover thrust, through ArduCopter's own output
+-- chain (AP_MotorsMulticopter::calc_thrust_to_pwm, AP_Motors_Thrust_Linearization): thrust
+-- eff·MOT_THST_HOVER, inverted thrust curve (1−e)·r + e·r² (e = MOT_THST_EXPO), then
+-- MOT_SPIN_MIN..MAX of the PWM range. Without that chain eff = 1 would leave ~40 % of hover
+-- thrust. eff = 0 is a stopped motor: the bottom of the range, not MOT_SPIN_MIN's idle spin.
+-- Battery voltage compensation (MOT_BAT_VOLT_MAX, off by default) is not applied.
+-- src/model/output_chain.rs is the same chain in Rust; tests/lua_inject.rs holds them equal.
 local function pwm_for(eff)
-    local pmin = param:get("MOT_PWM_MIN") or 1000
-    local pmax = param:get("MOT_PWM_MAX") or 2000
-    if pmin <= 0 then pmin = 1000 end
-    if pmax <= pmin then pmax = 2000 end
-    local hover = param:get("MOT_THST_HOVER") or 0.35
-    return math.floor(pmin + eff * hover * (pmax - pmin) + 0.5)
+    local pmin, pmax = pwm_range()
+    if eff <= 0 then
+        return math.floor(pmin)
+    end
+    local spin_min = param:get("MOT_SPIN_MIN") or 0.15
+    local spin_max = param:get("MOT_SPIN_MAX") or 0.95
+    local expo = clamp(param:get("MOT_THST_EXPO") or 0.65, -1.0, 1.0)
+    -- AP_MotorsMulticopter::get_throttle_hover clamps it to 0.125..0.6875.
+    local hover = clamp(param:get("MOT_THST_HOVER") or 0.35, 0.125, 0.6875)
+    local thrust = clamp(eff * hover, 0.0, 1.0)
+    local ratio
+    if expo == 0 then
+        ratio = thrust
+    else
+        local disc = (1.0 - expo) * (1.0 - expo) + 4.0 * expo * thrust
+        ratio = ((expo - 1.0) + math.sqrt(math.max(disc, 0.0))) / (2.0 * expo)
+    end
+    local actuator = spin_min + (spin_max - spin_min) * clamp(ratio, 0.0, 1.0)
+    -- ArduPilot's int16 conversion truncates.
+    return math.floor(pmin + (pmax - pmin) * actuator)
 end
 
 local function start(motor, eff, dur_ms, source, now)
+    -- Read at every request, so a PARAM_SET takes effect without a reboot.
     if NFFI_ENABLE:get() < 1 then
-        gcs:send_text(MAV_SEVERITY.WARNING, string.format("NFFI: injection refused (%s): NFFI_ENABLE is 0", source))
+        gcs:send_text(MAV_SEVERITY.WARNING, string.format("NFFI: refused (%s): NFFI_ENABLE is 0", source))
         return S.DISABLED
     end
     if not finite(eff) then return S.NOT_FINITE end
     if eff < 0 or eff > 1 or dur_ms <= 0 then return S.OUT_OF_BOUNDS end
-    local chan = SRV_Channels:find_channel(FIRST_MOTOR_FUNCTION + motor - 1)
-    if motor < 1 or motor > 12 or chan == nil then
+    local chan = nil
+    if motor >= 1 and motor <= 12 then
+        chan = SRV_Channels:find_channel(motor_function(motor))
+    end
+    if chan == nil then
         gcs:send_text(MAV_SEVERITY.WARNING, string.format("NFFI: injection refused: no output for motor %d", motor))
         return S.MOTOR_COUNT
     end
@@ -127,7 +174,8 @@ local function start(motor, eff, dur_ms, source, now)
     end
     local dur = math.min(math.floor(dur_ms), math.floor(NFFI_MAX_MS:get()))
     active = {motor = motor, chan = chan, pwm = pwm_for(eff), until_ms = now + dur, source = source}
-    gcs:send_text(MAV_SEVERITY.CRITICAL, string.format("NFFI: motor %d forced to %d us for %d ms (%s)",
+    -- At most 50 characters (STATUSTEXT): motor <= 12, PWM 4 digits, duration <= 65535.
+    gcs:send_text(MAV_SEVERITY.CRITICAL, string.format("NFFI: motor %d at %d us for %d ms (%s)",
         motor, active.pwm, dur, source))
     return S.APPLIED
 end
@@ -180,7 +228,8 @@ end
 local function protected_wrapper()
     local ok, err = pcall(update)
     if not ok then
-        gcs:send_text(MAV_SEVERITY.ERROR, "NFFI: internal error: " .. tostring(err))
+        -- STATUSTEXT carries 50 characters; ArduPilot would cut the rest anyway.
+        gcs:send_text(MAV_SEVERITY.ERROR, string.sub("NFFI: internal error: " .. tostring(err), 1, 50))
         active = nil
         return protected_wrapper, 1000
     end

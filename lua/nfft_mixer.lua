@@ -10,86 +10,102 @@ every frame. A watchdog reverts to the nominal mixer when no valid frame arrives
 The frame protocol is docs/channel.md; Rust's src/channel is the other end and the two are
 checked byte for byte against tests/data/channel_vectors.lua.
 
-Lua 5.3 on ArduPilot uses 32-bit integers and floats: every integer here stays within 32 bits
-and the CRC is masked so it reads the same on a 32- or 64-bit VM.
+Lua 5.3 on ArduPilot uses 32-bit integers and floats: every integer here stays within 32 bits,
+so the same bits come out on a 32- or 64-bit VM (tests/lua32 runs the former, cargo the latter).
+
+Instruction budget: AP_Scripting gives every run of a script (the load below, and each
+callback) SCR_VM_I_COUNT VM instructions, 10,000 by default. Past that the script is removed
+outright: the error cannot be caught by pcall, so the watchdog and the "internal error" guard
+would be gone with it. Everything below is therefore sized to stay far inside the default: the
+load does no loops it can avoid, and each loop checks at most LIMIT.frames frames and
+LIMIT.crc_bytes CRC bytes, shared by both transports; the rest waits for the next loop.
 --]]
 
 local MAV_SEVERITY = {EMERGENCY=0, ALERT=1, CRITICAL=2, ERROR=3, WARNING=4, NOTICE=5, INFO=6, DEBUG=7}
 
-local PARAM_TABLE_KEY = 78
-local PARAM_TABLE_PREFIX = "NFFT_"
-assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 8), "NFFT: could not add param table")
+local byte, sub, find, pack, unpack = string.byte, string.sub, string.find, string.pack, string.unpack
 
-local function bind_add_param(name, idx, default_value)
-    assert(param:add_param(PARAM_TABLE_KEY, idx, name, default_value), string.format("NFFT: could not add param %s", name))
-    return Parameter(PARAM_TABLE_PREFIX .. name)
+-- The handles are the only names the parameter set-up leaves behind (ArduPilot's Lua allows
+-- 100 local variables in a chunk, and this one is close).
+local NFFT_ENABLE, NFFT_TIMEOUT, NFFT_PORT, NFFT_TRANSPORT, NFFT_FRAME, NFFT_BAUD, NFFT_FF_MAX, NFFT_DEBUG
+do
+    local PARAM_TABLE_KEY = 78
+    local PARAM_TABLE_PREFIX = "NFFT_"
+    assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 8), "NFFT: could not add param table")
+
+    local function bind_add_param(name, idx, default_value)
+        assert(param:add_param(PARAM_TABLE_KEY, idx, name, default_value), string.format("NFFT: could not add param %s", name))
+        return Parameter(PARAM_TABLE_PREFIX .. name)
+    end
+
+    -- The defaults are what a fresh flight controller runs with: a script's parameters do not exist
+    -- yet when ArduPilot reads a defaults file, so a .parm line for them is ignored on first boot.
+    --[[
+      // @Param: NFFT_ENABLE
+      // @DisplayName: NFFT channel enable
+      // @Description: 1 accepts mixer and feed-forward frames from the companion; 0 flies the nominal mixer only
+      // @Values: 0:Disabled,1:Enabled
+      // @User: Standard
+    --]]
+    NFFT_ENABLE = bind_add_param("ENABLE", 1, 1)
+    --[[
+      // @Param: NFFT_TIMEOUT
+      // @DisplayName: NFFT link watchdog timeout
+      // @Description: with no valid frame for this long, revert to the nominal mixer and clear feed-forward
+      // @Units: s
+      // @Range: 0.1 5
+      // @User: Standard
+    --]]
+    NFFT_TIMEOUT = bind_add_param("TIMEOUT", 2, 0.5)
+    --[[
+      // @Param: NFFT_PORT
+      // @DisplayName: NFFT scripting serial port
+      // @Description: which SERIALn_PROTOCOL=28 port to use, counted from 0 in serial order
+      // @Range: 0 9
+      // @User: Standard
+    --]]
+    NFFT_PORT = bind_add_param("PORT", 3, 0)
+    --[[
+      // @Param: NFFT_TRANSPORT
+      // @DisplayName: NFFT transport
+      // @Description: where frames arrive. With 2 a missing scripting serial port is not an error: TUNNEL alone is used
+      // @Values: 0:Scripting serial port,1:MAVLink TUNNEL,2:Both
+      // @User: Standard
+    --]]
+    NFFT_TRANSPORT = bind_add_param("TRANSPORT", 4, 2)
+    --[[
+      // @Param: NFFT_FRAME
+      // @DisplayName: NFFT nominal frame
+      // @Description: the motor layout whose ArduPilot factors are the nominal mixer
+      // @Values: 0:Octa plus,1:Octa X,2:Quad X,3:Hexa X
+      // @User: Standard
+    --]]
+    NFFT_FRAME = bind_add_param("FRAME", 5, 0)
+    --[[
+      // @Param: NFFT_BAUD
+      // @DisplayName: NFFT serial baud rate
+      // @Description: baud rate of the scripting serial port
+      // @User: Standard
+    --]]
+    NFFT_BAUD = bind_add_param("BAUD", 6, 115200)
+    --[[
+      // @Param: NFFT_FF_MAX
+      // @DisplayName: NFFT feed-forward limit
+      // @Description: largest accepted feed-forward acceleration on any NED axis
+      // @Units: m/s/s
+      // @Range: 0 10
+      // @User: Standard
+    --]]
+    NFFT_FF_MAX = bind_add_param("FF_MAX", 7, 5.0)
+    --[[
+      // @Param: NFFT_DEBUG
+      // @DisplayName: NFFT debug messages
+      // @Description: 1 reports every rejected frame, and replies deferred or lost to a full TX buffer, on the GCS
+      // @Values: 0:Off,1:On
+      // @User: Advanced
+    --]]
+    NFFT_DEBUG = bind_add_param("DEBUG", 8, 0)
 end
-
---[[
-  // @Param: NFFT_ENABLE
-  // @DisplayName: NFFT channel enable
-  // @Description: 1 accepts mixer and feed-forward frames from the companion; 0 flies the nominal mixer only
-  // @Values: 0:Disabled,1:Enabled
-  // @User: Standard
---]]
-local NFFT_ENABLE = bind_add_param("ENABLE", 1, 1)
---[[
-  // @Param: NFFT_TIMEOUT
-  // @DisplayName: NFFT link watchdog timeout
-  // @Description: with no valid frame for this long, revert to the nominal mixer and clear feed-forward
-  // @Units: s
-  // @Range: 0.1 5
-  // @User: Standard
---]]
-local NFFT_TIMEOUT = bind_add_param("TIMEOUT", 2, 0.5)
---[[
-  // @Param: NFFT_PORT
-  // @DisplayName: NFFT scripting serial port
-  // @Description: which SERIALn_PROTOCOL=28 port to use, counted from 0 in serial order
-  // @Range: 0 9
-  // @User: Standard
---]]
-local NFFT_PORT = bind_add_param("PORT", 3, 0)
---[[
-  // @Param: NFFT_TRANSPORT
-  // @DisplayName: NFFT transport
-  // @Description: where frames arrive
-  // @Values: 0:Scripting serial port,1:MAVLink TUNNEL,2:Both
-  // @User: Standard
---]]
-local NFFT_TRANSPORT = bind_add_param("TRANSPORT", 4, 0)
---[[
-  // @Param: NFFT_FRAME
-  // @DisplayName: NFFT nominal frame
-  // @Description: the motor layout whose ArduPilot factors are the nominal mixer
-  // @Values: 0:Octa plus,1:Octa X,2:Quad X,3:Hexa X
-  // @User: Standard
---]]
-local NFFT_FRAME = bind_add_param("FRAME", 5, 0)
---[[
-  // @Param: NFFT_BAUD
-  // @DisplayName: NFFT serial baud rate
-  // @Description: baud rate of the scripting serial port
-  // @User: Standard
---]]
-local NFFT_BAUD = bind_add_param("BAUD", 6, 115200)
---[[
-  // @Param: NFFT_FF_MAX
-  // @DisplayName: NFFT feed-forward limit
-  // @Description: largest accepted feed-forward acceleration on any NED axis
-  // @Units: m/s/s
-  // @Range: 0 10
-  // @User: Standard
---]]
-local NFFT_FF_MAX = bind_add_param("FF_MAX", 7, 5.0)
---[[
-  // @Param: NFFT_DEBUG
-  // @DisplayName: NFFT debug messages
-  // @Description: 1 reports every rejected frame on the GCS
-  // @Values: 0:Off,1:On
-  // @User: Advanced
---]]
-local NFFT_DEBUG = bind_add_param("DEBUG", 8, 0)
 
 -- Protocol constants (docs/channel.md).
 local MARKER = 0xFA
@@ -97,14 +113,15 @@ local VERSION = 1
 local HEADER_LEN = 5
 local CRC_LEN = 4
 local MAX_PAYLOAD = 119
-local K_MIXER, K_FF, K_INJECT, K_HEARTBEAT, K_REVERT = 0x01, 0x02, 0x03, 0x04, 0x05
-local K_ACK, K_HEALTH = 0x81, 0x82
-local FLAG_FULL, FLAG_FF = 0x01, 0x02
+-- Kinds and flags sit in one table: ArduPilot's Lua allows only 100 locals in a chunk.
+local K = {MIXER=0x01, FF=0x02, INJECT=0x03, HEARTBEAT=0x04, REVERT=0x05, ACK=0x81, HEALTH=0x82,
+           FULL=0x01, WITH_FF=0x02}
 local MAX_FACTOR = 4.0
 local S = {APPLIED=0, BAD_VERSION=1, UNKNOWN_TYPE=2, BAD_LENGTH=3, STALE_SEQ=4, NOT_FINITE=5,
            OUT_OF_BOUNDS=6, MOTOR_COUNT=7, BASE_MISMATCH=8, DISABLED=9, APPLY_FAILED=10, BUSY=11}
 local TUNNEL_MSGID = 385
 local TUNNEL_PAYLOAD_TYPE = 0
+local TUNNEL_PAD = string.rep("\0", 128)
 local LOOP_MS = 10
 local HEALTH_MS = 1000
 -- Offsets lapse 3 s after the last set_posvelaccel_offset call, but that is not why this is
@@ -113,24 +130,48 @@ local HEALTH_MS = 1000
 -- drags the position offset away quadratically until the next call resets it to (0, 0, a).
 -- Re-issuing it every 10 ms keeps that drift below a millimetre for |a| <= 5 m/s².
 local FF_REFRESH_MS = LOOP_MS
-local RX_BUFFER_MAX = 256
--- AP_Scripting aborts a run beyond SCR_VM_I_COUNT (10000) VM instructions. A CRC over a
--- 128-byte candidate costs about 1500, so each loop checks at most this many candidates and
--- leaves the rest in the UART buffer for the next loop (10 ms later).
-local CRC_CHECKS_PER_LOOP = 3
-local INJECT_ACK_TIMEOUT_MS = 200
-
--- ArduPilot's frame definitions (libraries/AP_Motors/AP_MotorsMatrix.cpp): angle in degrees,
--- yaw factor (+1 CCW, -1 CW), testing order. Factors are derived as AP_MotorsMatrix::add_motor
--- and normalise_rpy_factors do, so FRAME_CLASS 17 flies exactly like the built-in frame.
-local FRAMES = {
-    [0] = { {0,-1,1}, {180,-1,5}, {45,1,2}, {135,1,4}, {-45,1,8}, {-135,1,6}, {-90,-1,7}, {90,-1,3} },
-    [1] = { {22.5,-1,1}, {-157.5,-1,5}, {67.5,1,2}, {157.5,1,4}, {-22.5,1,8}, {-112.5,1,6}, {-67.5,-1,7}, {112.5,-1,3} },
-    [2] = { {45,1,1}, {-135,1,3}, {-45,-1,4}, {135,-1,2} },
-    [3] = { {90,-1,1}, {-90,1,2}, {-30,-1,3}, {150,1,4}, {30,1,5}, {-150,-1,6} },
+-- How much one loop may do (one table, for the 100-locals limit).
+local LIMIT = {
+    -- Bytes read from the UART per loop; the rest waits in the UART's own buffer.
+    rx_buffer = 256,
+    -- The per-loop allowance, shared by the serial and TUNNEL paths (measured with an exact
+    -- count hook; tests/lua_mixer.rs, tests/lua32 and tests/py/sitl_budget.py hold the peak to
+    -- it). A frame that passes its CRC costs up to ~1,500 instructions to apply and ack (a full
+    -- table with feed-forward), a CRC'd byte ~4.5. Two frames and 256 bytes a loop are 200
+    -- frames/s, four times what the companion sends (one per 20 ms): a backlog drains in a few
+    -- loops.
+    frames = 2,
+    crc_bytes = 256,
+    -- Marker hunts in garbage (~36 instructions each: a false start, a length above 119).
+    scan_steps = 32,
+    -- mavlink:receive_chan pops per loop; a foreign TUNNEL message costs ~40 instructions.
+    pops = 8,
+    -- ArduPilot's deepest receive queue (lua_mavlink_init caps it at 25). At 100 loops/s the
+    -- script drains it far faster than the companion fills it; the depth absorbs a burst that
+    -- arrives while the loop is held up, and holds what the allowance defers.
+    mavlink_queue = 25,
+    -- Replies that mavlink:send_chan refused (TX buffer full) are retried every loop, for as
+    -- long as the companion still waits for them (it gives an ack up after 150 ms,
+    -- docs/channel.md), and at most this many at once; beyond either bound they are lost.
+    tx_queue = 8,
+    tx_retry_ms = 150,
+    -- Reply bytes the UART has not taken yet (writestring returns what it wrote).
+    serial_tx = 256,
+    inject_ack_ms = 200,
 }
 
+-- Rows are never modified once built, so tables can share them (a patch keeps the rows it does
+-- not carry) instead of copying.
 local function nominal_rows(frame)
+    -- ArduPilot's frame definitions (libraries/AP_Motors/AP_MotorsMatrix.cpp): angle in degrees,
+    -- yaw factor (+1 CCW, -1 CW), testing order. Factors are derived as AP_MotorsMatrix::add_motor
+    -- and normalise_rpy_factors do, so FRAME_CLASS 17 flies exactly like the built-in frame.
+    local FRAMES = {
+        [0] = { {0,-1,1}, {180,-1,5}, {45,1,2}, {135,1,4}, {-45,1,8}, {-135,1,6}, {-90,-1,7}, {90,-1,3} },
+        [1] = { {22.5,-1,1}, {-157.5,-1,5}, {67.5,1,2}, {157.5,1,4}, {-22.5,1,8}, {-112.5,1,6}, {-67.5,-1,7}, {112.5,-1,3} },
+        [2] = { {45,1,1}, {-135,1,3}, {-45,-1,4}, {135,-1,2} },
+        [3] = { {90,-1,1}, {-90,1,2}, {-30,-1,3}, {150,1,4}, {30,1,5}, {-150,-1,6} },
+    }
     local def = FRAMES[frame]
     if not def then
         return nil
@@ -153,34 +194,93 @@ local function nominal_rows(frame)
     return rows
 end
 
--- CRC-32/ISO-HDLC, table driven. Hex literals above 0x7FFFFFFF wrap on a 32-bit VM and the
--- mask is then -1 (a no-op), so the same bits come out either way.
-local MASK32 = 0xFFFFFFFF
-local CRC_TABLE = {}
-for i = 0, 255 do
-    local c = i
-    for _ = 1, 8 do
-        if (c & 1) ~= 0 then
-            c = ((c >> 1) ~ 0xEDB88320) & MASK32
-        else
-            c = (c >> 1) & MASK32
-        end
-    end
-    CRC_TABLE[i] = c
-end
+-- CRC-32/ISO-HDLC (reflected 0xEDB88320), byte-wise table. A literal: computing it at load
+-- takes ~15,700 instructions, more than the whole default budget; listing it takes ~260.
+-- Entries above 0x7FFFFFFF wrap to negative on a 32-bit VM with the same bits, and every step
+-- below keeps a 64-bit VM's value within 32 bits (>> is logical, the table holds 32-bit values),
+-- so no masks are needed and both VMs produce the same bits.
+local CRC_TABLE = { [0] =
+    0x00000000, 0x77073096, 0xEE0E612C, 0x990951BA, 0x076DC419, 0x706AF48F, 0xE963A535, 0x9E6495A3,
+    0x0EDB8832, 0x79DCB8A4, 0xE0D5E91E, 0x97D2D988, 0x09B64C2B, 0x7EB17CBD, 0xE7B82D07, 0x90BF1D91,
+    0x1DB71064, 0x6AB020F2, 0xF3B97148, 0x84BE41DE, 0x1ADAD47D, 0x6DDDE4EB, 0xF4D4B551, 0x83D385C7,
+    0x136C9856, 0x646BA8C0, 0xFD62F97A, 0x8A65C9EC, 0x14015C4F, 0x63066CD9, 0xFA0F3D63, 0x8D080DF5,
+    0x3B6E20C8, 0x4C69105E, 0xD56041E4, 0xA2677172, 0x3C03E4D1, 0x4B04D447, 0xD20D85FD, 0xA50AB56B,
+    0x35B5A8FA, 0x42B2986C, 0xDBBBC9D6, 0xACBCF940, 0x32D86CE3, 0x45DF5C75, 0xDCD60DCF, 0xABD13D59,
+    0x26D930AC, 0x51DE003A, 0xC8D75180, 0xBFD06116, 0x21B4F4B5, 0x56B3C423, 0xCFBA9599, 0xB8BDA50F,
+    0x2802B89E, 0x5F058808, 0xC60CD9B2, 0xB10BE924, 0x2F6F7C87, 0x58684C11, 0xC1611DAB, 0xB6662D3D,
+    0x76DC4190, 0x01DB7106, 0x98D220BC, 0xEFD5102A, 0x71B18589, 0x06B6B51F, 0x9FBFE4A5, 0xE8B8D433,
+    0x7807C9A2, 0x0F00F934, 0x9609A88E, 0xE10E9818, 0x7F6A0DBB, 0x086D3D2D, 0x91646C97, 0xE6635C01,
+    0x6B6B51F4, 0x1C6C6162, 0x856530D8, 0xF262004E, 0x6C0695ED, 0x1B01A57B, 0x8208F4C1, 0xF50FC457,
+    0x65B0D9C6, 0x12B7E950, 0x8BBEB8EA, 0xFCB9887C, 0x62DD1DDF, 0x15DA2D49, 0x8CD37CF3, 0xFBD44C65,
+    0x4DB26158, 0x3AB551CE, 0xA3BC0074, 0xD4BB30E2, 0x4ADFA541, 0x3DD895D7, 0xA4D1C46D, 0xD3D6F4FB,
+    0x4369E96A, 0x346ED9FC, 0xAD678846, 0xDA60B8D0, 0x44042D73, 0x33031DE5, 0xAA0A4C5F, 0xDD0D7CC9,
+    0x5005713C, 0x270241AA, 0xBE0B1010, 0xC90C2086, 0x5768B525, 0x206F85B3, 0xB966D409, 0xCE61E49F,
+    0x5EDEF90E, 0x29D9C998, 0xB0D09822, 0xC7D7A8B4, 0x59B33D17, 0x2EB40D81, 0xB7BD5C3B, 0xC0BA6CAD,
+    0xEDB88320, 0x9ABFB3B6, 0x03B6E20C, 0x74B1D29A, 0xEAD54739, 0x9DD277AF, 0x04DB2615, 0x73DC1683,
+    0xE3630B12, 0x94643B84, 0x0D6D6A3E, 0x7A6A5AA8, 0xE40ECF0B, 0x9309FF9D, 0x0A00AE27, 0x7D079EB1,
+    0xF00F9344, 0x8708A3D2, 0x1E01F268, 0x6906C2FE, 0xF762575D, 0x806567CB, 0x196C3671, 0x6E6B06E7,
+    0xFED41B76, 0x89D32BE0, 0x10DA7A5A, 0x67DD4ACC, 0xF9B9DF6F, 0x8EBEEFF9, 0x17B7BE43, 0x60B08ED5,
+    0xD6D6A3E8, 0xA1D1937E, 0x38D8C2C4, 0x4FDFF252, 0xD1BB67F1, 0xA6BC5767, 0x3FB506DD, 0x48B2364B,
+    0xD80D2BDA, 0xAF0A1B4C, 0x36034AF6, 0x41047A60, 0xDF60EFC3, 0xA867DF55, 0x316E8EEF, 0x4669BE79,
+    0xCB61B38C, 0xBC66831A, 0x256FD2A0, 0x5268E236, 0xCC0C7795, 0xBB0B4703, 0x220216B9, 0x5505262F,
+    0xC5BA3BBE, 0xB2BD0B28, 0x2BB45A92, 0x5CB36A04, 0xC2D7FFA7, 0xB5D0CF31, 0x2CD99E8B, 0x5BDEAE1D,
+    0x9B64C2B0, 0xEC63F226, 0x756AA39C, 0x026D930A, 0x9C0906A9, 0xEB0E363F, 0x72076785, 0x05005713,
+    0x95BF4A82, 0xE2B87A14, 0x7BB12BAE, 0x0CB61B38, 0x92D28E9B, 0xE5D5BE0D, 0x7CDCEFB7, 0x0BDBDF21,
+    0x86D3D2D4, 0xF1D4E242, 0x68DDB3F8, 0x1FDA836E, 0x81BE16CD, 0xF6B9265B, 0x6FB077E1, 0x18B74777,
+    0x88085AE6, 0xFF0F6A70, 0x66063BCA, 0x11010B5C, 0x8F659EFF, 0xF862AE69, 0x616BFFD3, 0x166CCF45,
+    0xA00AE278, 0xD70DD2EE, 0x4E048354, 0x3903B3C2, 0xA7672661, 0xD06016F7, 0x4969474D, 0x3E6E77DB,
+    0xAED16A4A, 0xD9D65ADC, 0x40DF0B66, 0x37D83BF0, 0xA9BCAE53, 0xDEBB9EC5, 0x47B2CF7F, 0x30B5FFE9,
+    0xBDBDF21C, 0xCABAC28A, 0x53B39330, 0x24B4A3A6, 0xBAD03605, 0xCDD70693, 0x54DE5729, 0x23D967BF,
+    0xB3667A2E, 0xC4614AB8, 0x5D681B02, 0x2A6F2B94, 0xB40BBE37, 0xC30C8EA1, 0x5A05DF1B, 0x2D02EF8D,
+}
 
+-- CRC over s[i..j]. Words of 4 bytes are fetched 4 at a time (one C call for 16 bytes), which
+-- brings the cost to ~4.5 instructions a byte against ~12 for one string.byte call per byte.
 local function crc32(s, i, j)
-    local crc = MASK32
-    local byte = string.byte
-    for k = i, j do
-        crc = ((crc >> 8) ~ CRC_TABLE[(crc ~ byte(s, k)) & 0xFF]) & MASK32
+    local T = CRC_TABLE
+    local c = 0xFFFFFFFF
+    local k = i
+    while k + 15 <= j do
+        local a, b, d, e = unpack("<I4I4I4I4", s, k)
+        c = c ~ a
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = c ~ b
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = c ~ d
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = c ~ e
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        k = k + 16
     end
-    return (crc ~ MASK32) & MASK32
+    while k + 3 <= j do
+        c = c ~ unpack("<I4", s, k)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        c = T[c & 0xFF] ~ (c >> 8)
+        k = k + 4
+    end
+    for m = k, j do
+        c = T[(c ~ byte(s, m)) & 0xFF] ~ (c >> 8)
+    end
+    return c ~ 0xFFFFFFFF
 end
 
 local function encode_frame(kind, seq, payload)
-    local body = string.pack("<BBBB", VERSION, kind, seq, #payload) .. payload
-    return string.char(MARKER) .. body .. string.pack("<I4", crc32(body, 1, #body))
+    local body = pack("<BBBB", VERSION, kind, seq, #payload) .. payload
+    return "\250" .. body .. pack("<I4", crc32(body, 1, #body))
 end
 
 -- state
@@ -191,7 +291,8 @@ if not nominal then
     nominal = nominal_rows(0)
 end
 local n_motors = #nominal
-local current               -- rows as applied
+local all_motors = (1 << n_motors) - 1
+local current = nominal     -- rows as applied (shared, never modified)
 local current_seq = nil     -- seq of the mixer frame that installed `current`; nil = nominal
 local ff = nil              -- {x, y, z} NED m/s² while active
 local last_ff_set_ms = 0
@@ -202,22 +303,21 @@ local counts = {good = 0, bad = 0, rejected = 0, trips = 0, last_reject = 0}
 local last_health_ms = 0
 local rx_buf = ""
 local port = nil
+local serial_tx = ""        -- reply bytes the UART has not taken yet
 local tunnel_enabled = false
 local tunnel_peer = nil     -- {chan, sysid, compid} of the last companion heard on TUNNEL
-local pending_inject = nil  -- {seq, id, sent_ms, reply}
+local tunnel_held = nil     -- {frame, chan, sysid, compid}: popped, waiting for budget
+local tx_queue = {}         -- {chan, message, first_try_ms}: TUNNEL replies send_chan refused
+local tx = {deferred = 0, lost = 0, reported = 0, warned = false}
+local pending_inject = nil  -- {seq, id, sent_ms}
+local serial_first = true
+local frames_left, crc_left, steps_left = 0, 0, 0
 local zero = Vector3f()
-
-local function copy_rows(src)
-    local dst = {}
-    for i, r in ipairs(src) do
-        dst[i] = {t = r.t, r = r.r, p = r.p, y = r.y}
-    end
-    return dst
-end
 
 local function load_rows(rows)
     local f = motor_factor_table()
-    for i, r in ipairs(rows) do
+    for i = 1, n_motors do
+        local r = rows[i]
         f:throttle(i - 1, r.t)
         f:roll(i - 1, r.r)
         f:pitch(i - 1, r.p)
@@ -239,17 +339,17 @@ local function clear_offset()
 end
 
 -- Dynamic matrix setup: motors, nominal factors, then init (Motor_mixer_dynamic_setup.lua).
+-- It must happen in this first run: until Motors_dynamic:init succeeds the vehicle cannot arm.
 for i, r in ipairs(nominal) do
     Motors_dynamic:add_motor(i - 1, r.order)
 end
 load_rows(nominal)
 assert(Motors_dynamic:init(n_motors), "NFFT: Motors_dynamic:init failed")
-current = copy_rows(nominal)
 
 local function revert_nominal(reason)
     local was_custom = current_seq ~= nil or ff ~= nil
     load_rows(nominal)
-    current = copy_rows(nominal)
+    current = nominal
     current_seq = nil
     if ff ~= nil then
         clear_offset()
@@ -260,19 +360,65 @@ local function revert_nominal(reason)
     end
 end
 
-local function send_frame(kind, seq, payload)
-    local frame = encode_frame(kind, seq, payload)
-    if port and NFFT_TRANSPORT:get() ~= 1 then
-        port:writestring(frame)
-    end
-    if tunnel_enabled and tunnel_peer then
-        local msg = string.pack("<HBBB", TUNNEL_PAYLOAD_TYPE, tunnel_peer.sysid & 0xFF, tunnel_peer.compid & 0xFF, #frame)
-            .. frame .. string.rep("\0", 128 - #frame)
-        mavlink:send_chan(tunnel_peer.chan, TUNNEL_MSGID, msg)
+local function lose_reply()
+    tx.lost = tx.lost + 1
+    if not tx.warned then
+        -- Once, whatever NFFT_DEBUG says: a lost ack makes the companion resend or give up.
+        tx.warned = true
+        gcs:send_text(MAV_SEVERITY.WARNING, "NFFT: reply lost, TX buffer full")
     end
 end
 
-local function ack(seq, kind, status)
+-- Sends what waits, oldest first, and stops at the first refusal so replies keep their order.
+local function flush_tunnel(now)
+    local m = tx_queue[1]
+    while m do
+        if now - m[3] > LIMIT.tx_retry_ms then
+            table.remove(tx_queue, 1)
+            lose_reply()
+        elseif mavlink:send_chan(m[1], TUNNEL_MSGID, m[2]) then
+            table.remove(tx_queue, 1)
+        else
+            return
+        end
+        m = tx_queue[1]
+    end
+end
+
+local function flush_serial()
+    local n = port:writestring(serial_tx)
+    if n and n > 0 then
+        serial_tx = sub(serial_tx, n + 1)
+    end
+end
+
+local function send_frame(kind, seq, payload, now)
+    local frame = encode_frame(kind, seq, payload)
+    if port then
+        if #serial_tx > LIMIT.serial_tx then
+            lose_reply()
+        else
+            serial_tx = serial_tx .. frame
+            flush_serial()
+        end
+    end
+    if tunnel_enabled and tunnel_peer then
+        local msg = pack("<HBBB", TUNNEL_PAYLOAD_TYPE, tunnel_peer[2] & 0xFF, tunnel_peer[3] & 0xFF, #frame)
+            .. frame .. sub(TUNNEL_PAD, #frame + 1)
+        -- send_chan gives false when the channel's TX buffer is full (nil for a channel that
+        -- does not exist): keep the reply and retry, behind any older one still waiting.
+        if tx_queue[1] or not mavlink:send_chan(tunnel_peer[1], TUNNEL_MSGID, msg) then
+            if #tx_queue >= LIMIT.tx_queue then
+                table.remove(tx_queue, 1)
+                lose_reply()
+            end
+            tx_queue[#tx_queue + 1] = {tunnel_peer[1], msg, now}
+            tx.deferred = tx.deferred + 1
+        end
+    end
+end
+
+local function ack(seq, kind, status, now)
     if status ~= S.APPLIED then
         counts.rejected = counts.rejected + 1
         counts.last_reject = status
@@ -280,31 +426,26 @@ local function ack(seq, kind, status)
             gcs:send_text(MAV_SEVERITY.DEBUG, string.format("NFFT: frame %d type %d rejected (%d)", seq, kind, status))
         end
     end
-    send_frame(K_ACK, 0, string.pack("<BBB", seq, kind, status))
+    send_frame(K.ACK, 0, pack("<BBB", seq, kind, status), now)
 end
 
-local function send_health()
+local function send_health(now)
     local state = (current_seq ~= nil or ff ~= nil) and 1 or 0
-    send_frame(K_HEALTH, 0, string.pack("<HHHHBB", counts.good & 0xFFFF, counts.bad & 0xFFFF,
-        counts.rejected & 0xFFFF, counts.trips & 0xFFFF, state, counts.last_reject))
+    send_frame(K.HEALTH, 0, pack("<HHHHBB", counts.good & 0xFFFF, counts.bad & 0xFFFF,
+        counts.rejected & 0xFFFF, counts.trips & 0xFFFF, state, counts.last_reject), now)
+    if NFFT_DEBUG:get() > 0 and tx.deferred + tx.lost ~= tx.reported then
+        tx.reported = tx.deferred + tx.lost
+        gcs:send_text(MAV_SEVERITY.DEBUG, string.format("NFFT: TX full: %d replies deferred, %d lost",
+            tx.deferred, tx.lost))
+    end
 end
 
 local function finite(x)
     return x == x and x ~= math.huge and x ~= -math.huge
 end
 
--- Two 12-bit fields packed in 24 bits (docs/channel.md, "Mixer"). The first is signed unless
--- `unsigned_first` (the throttle column, never negative, uses all 12 bits for magnitude).
-local function pair(p, at, unsigned_first)
-    local w = string.unpack("<I3", p, at)
-    local a, b = w & 0xFFF, (w >> 12) & 0xFFF
-    if a >= 0x800 and not unsigned_first then a = a - 0x1000 end
-    if b >= 0x800 then b = b - 0x1000 end
-    return a, b
-end
-
 local function read_ff(p, at)
-    local x, y, z = string.unpack("<fff", p, at)
+    local x, y, z = unpack("<fff", p, at)
     if not (finite(x) and finite(y) and finite(z)) then
         return nil, S.NOT_FINITE
     end
@@ -323,38 +464,43 @@ end
 
 local function handle_mixer(seq, p, now)
     if #p < 6 then return S.BAD_LENGTH end
-    local flags, base, mask, expw = string.unpack("<BBHH", p, 1)
-    local rows_n = 0
-    for i = 0, 15 do
-        if (mask >> i) & 1 == 1 then rows_n = rows_n + 1 end
+    local flags, base, mask, expw = unpack("<BBHH", p, 1)
+    local rows_n, m = 0, mask
+    while m ~= 0 do
+        rows_n = rows_n + (m & 1)
+        m = m >> 1
     end
-    local has_ff = (flags & FLAG_FF) ~= 0
+    local has_ff = (flags & K.WITH_FF) ~= 0
     local want = 6 + 6 * rows_n + (has_ff and 12 or 0)
-    if #p ~= want or (flags & ~(FLAG_FULL | FLAG_FF)) ~= 0 then return S.BAD_LENGTH end
-    local all = (1 << n_motors) - 1
-    if mask == 0 or (mask & ~all) ~= 0 then return S.MOTOR_COUNT end
-    local full = (flags & FLAG_FULL) ~= 0
-    if full and mask ~= all then return S.MOTOR_COUNT end
+    if #p ~= want or (flags & ~(K.FULL | K.WITH_FF)) ~= 0 then return S.BAD_LENGTH end
+    if mask == 0 or (mask & ~all_motors) ~= 0 then return S.MOTOR_COUNT end
+    local full = (flags & K.FULL) ~= 0
+    if full and mask ~= all_motors then return S.MOTOR_COUNT end
     if not full and (current_seq == nil or base ~= current_seq) then return S.BASE_MISMATCH end
-    local scale = {}
-    for k = 0, 3 do
-        local e = (expw >> (4 * k)) & 0xF
-        if e > 3 then return S.OUT_OF_BOUNDS end
-        scale[k + 1] = 2.0 ^ (e - 11)
-    end
-    local rows = copy_rows(current)
+    -- Column scales 2^(e - 11), e = 0..3 (docs/channel.md, "Mixer"): exact in float32.
+    local e1, e2, e3, e4 = expw & 0xF, (expw >> 4) & 0xF, (expw >> 8) & 0xF, expw >> 12
+    if e1 > 3 or e2 > 3 or e3 > 3 or e4 > 3 then return S.OUT_OF_BOUNDS end
+    local st, sr, sp, sy = 2.0 ^ (e1 - 11), 2.0 ^ (e2 - 11), 2.0 ^ (e3 - 11), 2.0 ^ (e4 - 11)
+    local rows = {}
     local at = 7
     for i = 1, n_motors do
         if (mask >> (i - 1)) & 1 == 1 then
-            local t, r = pair(p, at, true)
-            local pi, y = pair(p, at + 3, false)
-            local row = {t = t * scale[1], r = r * scale[2], p = pi * scale[3], y = y * scale[4]}
-            if row.t < 0 or row.t > MAX_FACTOR or math.abs(row.r) > MAX_FACTOR
-                or math.abs(row.p) > MAX_FACTOR or math.abs(row.y) > MAX_FACTOR then
+            -- Two 12-bit fields in each 24-bit word; throttle (never negative) is unsigned,
+            -- roll, pitch and yaw two's complement.
+            local w1, w2 = unpack("<I3I3", p, at)
+            local t, r, q, y = w1 & 0xFFF, w1 >> 12, w2 & 0xFFF, w2 >> 12
+            if r >= 0x800 then r = r - 0x1000 end
+            if q >= 0x800 then q = q - 0x1000 end
+            if y >= 0x800 then y = y - 0x1000 end
+            t, r, q, y = t * st, r * sr, q * sp, y * sy
+            if t > MAX_FACTOR or math.abs(r) > MAX_FACTOR or math.abs(q) > MAX_FACTOR
+                or math.abs(y) > MAX_FACTOR then
                 return S.OUT_OF_BOUNDS
             end
-            rows[i] = row
+            rows[i] = {t = t, r = r, p = q, y = y}
             at = at + 6
+        else
+            rows[i] = current[i]
         end
     end
     local v = nil
@@ -376,7 +522,7 @@ end
 
 local function handle_inject(seq, p, now)
     if #p ~= 7 then return S.BAD_LENGTH end
-    local motor, eff, dur = string.unpack("<BfH", p)
+    local motor, eff, dur = unpack("<BfH", p)
     if not finite(eff) then return S.NOT_FINITE end
     if motor < 1 or motor > n_motors then return S.MOTOR_COUNT end
     if eff < 0 or eff > 1 then return S.OUT_OF_BOUNDS end
@@ -398,23 +544,23 @@ end
 local function handle_frame(ver, kind, seq, p, now)
     counts.good = counts.good + 1
     if ver ~= VERSION then
-        ack(seq, kind, S.BAD_VERSION)
+        ack(seq, kind, S.BAD_VERSION, now)
         return
     end
     if last_seq ~= nil then
         local d = (seq - last_seq) & 0xFF
         if d == 0 or d >= 128 then
-            ack(seq, kind, S.STALE_SEQ)
+            ack(seq, kind, S.STALE_SEQ, now)
             return
         end
     end
     last_seq = seq
     local status
-    if NFFT_ENABLE:get() <= 0 and kind ~= K_HEARTBEAT and kind ~= K_INJECT then
+    if NFFT_ENABLE:get() <= 0 and kind ~= K.HEARTBEAT and kind ~= K.INJECT then
         status = S.DISABLED
-    elseif kind == K_MIXER then
+    elseif kind == K.MIXER then
         status = handle_mixer(seq, p, now)
-    elseif kind == K_FF then
+    elseif kind == K.FF then
         if #p ~= 12 then
             status = S.BAD_LENGTH
         else
@@ -422,16 +568,16 @@ local function handle_frame(ver, kind, seq, p, now)
             v, status = read_ff(p, 1)
             if v then apply_ff(v, now) end
         end
-    elseif kind == K_HEARTBEAT then
+    elseif kind == K.HEARTBEAT then
         status = (#p == 0) and S.APPLIED or S.BAD_LENGTH
-    elseif kind == K_REVERT then
+    elseif kind == K.REVERT then
         if #p ~= 0 then
             status = S.BAD_LENGTH
         else
             revert_nominal("companion request")
             status = S.APPLIED
         end
-    elseif kind == K_INJECT then
+    elseif kind == K.INJECT then
         status = handle_inject(seq, p, now)
     else
         status = S.UNKNOWN_TYPE
@@ -444,15 +590,22 @@ local function handle_frame(ver, kind, seq, p, now)
         end
     end
     if status ~= nil then
-        ack(seq, kind, status)
+        ack(seq, kind, status, now)
     end
 end
 
--- Cuts frames out of the byte stream; resynchronises on the marker after garbage.
+-- Whether this loop's allowance still covers checking a candidate with `n` CRC'd bytes.
+local function affordable(n)
+    return frames_left > 0 and n <= crc_left
+end
+
+-- Cuts frames out of the byte stream; resynchronises on the marker after garbage. Returns when
+-- the buffer holds no complete candidate, or when this loop's allowance is spent (the bytes
+-- stay in rx_buf for the next loop).
 local function parse_stream(now)
-    local checks = 0
-    while true do
-        local s = string.find(rx_buf, "\250", 1, true)
+    while steps_left > 0 do
+        steps_left = steps_left - 1
+        local s = find(rx_buf, "\250", 1, true)
         if not s then
             counts.bad = counts.bad + ((#rx_buf > 0) and 1 or 0)
             rx_buf = ""
@@ -460,76 +613,107 @@ local function parse_stream(now)
         end
         if s > 1 then
             counts.bad = counts.bad + 1
-            rx_buf = string.sub(rx_buf, s)
+            rx_buf = sub(rx_buf, s)
         end
         if #rx_buf < HEADER_LEN then return end
-        local len = string.byte(rx_buf, 5)
+        local len = byte(rx_buf, 5)
         if len > MAX_PAYLOAD then
             counts.bad = counts.bad + 1
-            rx_buf = string.sub(rx_buf, 2)
+            rx_buf = sub(rx_buf, 2)
         else
             local total = HEADER_LEN + len + CRC_LEN
-            if #rx_buf < total or checks >= CRC_CHECKS_PER_LOOP then return end
-            checks = checks + 1
-            local want = string.unpack("<I4", rx_buf, HEADER_LEN + len + 1) & MASK32
-            if crc32(rx_buf, 2, HEADER_LEN + len) == want then
-                local ver, kind, seq = string.byte(rx_buf, 2, 4)
-                local p = string.sub(rx_buf, HEADER_LEN + 1, HEADER_LEN + len)
-                rx_buf = string.sub(rx_buf, total + 1)
+            if #rx_buf < total or not affordable(len + 4) then return end
+            crc_left = crc_left - (len + 4)
+            if crc32(rx_buf, 2, HEADER_LEN + len) == unpack("<I4", rx_buf, HEADER_LEN + len + 1) then
+                frames_left = frames_left - 1
+                local ver, kind, seq = byte(rx_buf, 2, 4)
+                local p = sub(rx_buf, HEADER_LEN + 1, HEADER_LEN + len)
+                rx_buf = sub(rx_buf, total + 1)
                 handle_frame(ver, kind, seq, p, now)
             else
                 counts.bad = counts.bad + 1
-                rx_buf = string.sub(rx_buf, 2)
+                rx_buf = sub(rx_buf, 2)
             end
         end
     end
 end
 
--- A frame carried whole in one TUNNEL payload.
-local function handle_datagram(frame, now)
-    if #frame < HEADER_LEN + CRC_LEN or string.byte(frame, 1) ~= MARKER then
-        counts.bad = counts.bad + 1
-        return
+local function poll_serial(now)
+    -- Read only what this loop can parse; the rest waits in the UART's own buffer.
+    local room = LIMIT.rx_buffer - #rx_buf
+    local chunk = room > 0 and port:readstring(room) or nil
+    if chunk and #chunk > 0 then
+        rx_buf = rx_buf .. chunk
     end
-    local len = string.byte(frame, 5)
+    if #rx_buf > 0 then
+        parse_stream(now)
+    end
+end
+
+-- A frame carried whole in one TUNNEL payload. Returns false, having done nothing, when this
+-- loop cannot afford its CRC: the caller keeps it for the next loop.
+local function handle_datagram(frame, chan, sysid, compid, now)
+    if #frame < HEADER_LEN + CRC_LEN or byte(frame, 1) ~= MARKER then
+        counts.bad = counts.bad + 1
+        return true
+    end
+    local len = byte(frame, 5)
     if len > MAX_PAYLOAD or #frame ~= HEADER_LEN + len + CRC_LEN then
         counts.bad = counts.bad + 1
-        return
+        return true
     end
-    local want = string.unpack("<I4", frame, HEADER_LEN + len + 1) & MASK32
-    if crc32(frame, 2, HEADER_LEN + len) ~= want then
+    if not affordable(len + 4) then return false end
+    crc_left = crc_left - (len + 4)
+    if crc32(frame, 2, HEADER_LEN + len) ~= unpack("<I4", frame, HEADER_LEN + len + 1) then
         counts.bad = counts.bad + 1
-        return
+        return true
     end
-    local ver, kind, seq = string.byte(frame, 2, 4)
-    handle_frame(ver, kind, seq, string.sub(frame, HEADER_LEN + 1, HEADER_LEN + len), now)
+    frames_left = frames_left - 1
+    -- Replies go to whoever sent the last good frame.
+    if tunnel_peer == nil or tunnel_peer[1] ~= chan or tunnel_peer[2] ~= sysid or tunnel_peer[3] ~= compid then
+        tunnel_peer = {chan, sysid, compid}
+    end
+    local ver, kind, seq = byte(frame, 2, 4)
+    handle_frame(ver, kind, seq, sub(frame, HEADER_LEN + 1, HEADER_LEN + len), now)
+    return true
 end
 
 -- mavlink:receive_chan hands over the mavlink_message_t struct: 291 bytes on older firmware,
 -- 299 with 32-bit system ids (modules/MAVLink/mavlink_msgs.lua). Payload is zero padded.
+-- Returns the frame inside a TUNNEL message of ours, and who sent it; nil for anything else.
+local function tunnel_frame(msg)
+    local msgid, sysid, compid, ofs
+    if #msg >= 299 then
+        sysid = unpack("<I4", msg, 8)
+        compid = byte(msg, 12)
+        msgid = unpack("<I3", msg, 13)
+        ofs = 16
+    else
+        sysid = byte(msg, 8)
+        compid = byte(msg, 9)
+        msgid = unpack("<I3", msg, 10)
+        ofs = 13
+    end
+    if msgid ~= TUNNEL_MSGID or #msg < ofs + 132 then return nil end
+    local ptype, _, _, plen = unpack("<HBBB", msg, ofs)
+    if ptype ~= TUNNEL_PAYLOAD_TYPE or plen > 128 then return nil end
+    return sub(msg, ofs + 5, ofs + 4 + plen), sysid, compid
+end
+
 local function poll_tunnel(now)
-    for _ = 1, 8 do
+    local h = tunnel_held
+    if h then
+        if not handle_datagram(h[1], h[2], h[3], h[4], now) then return end
+        tunnel_held = nil
+    end
+    for _ = 1, LIMIT.pops do
+        if frames_left <= 0 then return end
         local msg, chan = mavlink:receive_chan()
         if not msg then return end
-        local wide = #msg >= 299
-        local msgid, sysid, compid, ofs
-        if wide then
-            sysid = string.unpack("<I4", msg, 8)
-            compid = string.byte(msg, 12)
-            msgid = string.unpack("<I3", msg, 13)
-            ofs = 16
-        else
-            sysid = string.byte(msg, 8)
-            compid = string.byte(msg, 9)
-            msgid = string.unpack("<I3", msg, 10)
-            ofs = 13
-        end
-        if msgid == TUNNEL_MSGID and #msg >= ofs + 132 then
-            local ptype, _, _, plen = string.unpack("<HBBB", msg, ofs)
-            if ptype == TUNNEL_PAYLOAD_TYPE and plen <= 128 then
-                tunnel_peer = {chan = chan, sysid = sysid, compid = compid}
-                handle_datagram(string.sub(msg, ofs + 5, ofs + 4 + plen), now)
-            end
+        local frame, sysid, compid = tunnel_frame(msg)
+        if frame and not handle_datagram(frame, chan, sysid, compid, now) then
+            tunnel_held = {frame, chan, sysid, compid}
+            return
         end
     end
 end
@@ -538,10 +722,10 @@ local function poll_inject(now)
     if not pending_inject then return end
     local res_id = param:get("NFFI_RES_ID")
     if res_id ~= nil and math.floor(res_id) == pending_inject.id then
-        ack(pending_inject.seq, K_INJECT, math.floor(param:get("NFFI_RES") or S.APPLY_FAILED))
+        ack(pending_inject.seq, K.INJECT, math.floor(param:get("NFFI_RES") or S.APPLY_FAILED), now)
         pending_inject = nil
-    elseif now - pending_inject.sent_ms > INJECT_ACK_TIMEOUT_MS then
-        ack(pending_inject.seq, K_INJECT, S.BUSY)
+    elseif now - pending_inject.sent_ms > LIMIT.inject_ack_ms then
+        ack(pending_inject.seq, K.INJECT, S.BUSY, now)
         pending_inject = nil
     end
 end
@@ -549,17 +733,21 @@ end
 local function open_transports()
     local t = math.floor(NFFT_TRANSPORT:get())
     if t == 0 or t == 2 then
-        port = serial:find_serial(math.floor(NFFT_PORT:get()))
+        local n = math.floor(NFFT_PORT:get())
+        port = serial:find_serial(n)
         if port then
             port:begin(math.floor(NFFT_BAUD:get()))
             port:set_flow_control(0)
+        elseif t == 0 then
+            gcs:send_text(MAV_SEVERITY.ERROR, string.format("NFFT: no serial port %d (SERIALn_PROTOCOL 28)", n))
         else
-            gcs:send_text(MAV_SEVERITY.ERROR,
-                string.format("NFFT: no scripting serial port %d (SERIALn_PROTOCOL 28)", math.floor(NFFT_PORT:get())))
+            -- With both transports asked for, a vehicle without a spare UART runs on TUNNEL.
+            gcs:send_text(MAV_SEVERITY.INFO, string.format("NFFT: no serial port %d, TUNNEL only", n))
         end
     end
     if t == 1 or t == 2 then
-        mavlink:init(1, 10)
+        -- lua_mavlink_init reads (queue length, number of message ids), in that order.
+        mavlink:init(LIMIT.mavlink_queue, 1)
         mavlink:register_rx_msgid(TUNNEL_MSGID)
         tunnel_enabled = true
     end
@@ -567,20 +755,14 @@ end
 
 local function update()
     local now = millis():toint()
-    if port then
-        -- Read only what this loop can parse; the rest waits in the UART's own buffer.
-        local room = RX_BUFFER_MAX - #rx_buf
-        local chunk = room > 0 and port:readstring(room) or nil
-        if chunk and #chunk > 0 then
-            rx_buf = rx_buf .. chunk
-        end
-        if #rx_buf > 0 then
-            parse_stream(now)
-        end
-    end
-    if tunnel_enabled then
-        poll_tunnel(now)
-    end
+    frames_left, crc_left, steps_left = LIMIT.frames, LIMIT.crc_bytes, LIMIT.scan_steps
+    if tx_queue[1] then flush_tunnel(now) end
+    if port and serial_tx ~= "" then flush_serial() end
+    -- The transport that goes first alternates, so a backlog on one cannot starve the other.
+    serial_first = not serial_first
+    if serial_first and port then poll_serial(now) end
+    if tunnel_enabled then poll_tunnel(now) end
+    if not serial_first and port then poll_serial(now) end
     poll_inject(now)
     if ff ~= nil and now - last_ff_set_ms >= FF_REFRESH_MS then
         set_offset(ff)
@@ -592,21 +774,24 @@ local function update()
         last_seq = nil -- resynchronise on whatever the companion sends next
         if current_seq ~= nil or ff ~= nil then
             counts.trips = counts.trips + 1
-            revert_nominal(string.format("no valid frame for %.2f s", timeout_ms / 1000))
+            revert_nominal(string.format("no valid frame %.2fs", timeout_ms / 1000))
         else
             gcs:send_text(MAV_SEVERITY.WARNING, "NFFT: companion link silent")
         end
     end
     if now - last_health_ms >= HEALTH_MS then
         last_health_ms = now
-        send_health()
+        send_health(now)
     end
 end
 
+-- Catches errors of the script's own making. It cannot catch an instruction-budget overrun:
+-- AP_Scripting removes the script for that, which is why the loop is bounded above.
 local function protected_wrapper()
     local ok, err = pcall(update)
     if not ok then
-        gcs:send_text(MAV_SEVERITY.ERROR, "NFFT: internal error: " .. tostring(err))
+        -- STATUSTEXT carries 50 characters; ArduPilot would cut the rest anyway.
+        gcs:send_text(MAV_SEVERITY.ERROR, sub("NFFT: internal error: " .. tostring(err), 1, 50))
         pcall(revert_nominal, "internal error")
         return protected_wrapper, 1000
     end

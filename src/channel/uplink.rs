@@ -1,7 +1,7 @@
 //! The sender: which frame goes out next, when, and what the acks mean.
 //!
-//! ArduPilot's `mavlink:init` queue holds at most 25 messages and a burst of 40 lost 35 on
-//! SITL, so frames are paced (one per `pace_ms`) with a bounded number in flight. The mixer
+//! ArduPilot's `mavlink:init` queue holds at most 25 messages (a burst of 40 into the script's
+//! 25-deep queue loses 15), so frames are paced (one per `pace_ms`) with a bounded number in flight. The mixer
 //! and feed-forward are *state*, not commands: the sender always sends the latest wanted
 //! state and retries until an ack says it is applied. Rows-only patches name the table they
 //! modify (`base_seq`), and are only built against a table the flight controller acked.

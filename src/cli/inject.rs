@@ -124,7 +124,7 @@ async fn run(args: InjectArgs) -> anyhow::Result<()> {
     .await?;
     match readout.get("NFFI_ENABLE") {
         None => bail!("refused: the vehicle has no NFFI_ENABLE parameter, so lua/nfft_inject.lua is not running on it"),
-        Some(v) if v < 0.5 => bail!("refused: NFFI_ENABLE is 0 on the vehicle; failure injection is disabled there (set NFFI_ENABLE 1 only on a test vehicle)"),
+        Some(v) if v < 0.5 => bail!("refused: NFFI_ENABLE is 0 on the vehicle; failure injection is disabled there (on a test vehicle or SITL only: set NFFI_ENABLE 1, e.g. `param set NFFI_ENABLE 1` in MAVProxy; it takes effect at once and is saved)"),
         Some(_) => {}
     }
     let mut uplink = Uplink::new(UplinkConfig::default());
