@@ -404,12 +404,66 @@ fn solver_time_limit_keeps_the_last_good_allocation() {
         d => panic!("expected a timeout, got {d:?}"),
     }
     assert_eq!(alloc.current().unwrap().a, good);
-    // Limits restored: the next step solves again.
-    alloc.method_mut().set_limits(100, 0.05).unwrap();
+    // No wall-clock limit again: the next step solves.
+    alloc.method_mut().set_limits(100, f64::INFINITY).unwrap();
     assert_eq!(
         alloc.step(&with_effectiveness(&b0, &eta)),
         Decision::Applied
     );
+}
+
+#[test]
+fn set_up_ignores_a_wall_clock_limit_no_solve_could_meet() {
+    // Issue 21: a busy machine at boot must not be why there is no allocator. A limit of 1 ns
+    // stands for any machine too slow for the limit: set-up still solves Ā0 and A0 ...
+    let b0 = paper_octocopter();
+    let bounded = ProgramSettings {
+        hover_throttle: OCTO_H,
+        time_limit_s: 1e-9,
+        ..ProgramSettings::default()
+    };
+    let program = MaxAuthority::new(&b0, bounded).expect("set-up has no wall-clock limit");
+    let unbounded = MaxAuthority::new(
+        &b0,
+        ProgramSettings {
+            time_limit_s: f64::INFINITY,
+            ..bounded
+        },
+    )
+    .unwrap();
+    assert_eq!(program.nominal(), unbounded.nominal());
+    assert_eq!(program.settings().time_limit_s, 1e-9);
+    // ... and the limit applies from the first step on, as a flight's budget would.
+    let nominal = program.nominal().clone();
+    let mut alloc = Allocator::new(program, Some(nominal), AllocatorSettings::default());
+    let mut eta = [1.0; 8];
+    eta[5] = 0.0;
+    assert_eq!(
+        alloc.step(&with_effectiveness(&b0, &eta)),
+        Decision::NoAllocation(Rejection::Solver(nfft::allocate::ProgramError::Timeout))
+    );
+}
+
+#[test]
+fn the_default_solve_has_no_wall_clock_limit_and_bad_limits_are_refused() {
+    assert_eq!(ProgramSettings::default().time_limit_s, f64::INFINITY);
+    let b0 = paper_octocopter();
+    for (iterations, seconds) in [(0, f64::INFINITY), (100, 0.0), (100, -1.0), (100, f64::NAN)] {
+        let settings = ProgramSettings {
+            max_iterations: iterations,
+            time_limit_s: seconds,
+            ..ProgramSettings::default()
+        };
+        assert!(
+            matches!(
+                MaxAuthority::new(&b0, settings),
+                Err(Rejection::Solver(nfft::allocate::ProgramError::Settings(_)))
+            ),
+            "{iterations} iterations, {seconds} s"
+        );
+        let mut program = MaxAuthority::new(&b0, ProgramSettings::default()).unwrap();
+        assert!(program.set_limits(iterations, seconds).is_err());
+    }
 }
 
 #[test]

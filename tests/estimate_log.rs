@@ -27,6 +27,7 @@ fn row(t_ms: u64) -> EstimateLogRow {
         dropped: 0,
         ambiguous: false,
         separation: f64::INFINITY,
+        allocation_timeouts: 0,
     }
 }
 

@@ -134,6 +134,13 @@ pub trait Method {
         b: &ActuationMatrix,
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection>;
+
+    /// Bounds each later solve by `seconds` of wall clock (`f64::INFINITY`: no bound). Only a
+    /// flight sets one; closed-form methods have nothing to bound.
+    fn set_time_limit(&mut self, seconds: f64) -> Result<(), program::ProgramError> {
+        let _ = seconds;
+        Ok(())
+    }
 }
 
 /// A boxed method is a method, so one allocator type can hold whichever was configured.
@@ -150,6 +157,9 @@ impl<M: Method + ?Sized> Method for Box<M> {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         (**self).solve(b, out)
+    }
+    fn set_time_limit(&mut self, seconds: f64) -> Result<(), program::ProgramError> {
+        (**self).set_time_limit(seconds)
     }
 }
 

@@ -58,8 +58,13 @@ pub struct ProgramSettings {
     /// With `Anchor::HoverThrust`: the thrust reach T_max along Ā_T must be at least this times
     /// the hover thrust (every motor keeps room to climb), else the paper's form is used.
     pub min_thrust_margin: f64,
-    /// Solver wall-clock limit per solve (s); past it the solve reports `Timeout`.
+    /// Wall-clock limit per solve (s); past it the solve reports `Timeout`. Infinite by
+    /// default: how busy the machine is must never decide whether the pipeline exists or
+    /// what a published figure is. Only a flight sets one (`run::pipeline::FLIGHT_SOLVE_BUDGET`),
+    /// where a late table is worse than the last good one.
     pub time_limit_s: f64,
+    /// The bound every solve has: the interior-point method needs about 9 iterations here, so
+    /// reaching 100 means the data is numerically hostile, not that the machine is slow.
     pub max_iterations: u32,
     /// Largest condition number of the row-scaled B·Bᵀ before yaw is given up.
     pub max_condition: f64,
@@ -75,7 +80,7 @@ impl Default for ProgramSettings {
             deviation: Deviation::L1,
             anchor: Anchor::Throttle,
             min_thrust_margin: 1.15,
-            time_limit_s: 0.05,
+            time_limit_s: f64::INFINITY,
             max_iterations: 100,
             max_condition: 1e4,
             min_authority_fraction: 0.05,
@@ -96,9 +101,10 @@ pub enum ProgramError {
     Infeasible,
     #[error("the program is unbounded (dual infeasible)")]
     Unbounded,
-    #[error("time limit reached")]
+    /// Only with a finite `time_limit_s` (a flight's budget): never a numerical verdict.
+    #[error("wall-clock budget of the solve ran out")]
     Timeout,
-    #[error("iteration limit reached")]
+    #[error("no convergence within the iteration limit")]
     MaxIterations,
     #[error("numerical error")]
     Numerical,
@@ -155,6 +161,7 @@ impl MaxAuthority {
                 "deviation_weight must be positive",
             )));
         }
+        check_limits(settings.max_iterations, settings.time_limit_s).map_err(Rejection::Solver)?;
         let scales = row_scales(b0);
         if scales.iter().any(|s| !(*s > 0.0)) {
             return Err(Rejection::Uncontrollable {
@@ -180,8 +187,14 @@ impl MaxAuthority {
                 };
             }
         }
+        // Set-up solves (Ā0 and A0) run without a wall-clock limit whatever `settings` asks
+        // for later: a busy machine at boot must not be the reason there is no allocator.
+        let unbounded = ProgramSettings {
+            time_limit_s: f64::INFINITY,
+            ..settings
+        };
         let setup = |cols: &[usize], anchor| {
-            ColumnProgram::new(b0, cols, &guess, &settings, anchor).map_err(Rejection::Solver)
+            ColumnProgram::new(b0, cols, &guess, &unbounded, anchor).map_err(Rejection::Solver)
         };
         let full = setup(&[0, 1, 2, 3], Anchor::Throttle)?;
         let no_yaw = setup(&[0, 1, 2], Anchor::Throttle)?;
@@ -193,7 +206,7 @@ impl MaxAuthority {
             )),
         };
         let mut me = MaxAuthority {
-            settings,
+            settings: unbounded,
             m,
             scales,
             full,
@@ -239,6 +252,10 @@ impl MaxAuthority {
             });
         }
         me.nominal = nominal;
+        if settings.time_limit_s.is_finite() {
+            me.set_limits(settings.max_iterations, settings.time_limit_s)
+                .map_err(Rejection::Solver)?;
+        }
         Ok(me)
     }
 
@@ -276,12 +293,14 @@ impl MaxAuthority {
         self.last_iterations
     }
 
-    /// Changes the solver's iteration and time limits (e.g. to fit a control period).
+    /// Changes the solver's iteration and time limits (a flight's budget: the control period).
+    /// `time_limit_s` must be positive; `f64::INFINITY` removes the wall-clock limit.
     pub fn set_limits(
         &mut self,
         max_iterations: u32,
         time_limit_s: f64,
     ) -> Result<(), ProgramError> {
+        check_limits(max_iterations, time_limit_s)?;
         self.full.set_limits(max_iterations, time_limit_s)?;
         self.no_yaw.set_limits(max_iterations, time_limit_s)?;
         if let Some((full, no_yaw)) = self.anchored.as_mut() {
@@ -320,9 +339,26 @@ impl MaxAuthority {
     }
 }
 
+fn check_limits(max_iterations: u32, time_limit_s: f64) -> Result<(), ProgramError> {
+    if max_iterations == 0 {
+        return Err(ProgramError::Settings("max_iterations must be at least 1"));
+    }
+    // NaN fails this too; +∞ is the unbounded default.
+    if !(time_limit_s > 0.0) {
+        return Err(ProgramError::Settings(
+            "time_limit_s must be positive (f64::INFINITY for no limit)",
+        ));
+    }
+    Ok(())
+}
+
 impl Method for MaxAuthority {
     fn name(&self) -> &'static str {
         "max-authority LP"
+    }
+
+    fn set_time_limit(&mut self, seconds: f64) -> Result<(), ProgramError> {
+        self.set_limits(self.settings.max_iterations, seconds)
     }
 
     fn motors(&self) -> usize {

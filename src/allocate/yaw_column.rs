@@ -14,7 +14,7 @@
 
 use super::baselines::right_pseudo_inverse;
 use super::envelope::attainable;
-use super::{ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
+use super::{ActuationMatrix, AllocationMatrix, Axis, Method, ProgramError, Rejection, Solved};
 
 pub struct MinimumNormYaw<M: Method> {
     inner: M,
@@ -61,5 +61,9 @@ impl<M: Method> Method for MinimumNormYaw<M> {
         let reach = attainable(out, solved.envelope.hover_thrust_n, 0.0);
         solved.envelope.torque_nm[yaw - 1] = reach.symmetric_nm(Axis::Yaw);
         Ok(solved)
+    }
+
+    fn set_time_limit(&mut self, seconds: f64) -> Result<(), ProgramError> {
+        self.inner.set_time_limit(seconds)
     }
 }

@@ -1,6 +1,8 @@
 //! `nfft run`: the bridge against a flight controller (a Cube, ArduPilot SITL or `nfft sim`).
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use tokio::sync::watch;
@@ -13,6 +15,9 @@ use crate::model::Vehicle;
 use crate::run::bridge::{eta_text, run_bridge_logged, BridgeConfig, BridgeReport};
 use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogger};
 use crate::run::PipelineConfig;
+
+/// A status line this often when stderr is not a terminal.
+const STATUS_EVERY: Duration = Duration::from_secs(10);
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct RunArgs {
@@ -93,10 +98,27 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         None => (None, None),
     };
     let bridge = tokio::spawn(run_bridge_logged(cfg, log_handle, stop_rx, report_tx));
+    // On a terminal one status line rewritten in place; elsewhere (a file, journalctl) no
+    // carriage returns: one line per event and a status line every STATUS_EVERY of wall time.
+    let terminal = std::io::stderr().is_terminal();
+    let status_every = if terminal {
+        Duration::from_millis(100)
+    } else {
+        STATUS_EVERY
+    };
+    let mut last_status: Option<Instant> = None;
+    let mut status_shown = false;
     let mut seen_events = 0;
+    let mut seen_applied = 0;
+    // The vehicle starts on its nominal mixer.
+    let mut last_nominal: Option<bool> = Some(true);
     while report_rx.changed().await.is_ok() {
         let r = report_rx.borrow_and_update().clone();
         for e in &r.events[seen_events..] {
+            if terminal && status_shown {
+                eprint!("\r\x1b[2K");
+                status_shown = false;
+            }
             eprintln!(
                 "nfft run: {:>9.3} s motor {} {:?} (η̂ {:.2})",
                 e.time_boot_ms as f64 / 1000.0,
@@ -106,29 +128,57 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
             );
         }
         seen_events = r.events.len();
-        if let Some(e) = r.latest {
-            eprint!(
-                "\rnfft run: {:?} {:>9.1} s η̂ [{}] mixers {} acked {}   ",
+        // Trim updates re-send the failure table often; the switches are what an operator reads.
+        for a in &r.applied[seen_applied..] {
+            if last_nominal.replace(a.nominal) == Some(a.nominal) {
+                continue;
+            }
+            if terminal && status_shown {
+                eprint!("\r\x1b[2K");
+                status_shown = false;
+            }
+            eprintln!(
+                "nfft run: {:>9.3} s the vehicle acked the {} mixer",
+                a.time_boot_ms as f64 / 1000.0,
+                if a.nominal { "nominal" } else { "failure" }
+            );
+        }
+        seen_applied = r.applied.len();
+        let due = last_status.is_none_or(|t| t.elapsed() >= status_every);
+        if let (Some(e), true) = (r.latest, due) {
+            last_status = Some(Instant::now());
+            let line = format!(
+                "nfft run: {:?} {:>9.1} s η̂ [{}] mixers {} acked {}",
                 r.link.state,
                 e.time_us as f64 * 1e-6,
                 eta_text(&e.eta_raw, e.motor_count),
                 r.mixers_computed,
                 r.uplink.acks_applied
             );
+            if terminal {
+                eprint!("\r\x1b[2K{line}");
+                status_shown = true;
+            } else {
+                eprintln!("{line}");
+            }
         }
+    }
+    if status_shown {
+        eprintln!();
     }
     let report = bridge.await.context("the bridge task")??;
     if let (Some(task), Some(path)) = (log_task, &args.estimates_csv) {
         let summary = estimate_log::finish(task).await?;
         eprintln!(
-            "\nnfft run: estimate log {}",
+            "nfft run: estimate log {}",
             estimate_log::describe(path, &summary)
         );
     }
     eprintln!(
-        "\nnfft run: stopped; {} estimates, {} failure events, uplink {:?}",
+        "nfft run: stopped; {} estimates, {} failure events, {} allocation timeouts, uplink {:?}",
         report.estimates,
         report.events.len(),
+        report.allocation_timeouts,
         report.uplink
     );
     Ok(())

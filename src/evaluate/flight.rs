@@ -225,6 +225,8 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
     let mut pipeline = if c.runs_pipeline() {
         let cfg = PipelineConfig {
             allocation: c.allocation(),
+            // A published figure: no solve may be cut short by how busy the machine is.
+            solve_budget: None,
             ..setup.pipeline
         };
         Some(Pipeline::new(

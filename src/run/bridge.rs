@@ -69,6 +69,8 @@ pub struct BridgeReport {
     pub latest: Option<Estimate>,
     pub estimates: u64,
     pub mixers_computed: u64,
+    /// Allocation solves that ran out of the flight's budget; the last good table stayed.
+    pub allocation_timeouts: u64,
     pub uplink: UplinkStats,
     pub link: LinkStatus,
     pub telemetry: TelemetryHealth,
@@ -114,7 +116,11 @@ pub async fn run_bridge_logged(
             "NFFT: bridge up"
         },
     ));
-    let pipeline = Pipeline::new(&cfg.vehicle, cfg.estimator.clone(), cfg.pipeline)?;
+    let pipeline = Pipeline::new(
+        &cfg.vehicle,
+        cfg.estimator.clone(),
+        cfg.pipeline.in_flight(),
+    )?;
     let nominal = *pipeline.nominal_table();
 
     let (mixer_tx, mixer_rx) = watch::channel::<Option<MixerCommand>>(None);
@@ -157,6 +163,7 @@ pub async fn run_bridge_logged(
             latest: e.latest,
             estimates: e.estimates,
             mixers_computed: e.mixers,
+            allocation_timeouts: e.allocation_timeouts,
             uplink: u.stats,
             link: l.clone(),
             telemetry: t.clone(),
@@ -200,6 +207,7 @@ struct EstimatorReport {
     latest: Option<Estimate>,
     estimates: u64,
     mixers: u64,
+    allocation_timeouts: u64,
 }
 
 fn isolated_motor(e: &Estimate) -> Option<usize> {
@@ -236,7 +244,11 @@ async fn estimator_task(
         report.latest = Some(e);
         if !pipeline.flying() {
             if let Some(log) = &log {
-                log.log(recorder.row(&e, false, estimator_us, None));
+                log.log(
+                    recorder
+                        .row(&e, false, estimator_us, None)
+                        .with_timeouts(&pipeline),
+                );
             }
             continue;
         }
@@ -274,9 +286,14 @@ async fn estimator_task(
         }
         let alloc_started = Instant::now();
         let command = pipeline.allocate(&e);
+        report.allocation_timeouts = pipeline.allocation_timeouts();
         if let Some(log) = &log {
             let allocation = command.as_ref().map(|c| (c, micros(alloc_started)));
-            log.log(recorder.row(&e, true, estimator_us, allocation));
+            log.log(
+                recorder
+                    .row(&e, true, estimator_us, allocation)
+                    .with_timeouts(&pipeline),
+            );
         }
         if let Some(cmd) = command {
             report.mixers += 1;

@@ -17,7 +17,7 @@ use crate::allocate::Decision;
 use crate::estimate::nfft::Estimate;
 use crate::model::{FactorTable, MotorFactors, MAX_MOTORS};
 
-use super::pipeline::MixerCommand;
+use super::pipeline::{MixerCommand, Pipeline};
 
 /// What the allocation did at this estimate.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -91,6 +91,9 @@ pub struct EstimateLogRow {
     /// The identification was ambiguous (`Estimate::ambiguous`) and its separation.
     pub ambiguous: bool,
     pub separation: f64,
+    /// Allocation solves so far that ran out of the flight's budget (the last good table
+    /// stayed); like `dropped`, a count, so a row the decimation skipped loses nothing.
+    pub allocation_timeouts: u64,
 }
 
 impl EstimateLogRow {
@@ -110,7 +113,14 @@ impl EstimateLogRow {
             estimator_us,
             allocation_us: f64::NAN,
             dropped: 0,
+            allocation_timeouts: 0,
         }
+    }
+
+    /// This row with `pipeline`'s count of allocation solves that ran out of time.
+    pub fn with_timeouts(mut self, pipeline: &Pipeline) -> Self {
+        self.allocation_timeouts = pipeline.allocation_timeouts();
+        self
     }
 }
 
@@ -178,6 +188,7 @@ pub fn csv_header(m: usize) -> String {
             "dropped",
             "ambiguous",
             "separation",
+            "allocation_timeouts",
         ]
         .map(String::from),
     );
@@ -211,10 +222,11 @@ pub fn write_csv_row(out: &mut impl Write, row: &EstimateLogRow, m: usize) -> st
     write!(out, ",{},{}", row.dropped, u8::from(row.ambiguous))?;
     // +∞ (no motor suspected) is written empty, like the other absent values.
     if row.separation.is_finite() {
-        writeln!(out, ",{:.3}", row.separation)
+        write!(out, ",{:.3}", row.separation)?;
     } else {
-        writeln!(out, ",")
+        write!(out, ",")?;
     }
+    writeln!(out, ",{}", row.allocation_timeouts)
 }
 
 /// Keeps at most one row per `1 / rate_hz` of vehicle time, but always a row where the
@@ -461,6 +473,7 @@ mod tests {
             dropped: 0,
             ambiguous: false,
             separation: f64::INFINITY,
+            allocation_timeouts: 0,
         }
     }
 

@@ -6,6 +6,8 @@
 //! eq. 32–33) → factor table for `Motors_dynamic:load_factors` plus the NED acceleration
 //! feed-forward −φâ/m.
 
+use std::time::Duration;
+
 use nalgebra::Vector3;
 
 use crate::allocate::attainable;
@@ -13,7 +15,7 @@ use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use crate::allocate::trim::{fit_trim, TrimLimits};
 use crate::allocate::{
     ActuationMatrix, AllocationMatrix, Allocator, AllocatorSettings, BaselineSettings, Decision,
-    MaxAuthority, Method, MinimumNormYaw, ProgramSettings, Px4Reinvert,
+    MaxAuthority, Method, MinimumNormYaw, ProgramError, ProgramSettings, Px4Reinvert, Rejection,
 };
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::excitation::Excitation;
@@ -33,6 +35,17 @@ pub enum PipelineError {
     #[error("allocation setup: {0}")]
     Allocation(String),
 }
+
+/// Wall-clock budget of one allocation solve in flight (`nfft run`'s bridge, via
+/// [`PipelineConfig::in_flight`]). The allocation runs at most every 20 ms (the 50 Hz
+/// allocation rate, and the channel sends at most one frame per 20 ms, docs/channel.md), and one
+/// step solves at most twice (yaw given up, or the hover anchor falling back to the paper's
+/// form): 10 ms a solve keeps a step inside one channel slot, so a table is never later than
+/// the next slot. A solve takes about 0.2 ms and its p99 was 4.3 ms on a machine at load 8–9
+/// (docs/allocation.md), so only a machine far busier than that runs out. When it does, the
+/// last good table stays, the event is counted (`Pipeline::allocation_timeouts`) and the next
+/// estimate tries again.
+pub const FLIGHT_SOLVE_BUDGET: Duration = Duration::from_millis(10);
 
 /// Which allocation turns B = B0·diag(η̂) into the mixer (`nfft evaluate` compares them).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -75,6 +88,19 @@ pub struct PipelineConfig {
     /// A trim that moved less than this on every axis is not a change, N·m.
     pub moment_trim_change_nm: f64,
     pub allocation: AllocationMethod,
+    /// Wall-clock limit of each allocation solve after start-up. `None` (the default) for
+    /// everything whose result is a figure or a state: set-up, `nfft evaluate`, the demo's
+    /// in-process flights, replay. Only a flight sets one ([`PipelineConfig::in_flight`]).
+    pub solve_budget: Option<Duration>,
+}
+
+impl PipelineConfig {
+    /// This configuration as flown: allocation solves bounded by [`FLIGHT_SOLVE_BUDGET`] unless
+    /// a budget was already chosen. Start-up stays unbounded either way.
+    pub fn in_flight(mut self) -> Self {
+        self.solve_budget.get_or_insert(FLIGHT_SOLVE_BUDGET);
+        self
+    }
 }
 
 impl Default for PipelineConfig {
@@ -92,6 +118,7 @@ impl Default for PipelineConfig {
             moment_trim_min_room: 0.25,
             moment_trim_change_nm: 0.02,
             allocation: AllocationMethod::MaxAuthority,
+            solve_budget: None,
         }
     }
 }
@@ -189,6 +216,8 @@ pub struct Pipeline {
     /// Excites the vehicle while the identification is ambiguous; its current output, NED m/s².
     excitation: Excitation,
     excitation_ned: Vector3<f64>,
+    /// Allocation solves that ran out of `solve_budget` (the last good table stayed).
+    allocation_timeouts: u64,
 }
 
 impl Pipeline {
@@ -208,14 +237,14 @@ impl Pipeline {
         let make_estimator =
             Box::new(move || Estimator::new(VehicleParams::from_vehicle(&v), est.clone()));
         let estimator = make_estimator()?;
-        let program = MaxAuthority::new(
-            &b0,
-            ProgramSettings {
-                hover_throttle: vehicle.hover_thrust_fraction(),
-                ..ProgramSettings::default()
-            },
-        )
-        .map_err(|e| PipelineError::Allocation(e.to_string()))?;
+        let settings = ProgramSettings {
+            hover_throttle: vehicle.hover_thrust_fraction(),
+            ..ProgramSettings::default()
+        };
+        let setup_error = |e: Rejection| PipelineError::Allocation(e.to_string());
+        // Start-up always solves without a wall-clock limit (MaxAuthority::new ignores one):
+        // the budget only bounds the solves a flight makes after it.
+        let program = MaxAuthority::new(&b0, settings).map_err(setup_error)?;
         let nominal_a = program.nominal().clone();
         let reach = attainable(&nominal_a, vehicle.mass_kg() * GRAVITY_MSS, 1e-9);
         let trim_limits = TrimLimits {
@@ -236,7 +265,11 @@ impl Pipeline {
                 xi,
             )),
         };
-        let allocator = Allocator::new(method, Some(nominal_a), AllocatorSettings::default());
+        let mut allocator = Allocator::new(method, Some(nominal_a), AllocatorSettings::default());
+        allocator
+            .method_mut()
+            .set_time_limit(budget_s(cfg.solve_budget))
+            .map_err(|e| setup_error(Rejection::Solver(e)))?;
         let nominal = vehicle.nominal_factors();
         let gains =
             AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
@@ -271,7 +304,24 @@ impl Pipeline {
             known_eta: None,
             excitation,
             excitation_ned: Vector3::zeros(),
+            allocation_timeouts: 0,
         })
+    }
+
+    /// Allocation solves that ran out of the flight's `solve_budget` so far. Always 0 without
+    /// a budget.
+    pub fn allocation_timeouts(&self) -> u64 {
+        self.allocation_timeouts
+    }
+
+    /// Changes the wall-clock budget of the solves from the next allocation on (`None`: none).
+    pub fn set_solve_budget(&mut self, budget: Option<Duration>) -> Result<(), PipelineError> {
+        self.allocator
+            .method_mut()
+            .set_time_limit(budget_s(budget))
+            .map_err(|e| PipelineError::Allocation(Rejection::Solver(e).to_string()))?;
+        self.cfg.solve_budget = budget;
+        Ok(())
     }
 
     /// Makes the mixer follow `eta` (index i = motor i+1) instead of the estimate, from the next
@@ -397,6 +447,8 @@ impl Pipeline {
     }
 
     /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
+    /// A solve that ran out of `solve_budget` gives the table in force (`KeptLastGood`), or
+    /// `None` before the first, and is retried at the next estimate the rate limit lets through.
     pub fn allocate(&mut self, est: &Estimate) -> Option<MixerCommand> {
         let m = self.motor_count;
         // The mixer in use stays until the identification is unambiguous (see `push`).
@@ -444,7 +496,7 @@ impl Pipeline {
             return None;
         }
         self.last_alloc_us = Some(est.time_us);
-        self.allocated_eta = est.eta;
+        let previous_eta = std::mem::replace(&mut self.allocated_eta, est.eta);
         if healthy {
             self.allocated_trim = Vector3::zeros();
             return Some(MixerCommand {
@@ -464,8 +516,16 @@ impl Pipeline {
                     self.b[(r, i)] = self.b0[(r, i)] * est.eta[i].clamp(0.0, 1.0);
                 }
             }
-            self.last_decision = self.allocator.step(&self.b);
-            self.last_decision
+            let decision = self.allocator.step(&self.b);
+            if timed_out(&decision) {
+                // The table in force stays; this η̂ counts as not yet allocated, so the next
+                // estimate after the rate limit solves again instead of waiting for η̂ to move.
+                self.allocation_timeouts += 1;
+                self.allocated_eta = previous_eta;
+            } else {
+                self.last_decision = decision;
+            }
+            decision
         } else {
             self.last_decision
         };
@@ -506,5 +566,131 @@ impl Pipeline {
             trim_nm: trim,
             trim_only: !changed,
         })
+    }
+}
+
+fn budget_s(budget: Option<Duration>) -> f64 {
+    budget.map_or(f64::INFINITY, |d| d.as_secs_f64())
+}
+
+fn timed_out(decision: &Decision) -> bool {
+    matches!(
+        decision,
+        Decision::KeptLastGood(Rejection::Solver(ProgramError::Timeout))
+            | Decision::NoAllocation(Rejection::Solver(ProgramError::Timeout))
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::nfft::Status;
+
+    fn pipeline(cfg: PipelineConfig) -> Pipeline {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let vehicle = Vehicle::load(root.join("params/octocopter.toml")).unwrap();
+        Pipeline::new(&vehicle, EstimatorConfig::default(), cfg).unwrap()
+    }
+
+    fn estimate(time_us: u64) -> Estimate {
+        Estimate {
+            time_us,
+            motor_count: 8,
+            eta: [1.0; MAX_MOTORS],
+            eta_raw: [1.0; MAX_MOTORS],
+            residual_force_body_n: Vector3::zeros(),
+            residual_force_ned_n: Vector3::zeros(),
+            residual_wrench: nalgebra::Vector4::zeros(),
+            moment_disturbance_nm: Vector3::zeros(),
+            ambiguous: false,
+            separation: f64::INFINITY,
+            status: Status::Updated,
+        }
+    }
+
+    fn dead(motors: &[usize]) -> [f64; 8] {
+        let mut eta = [1.0; 8];
+        for &m in motors {
+            eta[m - 1] = 0.0;
+        }
+        eta
+    }
+
+    const TIMEOUT: Decision = Decision::KeptLastGood(Rejection::Solver(ProgramError::Timeout));
+
+    #[test]
+    fn only_a_flight_bounds_its_solves_and_start_up_never() {
+        assert_eq!(PipelineConfig::default().solve_budget, None);
+        let flown = PipelineConfig::default().in_flight();
+        assert_eq!(flown.solve_budget, Some(FLIGHT_SOLVE_BUDGET));
+        let chosen = PipelineConfig {
+            solve_budget: Some(Duration::from_millis(3)),
+            ..PipelineConfig::default()
+        };
+        assert_eq!(
+            chosen.in_flight().solve_budget,
+            Some(Duration::from_millis(3))
+        );
+        // A budget no solve can meet still builds the pipeline: set-up is not bounded.
+        let p = pipeline(PipelineConfig {
+            solve_budget: Some(Duration::from_nanos(1)),
+            ..PipelineConfig::default()
+        });
+        assert_eq!(p.allocation_timeouts(), 0);
+        // A zero budget is a settings error named as such, not a panic.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let vehicle = Vehicle::load(root.join("params/octocopter.toml")).unwrap();
+        let zero = PipelineConfig {
+            solve_budget: Some(Duration::ZERO),
+            ..PipelineConfig::default()
+        };
+        let err = Pipeline::new(&vehicle, EstimatorConfig::default(), zero)
+            .err()
+            .unwrap();
+        assert!(
+            err.to_string().contains("time_limit_s must be positive"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_solve_out_of_budget_keeps_the_table_is_counted_and_retried() {
+        let mut p = pipeline(PipelineConfig::default());
+        p.set_known_effectiveness(Some(&dead(&[6])));
+        let t0 = 10_000_000;
+        let first = p.allocate(&estimate(t0)).expect("motor 6 out: a new table");
+        assert_eq!(first.decision, Decision::Applied);
+        let in_force = p.allocator.current().unwrap().a.clone();
+
+        // A budget no solve can meet stands for a machine too busy for the real one.
+        p.set_solve_budget(Some(Duration::from_nanos(1))).unwrap();
+        p.set_known_effectiveness(Some(&dead(&[3, 6])));
+        let period = 20_000;
+        let late = p
+            .allocate(&estimate(t0 + period))
+            .expect("the table in force");
+        assert_eq!(late.decision, TIMEOUT);
+        assert_eq!(p.allocation_timeouts(), 1);
+        assert_eq!(p.allocator.current().unwrap().a, in_force);
+        // Motor 3's row is the only one that may differ (kept nominal for excitation).
+        for (k, (a, b)) in late.table.rows().iter().zip(first.table.rows()).enumerate() {
+            if k != 2 {
+                assert_eq!(a, b, "motor {}", k + 1);
+            }
+        }
+        // Inside the rate limit nothing runs; after it the same η̂ is tried again.
+        assert!(p.allocate(&estimate(t0 + period + 5_000)).is_none());
+        assert_eq!(p.allocation_timeouts(), 1);
+        let again = p.allocate(&estimate(t0 + 2 * period)).unwrap();
+        assert_eq!((again.decision, p.allocation_timeouts()), (TIMEOUT, 2));
+
+        // With time to solve, the retry lands the double-failure table.
+        p.set_solve_budget(None).unwrap();
+        let solved = p.allocate(&estimate(t0 + 3 * period)).unwrap();
+        assert!(solved.decision.is_new(), "{:?}", solved.decision);
+        assert_ne!(p.allocator.current().unwrap().a, in_force);
+        assert_eq!(p.allocation_timeouts(), 2);
+        // Allocated now: the same η̂ is not solved again.
+        assert!(p.allocate(&estimate(t0 + 4 * period)).is_none());
     }
 }
