@@ -72,7 +72,10 @@ mod tests {
         assert_eq!(c.now_ms(Some(1000), at(t0, 10)), 10);
         // A vehicle at 4x: 40 ms of vehicle time per 10 ms of wall time.
         for k in 1..=9u64 {
-            assert_eq!(c.now_ms(Some(1000 + 40 * k), at(t0, 10 + 10 * k)), 10 + 40 * k);
+            assert_eq!(
+                c.now_ms(Some(1000 + 40 * k), at(t0, 10 + 10 * k)),
+                10 + 40 * k
+            );
         }
         // Telemetry stops at vehicle 1360 (reading 370): the wall clock carries it on.
         assert_eq!(c.now_ms(Some(1360), at(t0, 350)), 370 + 250);
