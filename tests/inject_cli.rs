@@ -1,7 +1,16 @@
 //! `nfft inject` against `nfft sim`: applied when the vehicle's failure-injection script is
 //! enabled, refused clearly when it is not, and always bounded in time.
+//!
+//! NFFI_ENABLE is a script parameter: a .parm line cannot set it on a fresh vehicle (the script
+//! creates it after the defaults file is read), so the test enables it as a SITL user does,
+//! with PARAM_SET once the scripts run.
 
+use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{MavMessage, MavParamType, HEARTBEAT_DATA, PARAM_SET_DATA};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
 
 struct Killed(Child);
 impl Drop for Killed {
@@ -30,6 +39,49 @@ fn sim(port: u16, parm: &str) -> Killed {
     Killed(child)
 }
 
+/// PARAM_SET `name` on the vehicle at `port` until its PARAM_VALUE echoes `value`.
+fn param_set(port: u16, name: &str, value: f32) {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", port)).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let send = |msg: &MavMessage| {
+        let mut wire = Vec::new();
+        let header = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, msg).unwrap();
+        sock.send(&wire).unwrap();
+    };
+    let t0 = Instant::now();
+    let mut buf = [0u8; 4096];
+    while t0.elapsed() < Duration::from_secs(10) {
+        send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }));
+        let until = Instant::now() + Duration::from_millis(300);
+        while Instant::now() < until {
+            let Ok(n) = sock.recv(&mut buf) else { continue };
+            let mut reader = MavlinkReader::new(&buf[..n]);
+            while let Ok((_, msg)) = reader.read_any_message::<MavMessage>() {
+                if let MavMessage::PARAM_VALUE(p) = msg {
+                    if p.param_id.to_str().unwrap_or_default() == name && p.param_value == value {
+                        return;
+                    }
+                }
+            }
+        }
+    }
+    panic!("{name} not set to {value} on port {port}");
+}
+
 fn inject(port: u16, extra: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_nfft"))
         .args([
@@ -53,6 +105,7 @@ fn inject(port: u16, extra: &[&str]) -> (bool, String) {
 fn inject_applies_when_enabled_and_refuses_when_not() {
     let base = 15000 + (std::process::id() % 500) as u16 * 2;
     let _enabled = sim(base, "params/sitl-octa.parm");
+    param_set(base, "NFFI_ENABLE", 1.0);
     let (ok, text) = inject(base, &["--duration", "1"]);
     assert!(ok, "{text}");
     assert!(text.contains("motor 6 at 0 for 1 s"), "{text}");

@@ -158,7 +158,7 @@ fn a_million_random_and_mutated_frames_apply_nothing_that_was_not_sent() {
     eprintln!("most VM instructions in one update: {peak} (SCR_VM_I_COUNT 10000)");
     // The stand-in aborts a run past the budget, as AP_Scripting does; keep a margin below it.
     assert!(
-        peak <= 8000,
+        peak <= 6000,
         "the decoder came within {} instructions of ArduPilot's limit",
         10_000 - peak
     );

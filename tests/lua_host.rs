@@ -71,10 +71,8 @@ fn bindings_check_ranges_like_bindings_desc() {
         ),
         ("gcs:send_text(8, 'x')", "out of range"),
         ("Motors_dynamic:add_motor(0, 0)", "out of range"),
-        (
-            "mavlink:register_rx_msgid(385)",
-            "mavlink:init has not been called",
-        ),
+        // lua_mavlink_register_rx_msgid: before init there is no slot at all.
+        ("mavlink:register_rx_msgid(385)", "no registrations free"),
     ] {
         let err = host.load_script("t.lua", src).unwrap_err().to_string();
         assert!(err.contains(needle), "{src}: {err}");

@@ -201,7 +201,7 @@ fn watchdog_reverts_to_nominal_and_clears_feedforward_on_silence() {
         [0.0; 3],
         "feed-forward cleared explicitly, not left to the 3 s lapse"
     );
-    let texts = st.texts_with("nominal mixer restored: no valid frame for 0.50 s");
+    let texts = st.texts_with("nominal mixer restored: no valid frame 0.50s");
     assert_eq!(texts.len(), 1);
     assert_eq!(texts[0].severity, 4);
     assert!(
@@ -298,6 +298,29 @@ fn tunnel_host(wide: bool) -> ScriptHost {
     host
 }
 
+/// The acks the script sent over TUNNEL since the last call.
+fn tunnel_acks(host: &ScriptHost) -> Vec<(u8, u8, u8)> {
+    tunnel_replies(host)
+        .into_iter()
+        .filter_map(|m| match m {
+            Message::Ack { seq, kind, status } => Some((seq, kind, status)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn tunnel_replies(host: &ScriptHost) -> Vec<Message> {
+    host.mavlink_take()
+        .iter()
+        .map(|s| {
+            let MavMessage::TUNNEL(t) = decode_sent(s.msgid, &s.payload).unwrap() else {
+                panic!("the script sent message {} instead of TUNNEL", s.msgid)
+            };
+            decode(tunnel::unwrap(&t).unwrap()).unwrap().1
+        })
+        .collect()
+}
+
 fn deliver(host: &ScriptHost, frame: &[u8]) -> bool {
     let header = MavHeader {
         system_id: 255,
@@ -312,7 +335,8 @@ fn deliver(host: &ScriptHost, frame: &[u8]) -> bool {
 fn tunnel_transport_applies_frames_and_acks_over_mavlink_in_both_struct_layouts() {
     for wide in [false, true] {
         let mut host = tunnel_host(wide);
-        assert_eq!(host.state().mavlink.init, Some((1, 10)));
+        // (queue length, number of message ids), the order lua_mavlink_init reads them in.
+        assert_eq!(host.state().mavlink.init, Some((25, 1)));
         assert_eq!(host.state().mavlink.rx_ids, vec![385]);
         let t = custom_table(&host, 0.07);
         let frame = enc(Message::Mixer(MixerUpdate::full(&t, None)), 3);
@@ -360,15 +384,28 @@ fn tunnel_transport_applies_frames_and_acks_over_mavlink_in_both_struct_layouts(
 
 #[test]
 fn unpaced_burst_overflows_the_script_queue_and_the_paced_sender_does_not() {
-    // mavlink:init(1, 10): a burst of 40 back-to-back messages loses everything past the queue.
+    // mavlink:init(25, 1): a burst of 40 back-to-back messages loses what is past the queue's
+    // 25, and the 25 it holds are all answered, a few per loop as the budget allows.
     let mut host = tunnel_host(false);
     let mut queued = 0;
     for seq in 0..40u8 {
         queued += deliver(&host, &enc(Message::Heartbeat, seq)) as usize;
     }
-    assert_eq!(queued, 10);
-    assert_eq!(host.state().mavlink.dropped, 30);
-    host.tick(10);
+    assert_eq!(queued, 25);
+    assert_eq!(host.state().mavlink.dropped, 15);
+    let mut answered = Vec::new();
+    for now in (10..=200).step_by(10) {
+        host.tick(now);
+        let a = tunnel_acks(&host);
+        assert!(a.len() <= 2, "at {now} ms: {a:?} (two frames a loop)");
+        answered.extend(a);
+    }
+    assert_eq!(
+        answered,
+        (0..25u8)
+            .map(|s| (s, kind::HEARTBEAT, 0))
+            .collect::<Vec<_>>()
+    );
     // The sender's pacing (one frame per 20 ms) against a 10 ms script loop loses nothing.
     let mut host = tunnel_host(false);
     let mut up = Uplink::new(UplinkConfig::default());
@@ -566,4 +603,288 @@ fn frames_split_across_uart_reads_are_reassembled() {
         host.state().motors.table().unwrap(),
         m.apply_to(&tables[19])
     );
+}
+
+/// A whole table with feed-forward: the heaviest frame an octa applies (every row decoded,
+/// bounds-checked and loaded, the offset set).
+fn heavy(host: &ScriptHost, seq: u8) -> Vec<u8> {
+    let t = custom_table(host, 0.01 * f32::from(seq % 8));
+    enc(
+        Message::Mixer(MixerUpdate::full(&t, Some([0.25, -0.5, 0.1]))),
+        seq,
+    )
+}
+
+/// Everything at once, the way a loop can meet it on a real vehicle: a TUNNEL peer, four heavy
+/// frames waiting on the UART and four in the TUNNEL queue, replies refused by a full TX buffer
+/// while the health report falls due, an injection, marker garbage, the watchdog. Returns the
+/// seqs answered, on either transport.
+fn heavy_session(host: &mut ScriptHost) -> Vec<u8> {
+    let mut answered = Vec::new();
+    let collect = |host: &ScriptHost, answered: &mut Vec<u8>| {
+        answered.extend(acks(host).iter().map(|a| a.0));
+        answered.extend(tunnel_acks(host).iter().map(|a| a.0));
+    };
+    assert!(deliver(host, &enc(Message::Heartbeat, 1)));
+    host.tick(10);
+    collect(host, &mut answered);
+    for seq in 2..6 {
+        host.serial_push(0, &heavy(host, seq)).unwrap();
+    }
+    for seq in 6..10 {
+        assert!(deliver(host, &heavy(host, seq)));
+    }
+    for now in (20..=100).step_by(10) {
+        host.tick(now);
+        collect(host, &mut answered);
+    }
+    // The link's TX buffer is full: replies wait (and the health report at 1 s with them).
+    host.tick(980);
+    collect(host, &mut answered);
+    host.state_mut().mavlink.tx_capacity = 0;
+    for seq in 10..14 {
+        assert!(deliver(host, &heavy(host, seq)));
+    }
+    host.serial_push(0, &heavy(host, 14)).unwrap();
+    host.tick(990);
+    host.tick(1000);
+    host.state_mut().mavlink.tx_capacity = 8192;
+    for now in (1010..=1100).step_by(10) {
+        host.tick(now);
+        collect(host, &mut answered);
+    }
+    // An injection through nfft_inject.lua, then garbage that is all markers.
+    host.set_param("NFFI_ENABLE", 1.0);
+    let mut out = [0u8; MAX_FRAME];
+    let n = Message::Inject {
+        motor: 3,
+        effectiveness: 0.5,
+        duration_ms: 100,
+    }
+    .encode(15, &mut out)
+    .unwrap();
+    host.serial_push(0, &out[..n]).unwrap();
+    for now in (1110..=1300).step_by(10) {
+        host.tick(now);
+        collect(host, &mut answered);
+    }
+    host.serial_push(0, &[0xFA; 512]).unwrap();
+    for now in (1310..=1500).step_by(10) {
+        host.tick(now);
+        collect(host, &mut answered);
+    }
+    // Silence: the watchdog restores the nominal mixer.
+    host.tick(2100);
+    collect(host, &mut answered);
+    answered
+}
+
+/// AP_Scripting removes a script whose load or one callback runs past SCR_VM_I_COUNT VM
+/// instructions (10,000 by default), and pcall cannot save it. Counted exactly, the heaviest
+/// load and loop stay well inside, whatever arrives.
+#[test]
+fn load_and_every_loop_stay_well_inside_the_default_instruction_budget() {
+    const AIM: u32 = 6000;
+    let mut host = octa_host_with(true, |h| h.set_param("NFFT_TRANSPORT", 2.0));
+    let answered = heavy_session(&mut host);
+    assert!(host.errors().is_empty(), "{:?}", host.errors());
+    for seq in 1..=15u8 {
+        assert!(
+            answered.contains(&seq),
+            "frame {seq} never answered: {answered:?}"
+        );
+    }
+    assert!(!host
+        .state()
+        .texts_with("nominal mixer restored: no valid frame")
+        .is_empty());
+    for name in [MIXER, INJECT] {
+        let st = host.instructions(name).unwrap();
+        eprintln!("{name}: {st:?}");
+        assert!(st.exact, "{name}: counts are not exact");
+        assert!(st.callbacks > 50, "{name}: {st:?}");
+        assert!(
+            st.load <= AIM && st.callback_peak <= AIM,
+            "{name}: load {} and loop peak {} VM instructions, aim {AIM} of the default 10,000",
+            st.load,
+            st.callback_peak
+        );
+    }
+    assert!(host.peak_instructions() <= AIM);
+    assert_texts_fit(&host);
+}
+
+/// The same session with half the default budget: the margin is real, nothing is removed.
+#[test]
+fn the_heaviest_session_survives_half_the_default_budget() {
+    let mut host = octa_host(|h| {
+        h.set_param("NFFT_TRANSPORT", 2.0);
+        h.set_param("SCR_VM_I_COUNT", 5000.0);
+    });
+    let answered = heavy_session(&mut host);
+    assert!(host.errors().is_empty(), "{:?}", host.errors());
+    assert!(host.is_running(MIXER) && host.is_running(INJECT));
+    assert!((1..=15u8).all(|s| answered.contains(&s)), "{answered:?}");
+}
+
+/// ArduPilot's Lua is built with room for 100 local variables per function (SITL says "too
+/// many local variables (limit is 100) in main function" and never runs the script); stock
+/// Lua 5.3, which these tests run, allows 200. Declaring 100 ahead of the script leaves it
+/// exactly ArduPilot's room.
+#[test]
+fn each_script_fits_arducopters_limit_of_100_local_variables() {
+    let pad = |n: usize| -> String {
+        let names: Vec<String> = (0..n).map(|i| format!("_pad{i}")).collect();
+        format!("local {}; ", names.join(", "))
+    };
+    let lua = mlua::Lua::new();
+    for name in [MIXER, INJECT] {
+        let src = std::fs::read_to_string(format!("{ROOT}/lua/{name}")).unwrap();
+        assert!(lua.load(src.as_str()).into_function().is_ok());
+        if let Err(e) = lua
+            .load(format!("{}{src}", pad(100)).as_str())
+            .into_function()
+        {
+            panic!("{name} needs more than ArduPilot's 100 locals: {e}");
+        }
+        // The padding counts against the same limit (so the check above can fail).
+        assert!(lua
+            .load(format!("{}{src}", pad(200)).as_str())
+            .into_function()
+            .is_err());
+    }
+}
+
+/// mavlink:send_chan returns false when the link's TX buffer is full. The reply is kept and
+/// sent on a later loop, in order; one that waits longer than the companion would (150 ms) is
+/// dropped and counted, said once as a warning and, with NFFT_DEBUG 1, in the debug report.
+#[test]
+fn tunnel_replies_refused_by_a_full_tx_buffer_are_retried_then_counted_as_lost() {
+    let mut host = octa_host(|h| {
+        h.set_param("NFFT_TRANSPORT", 1.0);
+        h.set_param("NFFT_DEBUG", 1.0);
+    });
+    host.state_mut().mavlink.tx_capacity = 0;
+    assert!(deliver(&host, &enc(Message::Heartbeat, 1)));
+    assert!(deliver(&host, &enc(Message::Heartbeat, 2)));
+    host.tick(10);
+    assert!(tunnel_acks(&host).is_empty());
+    assert!(host.state().mavlink.tx_full >= 1);
+    host.state_mut().mavlink.tx_capacity = 8192;
+    host.tick(20);
+    assert_eq!(
+        tunnel_acks(&host),
+        vec![(1, kind::HEARTBEAT, 0), (2, kind::HEARTBEAT, 0)],
+        "retried on the next loop, oldest first"
+    );
+    host.state_mut().mavlink.tx_capacity = 0;
+    assert!(deliver(&host, &enc(Message::Heartbeat, 3)));
+    for now in (30..=250).step_by(10) {
+        host.tick(now);
+    }
+    host.state_mut().mavlink.tx_capacity = 8192;
+    host.tick(260);
+    assert!(
+        tunnel_acks(&host).is_empty(),
+        "an ack the companion gave up on is not sent late"
+    );
+    let st = host.state();
+    let warned = st.texts_with("NFFT: reply lost, TX buffer full");
+    assert_eq!(warned.len(), 1);
+    assert_eq!(warned[0].severity, 4);
+    drop(st);
+    host.tick(1000);
+    let h = tunnel_replies(&host)
+        .into_iter()
+        .find_map(|m| {
+            if let Message::Health(h) = m {
+                Some(h)
+            } else {
+                None
+            }
+        })
+        .expect("health report");
+    assert_eq!(h.frames_good, 3, "the health layout is unchanged: {h:?}");
+    let st = host.state();
+    let report = st.texts_with("NFFT: TX full:");
+    assert_eq!(report.len(), 1, "{:?}", st.gcs);
+    assert_eq!(report[0].text, "NFFT: TX full: 3 replies deferred, 1 lost");
+    assert_eq!(report[0].severity, 7);
+    drop(st);
+    assert_texts_fit(&host);
+}
+
+/// On a fresh start the .parm's NFFT_*/NFFI_* lines are ignored (the parameters do not exist
+/// when it is read), so the script's own defaults are what runs: both transports, injection
+/// off. A vehicle without a scripting serial port then works over TUNNEL and says so once.
+#[test]
+fn fresh_start_runs_on_the_script_defaults_over_both_transports() {
+    let mut host = ScriptHost::new().unwrap();
+    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm"))
+        .unwrap();
+    // Lines a user might add to a defaults file, to no effect on a fresh start.
+    let extra = std::env::temp_dir().join(format!("nfft-lua-mixer-{}.parm", std::process::id()));
+    std::fs::write(&extra, "NFFT_TRANSPORT 0\nNFFI_ENABLE 1\n").unwrap();
+    host.load_parm_file(&extra).unwrap();
+    std::fs::remove_file(&extra).unwrap();
+    host.load_file(format!("{ROOT}/lua/{INJECT}")).unwrap();
+    host.load_file(format!("{ROOT}/lua/{MIXER}")).unwrap();
+    for now in (0..=100).step_by(10) {
+        host.tick(now);
+    }
+    assert!(host.errors().is_empty(), "{:?}", host.errors());
+    let st = host.state();
+    assert_eq!(st.param("NFFT_TRANSPORT"), Some(2.0));
+    assert_eq!(st.param("NFFI_ENABLE"), Some(0.0), "safe by default");
+    let said = st.texts_with("NFFT: no serial port 0, TUNNEL only");
+    assert_eq!(said.len(), 1);
+    assert_eq!(
+        said[0].severity, 6,
+        "INFO: not an error with NFFT_TRANSPORT 2"
+    );
+    assert!(st.gcs.iter().all(|t| t.severity > 3), "{:?}", st.gcs);
+    drop(st);
+    let ignored: Vec<String> = host.ignored_defaults().into_iter().map(|d| d.0).collect();
+    assert_eq!(ignored, vec!["NFFI_ENABLE", "NFFT_TRANSPORT"]);
+    let frame = heavy(&host, 1);
+    assert!(deliver(&host, &frame));
+    host.tick(110);
+    assert_eq!(tunnel_acks(&host), vec![(1, kind::MIXER, 0)]);
+    assert_texts_fit(&host);
+
+    // With a scripting port as well, frames on either are applied and replies go out on both.
+    let mut host = ScriptHost::new().unwrap();
+    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm"))
+        .unwrap();
+    host.add_serial_port(0);
+    host.load_file(format!("{ROOT}/lua/{MIXER}")).unwrap();
+    host.tick(0);
+    assert!(host.state().texts_with("no serial port").is_empty());
+    assert!(deliver(&host, &enc(Message::Heartbeat, 1)));
+    host.tick(10);
+    host.serial_push(0, &heavy(&host, 2)).unwrap();
+    host.tick(20);
+    assert_eq!(
+        acks(&host),
+        vec![(1, kind::HEARTBEAT, 0), (2, kind::MIXER, 0)]
+    );
+    assert_eq!(
+        tunnel_acks(&host),
+        vec![(1, kind::HEARTBEAT, 0), (2, kind::MIXER, 0)]
+    );
+}
+
+/// Without NFFT_TRANSPORT 2's fallback a missing port is an error, said once.
+#[test]
+fn serial_only_transport_without_a_port_is_an_error() {
+    let mut host = ScriptHost::new().unwrap();
+    host.load_parm_file(format!("{ROOT}/params/sitl-octa.parm"))
+        .unwrap();
+    host.set_param("NFFT_TRANSPORT", 0.0);
+    host.load_file(format!("{ROOT}/lua/{MIXER}")).unwrap();
+    host.tick(100);
+    let st = host.state();
+    let said = st.texts_with("NFFT: no serial port 0 (SERIALn_PROTOCOL 28)");
+    assert_eq!(said.len(), 1);
+    assert_eq!(said[0].severity, 3);
 }

@@ -98,3 +98,58 @@ fn sim_engine_params_fail_and_restore_a_motor() {
     run(&mut ev, 5.0);
     assert!((ev.snapshot().position_ned_m.z + 10.0).abs() < 1.0);
 }
+
+fn octa_with_extra_parm(tag: &str, extra: &str) -> EmbeddedVehicle {
+    let dir = std::env::temp_dir().join(format!("nfft-sitl-embedded-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let extra_path = dir.join("extra.parm");
+    std::fs::write(&extra_path, extra).unwrap();
+    let v = Vehicle::load("params/sitl-octa.toml").unwrap();
+    EmbeddedVehicle::new(
+        v,
+        SimVehicleConfig::default(),
+        Some(Path::new("lua")),
+        &[Path::new("params/sitl-octa.parm"), &extra_path],
+        Some(0),
+    )
+    .unwrap()
+}
+
+#[test]
+fn script_parameters_in_a_parm_file_are_ignored_and_param_set_afterwards_sticks() {
+    // As on SITL with -w: the scripts create NFFI_*/NFFT_* after the defaults files are read.
+    let mut ev = octa_with_extra_parm("params", "NFFI_ENABLE 1\nNFFT_TIMEOUT 2\n");
+    run(&mut ev, 0.5);
+    let ignored = ev.host().ignored_defaults();
+    assert!(
+        ignored.contains(&("NFFI_ENABLE".to_string(), 1.0))
+            && ignored.contains(&("NFFT_TIMEOUT".to_string(), 2.0)),
+        "{ignored:?}"
+    );
+    assert_eq!(
+        ev.host().state().param("NFFI_ENABLE"),
+        Some(0.0),
+        "the script's default"
+    );
+    assert_ne!(ev.host().state().param("NFFT_TIMEOUT"), Some(2.0));
+    assert!(ev.param_set("NFFI_ENABLE", 1.0));
+    run(&mut ev, 0.5);
+    assert_eq!(ev.host().state().param("NFFI_ENABLE"), Some(1.0));
+}
+
+#[test]
+fn a_mixer_script_over_its_budget_at_load_leaves_a_vehicle_that_boots_but_cannot_arm() {
+    // The floor of SCR_VM_I_COUNT: no mixer set-up fits in 1000 instructions.
+    let mut ev = octa_with_extra_parm("budget", "SCR_VM_I_COUNT 1000\n");
+    run(&mut ev, 0.5);
+    let over = ev
+        .host()
+        .state()
+        .texts_with("Lua: ./scripts/nfft_mixer.lua exceeded time limit")
+        .len();
+    assert_eq!(over, 1, "{:?}", ev.host().state().gcs);
+    assert!(!ev.host().is_running("nfft_mixer.lua"));
+    assert!(!ev.host().state().motors.initialized);
+    let err = ev.arm().unwrap_err();
+    assert_eq!(err, "Arm: Motors: Check frame class and type");
+}

@@ -2,7 +2,10 @@
 //! globals. Methods are called with `:` in Lua, so each receives the singleton table first.
 //! Signatures: libraries/AP_Scripting/docs/docs.lua; ranges: generator/description/bindings.desc.
 
-use super::state::{GcsText, OffsetState, ServoOverride, AP_MAX_MOTORS, MAVLINK_CAP};
+use super::state::{
+    GcsText, OffsetState, ServoOverride, AP_MAX_MOTORS, MAVLINK_CAP, MAVLINK_COMM_NUM_BUFFERS,
+    MAVLINK_FRAME_OVERHEAD,
+};
 use super::userdata::{MotorFactorTable, ParameterHandle, SerialHandle, Shared, Vector3f, U32};
 use mlua::{AnyUserData, Lua, MultiValue, Table, Value};
 
@@ -97,6 +100,7 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             match st.param_tables.get(&(key as u32)) {
                 Some((p, _)) if *p != prefix => Ok(false),
                 _ => {
+                    st.claim_prefix(&prefix);
                     st.param_tables.insert(key as u32, (prefix, n as u32));
                     Ok(true)
                 }
@@ -122,7 +126,8 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
                         "bad argument #3 to 'add_param' (name '{full}' longer than 16)"
                     )));
                 }
-                // A stored value (here: one loaded from a .parm file) wins over the default.
+                // A stored value (PARAM_SET or eeprom, never a defaults file) wins over the
+                // default; claim_prefix already dropped the defaults-file lines.
                 st.params.entry(full).or_insert(default as f32);
                 Ok(true)
             },
@@ -141,13 +146,11 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             setter,
             lua.create_function(move |_, (_, name, v): (Value, String, f64)| {
                 let mut st = s.borrow_mut();
-                match st.params.get_mut(&name) {
-                    Some(p) => {
-                        *p = v as f32;
-                        Ok(true)
-                    }
-                    None => Ok(false),
+                if !st.params.contains_key(&name) {
+                    return Ok(false);
                 }
+                st.set_stored_param(&name, v as f32);
+                Ok(true)
             })?,
         )?;
     }
@@ -199,10 +202,19 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let num = range("add_motor", 1, num, 0, AP_MAX_MOTORS as i64 - 1)?;
             let order = range("add_motor", 2, order, 1, AP_MAX_MOTORS as i64)?;
             let mut st = s.borrow_mut();
-            if st.motors.initialized || st.motors.added.iter().any(|(n, _)| *n as i64 == num) {
+            if st.motors.initialized {
                 return Ok(());
             }
-            st.motors.added.push((num as u8, order as u8));
+            // Adding a motor again only changes its testing order, as _test_order[n] does.
+            match st
+                .motors
+                .added
+                .iter_mut()
+                .find(|(n, _)| i64::from(*n) == num)
+            {
+                Some(m) => m.1 = order as u8,
+                None => st.motors.added.push((num as u8, order as u8)),
+            }
             Ok(())
         })?,
     )?;
@@ -213,7 +225,9 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             dynamic(&s)?;
             let expected = range("init", 1, expected, 1, AP_MAX_MOTORS as i64)?;
             let mut st = s.borrow_mut();
-            if st.motors.initialized {
+            // AP_MotorsMatrix_Scripting_Dynamic::init: no factors loaded yet, no mixer. Once
+            // they are, every call decides afresh (a wrong count un-initialises it).
+            if !st.motors.had_table {
                 return Ok(false);
             }
             let ok = st.motors.added.len() as i64 == expected;
@@ -230,6 +244,7 @@ fn register_motors(lua: &Lua, state: &Shared) -> mlua::Result<()> {
             let mut st = s.borrow_mut();
             // Copied as is: no renormalisation on this path.
             st.motors.factors = t.0;
+            st.motors.had_table = true;
             st.motors.record_load();
             Ok(())
         })?,
@@ -343,17 +358,34 @@ fn register_serial(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     Ok(())
 }
 
+/// The largest payload ArduPilot's message table gives `msgid` (mavlink_msg_entry_t's
+/// max_msg_len), or `None` for an id this dialect does not know.
+fn max_msg_len(msgid: u32) -> Option<usize> {
+    use mavlink::dialects::ardupilotmega::MavMessage;
+    use mavlink::{MavlinkVersion, Message};
+    let default = MavMessage::default_message_from_id(msgid)?;
+    let mut buf = [0u8; 255];
+    // With every byte set, MAVLink 2 trims nothing and writes the extensions too; a message
+    // whose enums reject 0x01 falls back to its MAVLink 1 length (no extensions).
+    let full = MavMessage::parse(MavlinkVersion::V2, msgid, &[1u8; 255])
+        .map(|m| m.ser(MavlinkVersion::V2, &mut buf))
+        .unwrap_or(0);
+    Some(full.max(default.ser(MavlinkVersion::V1, &mut buf)))
+}
+
 fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     let mav = singleton(lua, "mavlink")?;
     let s = state.clone();
     mav.set(
         "init",
-        lua.create_function(move |_, (_, ids, queue): (Value, i64, i64)| {
-            let ids = range("init", 1, ids, 0, MAVLINK_CAP as i64)?;
-            let queue = range("init", 2, queue, 0, MAVLINK_CAP as i64)?;
+        // lua_mavlink_init reads the queue depth first, then the number of ids (docs.lua's
+        // parameter names suggest the opposite order; the C++ is what runs).
+        lua.create_function(move |_, (_, queue, ids): (Value, i64, i64)| {
+            let queue = range("init", 1, queue, 0, MAVLINK_CAP as i64)?;
+            let ids = range("init", 2, ids, 0, MAVLINK_CAP as i64)?;
             let mut st = s.borrow_mut();
             if st.mavlink.init.is_none() {
-                st.mavlink.init = Some((ids as u32, queue as u32));
+                st.mavlink.init = Some((queue as u32, ids as u32));
             }
             Ok(())
         })?,
@@ -364,13 +396,13 @@ fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
         lua.create_function(move |_, (_, id): (Value, i64)| {
             let id = range("register_rx_msgid", 1, id, 0, (1 << 24) - 1)? as u32;
             let mut st = s.borrow_mut();
-            let Some((cap, _)) = st.mavlink.init else {
-                return Err(rt(
-                    "mavlink:register_rx_msgid: mavlink:init has not been called".into(),
-                ));
-            };
-            if st.mavlink.rx_ids.contains(&id) || st.mavlink.rx_ids.len() as u32 >= cap {
+            if st.mavlink.rx_ids.contains(&id) {
                 return Ok(false);
+            }
+            // Before init there are no slots at all, which raises the same way.
+            let slots = st.mavlink.init.map_or(0, |(_, ids)| ids);
+            if st.mavlink.rx_ids.len() as u32 >= slots {
+                return Err(rt("no registrations free".into()));
             }
             st.mavlink.rx_ids.push(id);
             Ok(true)
@@ -380,9 +412,14 @@ fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
     mav.set(
         "receive_chan",
         lua.create_function(move |lua, _: Value| {
-            let Some((bytes, chan, ts)) = s.borrow_mut().mavlink.queue.pop_front() else {
+            let mut st = s.borrow_mut();
+            if st.mavlink.init.is_none() {
+                return Err(rt("RX not initialized".into()));
+            }
+            let Some((bytes, chan, ts)) = st.mavlink.queue.pop_front() else {
                 return Ok(MultiValue::new());
             };
+            drop(st);
             let mut out = MultiValue::new();
             out.push_back(Value::String(lua.create_string(&bytes)?));
             out.push_back(Value::Integer(chan as i64));
@@ -395,14 +432,37 @@ fn register_mavlink(lua: &Lua, state: &Shared) -> mlua::Result<()> {
         "send_chan",
         lua.create_function(
             move |_, (_, chan, msgid, payload): (Value, i64, i64, mlua::LuaString)| {
-                let chan = range("send_chan", 1, chan, 0, 7)? as u8;
+                let chan =
+                    range("send_chan", 1, chan, 0, MAVLINK_COMM_NUM_BUFFERS as i64 - 1)? as u8;
+                let mut st = s.borrow_mut();
+                if chan >= st.mavlink.channels {
+                    // No such link: nil, not false.
+                    return Ok(None);
+                }
                 let msgid = range("send_chan", 2, msgid, 0, (1 << 24) - 1)? as u32;
-                s.borrow_mut().mavlink.sent.push(super::state::MavlinkSent {
+                let Some(max_len) = max_msg_len(msgid) else {
+                    return Err(rt(format!("Unknown MAVLink message ID ({msgid})")));
+                };
+                let space = st
+                    .mavlink
+                    .tx_capacity
+                    .saturating_sub(st.mavlink.tx_queued[chan as usize]);
+                if space < MAVLINK_FRAME_OVERHEAD + max_len {
+                    st.mavlink.tx_full += 1;
+                    return Ok(Some(false));
+                }
+                // The frame takes the payload cut to max_msg_len, with MAVLink 2's trailing
+                // zeros trimmed (one byte at least).
+                let bytes = payload.as_bytes();
+                let body = &bytes[..bytes.len().min(max_len)];
+                let trimmed = body.iter().rposition(|&b| b != 0).map_or(1, |p| p + 1);
+                st.mavlink.tx_queued[chan as usize] += MAVLINK_FRAME_OVERHEAD + trimmed;
+                st.mavlink.sent.push(super::state::MavlinkSent {
                     chan,
                     msgid,
-                    payload: payload.as_bytes().to_vec(),
+                    payload: bytes.to_vec(),
                 });
-                Ok(true)
+                Ok(Some(true))
             },
         )?,
     )?;

@@ -8,8 +8,9 @@
 //! with expiry, GCS texts, parameters), so the embedded simulator can wire it to its mixer
 //! and flight controller without knowing any Lua.
 //!
-//! As in ArduPilot, each script runs in its own environment (no shared globals), and a script
-//! whose callback raises is stopped and reported on the GCS.
+//! As in ArduPilot, each script runs in its own environment (no shared globals); every run, the
+//! chunk's included, is held to SCR_VM_I_COUNT VM instructions; and a script whose run raises or
+//! overruns is removed and reported on the GCS. docs/scripting.md lists what still differs.
 
 pub mod bindings;
 pub mod mavlink_struct;
@@ -59,6 +60,25 @@ struct Script {
     env: Table,
     next: Option<(Function, u64)>,
     error: Option<String>,
+    instructions: InstructionStats,
+}
+
+/// What a script run hands back: the next callback and its delay (ms), as AP_Scripting expects.
+type RunReturn = (Option<Function>, Option<i64>);
+
+/// VM instructions one script used, per run kind. Exact in measuring mode
+/// ([`ScriptHost::set_measuring`]); otherwise each figure is an upper bound at most
+/// `HOOK_STEP - 1` above the truth (the count hook only fires every `HOOK_STEP` instructions).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct InstructionStats {
+    /// The top-level chunk's run (its load).
+    pub load: u32,
+    /// The most any one callback run used.
+    pub callback_peak: u32,
+    /// Callback runs so far.
+    pub callbacks: u64,
+    /// Whether the figures are exact (every run was counted instruction by instruction).
+    pub exact: bool,
 }
 
 pub struct ScriptHost {
@@ -76,28 +96,111 @@ pub const SERIAL_RX_CAPACITY: usize = 512;
 /// SCR_VM_I_COUNT's default: AP_Scripting aborts a script whose one run (its load, or one
 /// callback) executes more Lua VM instructions than this.
 pub const DEFAULT_VM_INSTRUCTIONS: u32 = 10_000;
-const HOOK_EVERY: u32 = 500;
+/// lua_scripts::reset_loop_overtime never arms the hook below this, whatever SCR_VM_I_COUNT says.
+pub const MIN_VM_INSTRUCTIONS: u32 = 1000;
+/// SITL's SCRIPTING_DIRECTORY: ArduPilot names a script by its path in messages.
+pub const SCRIPTING_DIRECTORY: &str = "./scripts";
+/// Outside measuring mode the count hook fires this often, so a run's count is known to within
+/// this; the limit itself stays exact because the last step is shortened to end on it.
+const HOOK_STEP: u32 = 500;
+/// What lua_scripts::hook raises; a script's own pcall may catch it, but only for one
+/// instruction (see [`Budget`]).
+const EXCEEDED: &str = "Exceeded CPU time";
 
-/// The instruction budget of the run in progress, counted by a VM hook.
+/// The instruction budget of the run in progress, counted by a Lua count hook as ArduPilot's
+/// lua_scripts::hook counts it: armed afresh for every run with the limit, firing exactly when
+/// the limit-th instruction is about to execute. Once over time it re-arms itself with a count of
+/// 1 and raises on every instruction, so a pcall inside the script cannot swallow the overrun.
 #[derive(Default)]
 struct Budget {
     armed: Cell<bool>,
-    used: Cell<u32>,
+    measuring: Cell<bool>,
     limit: Cell<u32>,
-    /// Most instructions any one run used (to the hook's granularity of 100).
+    /// Instructions fetched in this run up to the hook's last firing (exact at that point).
+    counted: Cell<u32>,
+    /// The count the hook is armed with now.
+    step: Cell<u32>,
+    overtime: Cell<bool>,
+    /// Most instructions any one run used (an upper bound outside measuring mode).
     peak: Cell<u32>,
 }
 
+fn exceeded() -> mlua::Error {
+    mlua::Error::RuntimeError(EXCEEDED.into())
+}
+
+fn install_hook(lua: &Lua, b: &Rc<Budget>, count: u32) -> mlua::Result<()> {
+    b.step.set(count);
+    let bb = b.clone();
+    lua.set_global_hook(
+        mlua::HookTriggers {
+            every_nth_instruction: Some(count),
+            ..Default::default()
+        },
+        move |lua, _| on_count(lua, &bb),
+    )
+}
+
+fn on_count(lua: &Lua, b: &Rc<Budget>) -> mlua::Result<mlua::VmState> {
+    if !b.armed.get() {
+        // Lua run outside a script run (test code, finalisers) is not budgeted.
+        lua.remove_global_hook();
+        return Ok(mlua::VmState::Continue);
+    }
+    if b.overtime.get() {
+        return Err(exceeded());
+    }
+    let at = b.counted.get().saturating_add(b.step.get());
+    b.counted.set(at);
+    let limit = b.limit.get();
+    if at >= limit {
+        b.overtime.set(true);
+        install_hook(lua, b, 1)?;
+        return Err(exceeded());
+    }
+    let next = if b.measuring.get() {
+        1
+    } else {
+        HOOK_STEP.min(limit - at)
+    };
+    // The count re-arms itself after each firing; only a changed step needs a new hook.
+    if next != b.step.get() {
+        install_hook(lua, b, next)?;
+    }
+    Ok(mlua::VmState::Continue)
+}
+
 impl Budget {
-    fn arm(&self, limit: u32) {
+    fn arm(self: &Rc<Self>, lua: &Lua, limit: u32) -> mlua::Result<()> {
         self.armed.set(true);
-        self.used.set(0);
+        self.overtime.set(false);
+        self.counted.set(0);
         self.limit.set(limit);
+        let first = if self.measuring.get() {
+            1
+        } else {
+            HOOK_STEP.min(limit)
+        };
+        // Setting the hook also resets Lua's instruction counter: every run starts from zero.
+        install_hook(lua, self, first)
     }
 
-    fn disarm(&self) {
+    /// Ends the run; returns the instructions it used (exact in measuring mode, else an upper
+    /// bound) and whether it went over time.
+    fn disarm(&self, lua: &Lua) -> (u32, bool) {
         self.armed.set(false);
-        self.peak.set(self.peak.get().max(self.used.get()));
+        lua.remove_global_hook();
+        let over = self.overtime.get();
+        let used = if over {
+            self.limit.get()
+        } else if self.measuring.get() {
+            self.counted.get()
+        } else {
+            // The run ended before the next firing, so it fetched fewer than counted + step.
+            (self.counted.get() + self.step.get() - 1).min(self.limit.get() - 1)
+        };
+        self.peak.set(self.peak.get().max(used));
+        (used, over)
     }
 }
 
@@ -106,43 +209,49 @@ impl ScriptHost {
         let lua = Lua::new();
         let state = Rc::new(RefCell::new(HostState::default()));
         bindings::register(&lua, &state)?;
-        let budget = Rc::new(Budget::default());
-        let b = budget.clone();
-        let every = mlua::HookTriggers {
-            every_nth_instruction: Some(HOOK_EVERY),
-            ..Default::default()
-        };
-        lua.set_global_hook(every, move |_, _| {
-            if b.armed.get() {
-                let used = b.used.get() + HOOK_EVERY;
-                b.used.set(used);
-                if used > b.limit.get() {
-                    b.disarm();
-                    let msg = format!("exceeded time limit ({} VM instructions)", b.limit.get());
-                    return Err(mlua::Error::RuntimeError(msg));
-                }
-            }
-            Ok(mlua::VmState::Continue)
-        })?;
         Ok(ScriptHost {
             lua,
             state,
             scripts: Vec::new(),
-            budget,
+            budget: Rc::new(Budget::default()),
             wide_mavlink_struct: false,
         })
     }
 
     fn vm_limit(&self) -> u32 {
-        self.state
-            .borrow()
-            .param("SCR_VM_I_COUNT")
-            .map_or(DEFAULT_VM_INSTRUCTIONS, |v| v.max(1000.0) as u32)
+        vm_limit(&self.state.borrow())
     }
 
-    /// The most VM instructions any one script run has used so far (to within 500).
+    /// Counts every VM instruction from now on, so that [`ScriptHost::peak_instructions`] and
+    /// [`ScriptHost::instructions`] are exact. It costs a hook call per instruction: for tests
+    /// that measure margins, not for the closed-loop simulator.
+    pub fn set_measuring(&self, on: bool) {
+        self.budget.measuring.set(on);
+    }
+
+    /// The most VM instructions any one run (a load, a callback or `host.run_limited`) has used
+    /// so far: exact if every run was in measuring mode, else an upper bound within 499.
     pub fn peak_instructions(&self) -> u32 {
         self.budget.peak.get()
+    }
+
+    /// The named script's instruction counts (see [`InstructionStats`]).
+    pub fn instructions(&self, name: &str) -> Option<InstructionStats> {
+        self.scripts
+            .iter()
+            .find(|s| s.name == name)
+            .map(|s| s.instructions)
+    }
+
+    /// Runs `f` as one script run under the SCR_VM_I_COUNT budget. Returns the result, the
+    /// instructions used, and whether the run went over time.
+    fn run_budgeted(&self, f: &Function) -> (mlua::Result<RunReturn>, u32, bool) {
+        if let Err(e) = self.budget.arm(&self.lua, self.vm_limit()) {
+            return (Err(e), 0, false);
+        }
+        let r = f.call(());
+        let (used, over) = self.budget.disarm(&self.lua);
+        (r, used, over)
     }
 
     pub fn state(&self) -> Ref<'_, HostState> {
@@ -157,14 +266,16 @@ impl ScriptHost {
         &self.lua
     }
 
+    /// Sets a parameter as a ground station's PARAM_SET or a value already stored in eeprom
+    /// would: it sticks, and a script parameter created later keeps it instead of its default.
     pub fn set_param(&self, name: &str, value: f32) {
-        self.state
-            .borrow_mut()
-            .params
-            .insert(name.to_string(), value);
+        self.state.borrow_mut().set_stored_param(name, value);
     }
 
-    /// Loads an ArduPilot .parm file (`NAME VALUE` or `NAME,VALUE`, `#` comments).
+    /// Loads an ArduPilot .parm file (`NAME VALUE` or `NAME,VALUE`, `#` comments) as SITL's
+    /// `--defaults` does on a fresh start. Script parameters do not exist yet when the file is
+    /// read, so their lines are ignored: a script that creates one gets its own default, and
+    /// the line is listed in [`ScriptHost::ignored_defaults`]. Returns the number of lines.
     pub fn load_parm_file(&self, path: impl AsRef<Path>) -> Result<usize, HostError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| HostError::Io {
@@ -173,8 +284,22 @@ impl ScriptHost {
         })?;
         let params = parse_parm(&path.display().to_string(), &text)?;
         let n = params.len();
-        self.state.borrow_mut().params.extend(params);
+        let mut st = self.state.borrow_mut();
+        for (name, value) in params {
+            st.set_default_param(&name, value);
+        }
         Ok(n)
+    }
+
+    /// Defaults-file lines that did not apply because they name a script parameter (one under a
+    /// prefix a script registered with `param:add_table`), with the value the file gave.
+    pub fn ignored_defaults(&self) -> Vec<(String, f32)> {
+        self.state
+            .borrow()
+            .ignored_defaults
+            .iter()
+            .map(|(k, v)| (k.clone(), *v))
+            .collect()
     }
 
     /// Makes `serial:find_serial(instance)` return a port.
@@ -221,7 +346,7 @@ impl ScriptHost {
         let bytes = mavlink_struct::message_struct(header, msg, self.wide_mavlink_struct)?;
         let mut st = self.state.borrow_mut();
         let now = st.now_ms as u32;
-        let Some((_, cap)) = st.mavlink.init else {
+        let Some((cap, _)) = st.mavlink.init else {
             return Ok(false);
         };
         if !st.mavlink.rx_ids.contains(&msg.message_id()) {
@@ -235,48 +360,99 @@ impl ScriptHost {
         Ok(true)
     }
 
-    /// Everything the scripts sent with `mavlink:send_chan` since the last call.
+    /// Everything the scripts sent with `mavlink:send_chan` since the last call. Taking it is
+    /// the link sending it: every channel's TX buffer is empty again.
     pub fn mavlink_take(&self) -> Vec<MavlinkSent> {
-        std::mem::take(&mut self.state.borrow_mut().mavlink.sent)
+        let mut st = self.state.borrow_mut();
+        st.mavlink.tx_queued = [0; state::MAVLINK_COMM_NUM_BUFFERS as usize];
+        std::mem::take(&mut st.mavlink.sent)
     }
 
-    /// Runs a script's chunk (as AP_Scripting does at load) and schedules what it returns.
+    /// Loads a script as AP_Scripting does: compiles it, then runs its chunk as the script's
+    /// first run (at the current time, under the same SCR_VM_I_COUNT budget as every callback)
+    /// and schedules the `function, delay_ms` it returns. A chunk that fails or overruns removes
+    /// the script with ArduPilot's message; the error is also returned.
     pub fn load_script(&mut self, name: &str, source: &str) -> Result<(), HostError> {
         let env = self.lua.create_table()?;
         let meta = self.lua.create_table()?;
         meta.set("__index", self.lua.globals())?;
         env.set_metatable(Some(meta))?;
-        let result: mlua::Result<(Option<Function>, Option<i64>)> = self
+        let chunk = match self
             .lua
             .load(source)
             .set_name(format!("@{name}"))
             .set_environment(env.clone())
-            .call(());
-        let mut script = Script {
-            name: name.to_string(),
-            env,
-            next: None,
-            error: None,
-        };
-        match result {
-            Ok((Some(f), delay)) => {
-                let now = self.state.borrow().now_ms;
-                script.next = Some((f, now + delay.unwrap_or(0).max(0) as u64));
-            }
-            Ok((None, _)) => {}
+            .into_function()
+        {
+            Ok(f) => f,
             Err(e) => {
+                // lua_scripts::load_script: a script that does not compile is never added.
                 let message = e.to_string();
-                self.report_error(name, &message);
-                script.error = Some(message.clone());
-                self.scripts.push(script);
+                self.gcs_text(2, format!("Lua: Error: {message}"));
                 return Err(HostError::Script {
                     script: name.to_string(),
                     message,
                 });
             }
+        };
+        self.scripts.push(Script {
+            name: name.to_string(),
+            env,
+            next: None,
+            error: None,
+            instructions: InstructionStats {
+                exact: true,
+                ..Default::default()
+            },
+        });
+        let i = self.scripts.len() - 1;
+        let now = self.state.borrow().now_ms;
+        match self.run_script(i, &chunk, now, true) {
+            Some(message) => Err(HostError::Script {
+                script: name.to_string(),
+                message,
+            }),
+            None => Ok(()),
         }
-        self.scripts.push(script);
-        Ok(())
+    }
+
+    /// One run of script `i` at time `t`: budgeted, rescheduled from what it returns, or removed
+    /// with ArduPilot's message. Returns the error that removed it, if any.
+    fn run_script(&mut self, i: usize, f: &Function, t: u64, load: bool) -> Option<String> {
+        let exact = self.budget.measuring.get();
+        let (result, used, over) = self.run_budgeted(f);
+        let stats = &mut self.scripts[i].instructions;
+        stats.exact &= exact;
+        if load {
+            stats.load = used;
+        } else {
+            stats.callbacks += 1;
+            stats.callback_peak = stats.callback_peak.max(used);
+        }
+        let name = self.scripts[i].name.clone();
+        match result {
+            _ if over => {
+                // lua_scripts::run_next_script: the overrun, not whatever a pcall made of it.
+                let message = format!("{SCRIPTING_DIRECTORY}/{name} exceeded time limit");
+                self.gcs_text(2, format!("Lua: {message}"));
+                self.scripts[i].error = Some(message.clone());
+                Some(message)
+            }
+            Ok((Some(f), delay)) => {
+                // A zero delay still waits a millisecond, so a loop cannot spin.
+                let min = if load { 0 } else { 1 };
+                let delay = delay.unwrap_or(0).max(min) as u64;
+                self.scripts[i].next = Some((f, t + delay));
+                None
+            }
+            Ok((None, _)) => None,
+            Err(e) => {
+                let message = e.to_string();
+                self.gcs_text(2, format!("Lua: {name}: {message}"));
+                self.scripts[i].error = Some(message.clone());
+                Some(message)
+            }
+        }
     }
 
     pub fn load_file(&mut self, path: impl AsRef<Path>) -> Result<(), HostError> {
@@ -292,7 +468,9 @@ impl ScriptHost {
         self.load_script(&name, &src)
     }
 
-    /// Loads every `*.lua` in `dir`, in name order (ArduPilot loads a directory's scripts).
+    /// Loads every `*.lua` in `dir`, in name order, as ArduPilot loads its scripts directory: a
+    /// script that fails (to compile, or in its first run) is reported and removed, and the
+    /// others load regardless; see [`ScriptHost::errors`]. Returns how many files there were.
     pub fn load_dir(&mut self, dir: impl AsRef<Path>) -> Result<usize, HostError> {
         let dir = dir.as_ref();
         let rd = std::fs::read_dir(dir).map_err(|source| HostError::Io {
@@ -305,18 +483,21 @@ impl ScriptHost {
             .collect();
         paths.sort();
         for p in &paths {
-            self.load_file(p)?;
+            match self.load_file(p) {
+                Ok(()) | Err(HostError::Script { .. }) => {}
+                Err(e) => return Err(e),
+            }
         }
         Ok(paths.len())
     }
 
-    fn report_error(&self, name: &str, message: &str) {
+    fn gcs_text(&self, severity: u8, text: String) {
         let mut st = self.state.borrow_mut();
         let time_ms = st.now_ms;
         st.gcs.push(GcsText {
             time_ms,
-            severity: 3,
-            text: format!("Lua: {name}: {message}"),
+            severity,
+            text,
         });
     }
 
@@ -336,27 +517,10 @@ impl ScriptHost {
                 let mut st = self.state.borrow_mut();
                 st.now_ms = t.max(st.now_ms);
             }
-            let (f, _) = self.scripts[i]
-                .next
-                .take()
-                .expect("due script has a callback");
-            self.budget.arm(self.vm_limit());
-            let result: mlua::Result<(Option<Function>, Option<i64>)> = f.call(());
-            self.budget.disarm();
-            match result {
-                Ok((Some(f), delay)) => {
-                    // A zero delay still waits a millisecond, so a loop cannot spin.
-                    let delay = delay.unwrap_or(0).max(1) as u64;
-                    self.scripts[i].next = Some((f, t + delay));
-                }
-                Ok((None, _)) => {}
-                Err(e) => {
-                    let message = e.to_string();
-                    let name = self.scripts[i].name.clone();
-                    self.report_error(&name, &message);
-                    self.scripts[i].error = Some(message);
-                }
-            }
+            let Some((f, _)) = self.scripts[i].next.take() else {
+                break;
+            };
+            self.run_script(i, &f, t, false);
         }
         self.state.borrow_mut().now_ms = now_ms;
     }
@@ -438,13 +602,17 @@ impl ScriptHost {
                 lua.create_string(&tx)
             })?,
         )?;
-        let (b, limit) = (self.budget.clone(), self.vm_limit());
+        let (b, s) = (self.budget.clone(), self.state.clone());
         h.set(
             "run_limited",
-            self.lua.create_function(move |_, f: Function| {
-                b.arm(limit);
+            self.lua.create_function(move |lua, f: Function| {
+                let limit = vm_limit(&s.borrow());
+                b.arm(lua, limit)?;
                 let r: mlua::Result<mlua::MultiValue> = f.call(());
-                b.disarm();
+                let (_, over) = b.disarm(lua);
+                if over {
+                    return Err(mlua::Error::RuntimeError("exceeded time limit".into()));
+                }
                 r
             })?,
         )?;
@@ -464,6 +632,15 @@ impl ScriptHost {
             .set_environment(env)
             .call(args)?)
     }
+}
+
+/// MAX(SCR_VM_I_COUNT, 1000), as lua_scripts::reset_loop_overtime arms the hook.
+fn vm_limit(st: &HostState) -> u32 {
+    st.param("SCR_VM_I_COUNT")
+        .map_or(DEFAULT_VM_INSTRUCTIONS, |v| {
+            // AP_Int32: a NaN or out-of-range float saturates as the cast does.
+            (v as i64).clamp(i64::from(MIN_VM_INSTRUCTIONS), i64::from(i32::MAX)) as u32
+        })
 }
 
 impl std::fmt::Debug for ScriptHost {

@@ -2,12 +2,18 @@
 //! simulator reads the mixer, offsets and servo overrides from here; tests read the rest.
 
 use crate::model::{FactorTable, MotorFactors};
-use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashSet, VecDeque};
 
 /// AP_MOTORS_MAX_NUM_MOTORS on current firmware: the length of `motor_factor_table()` arrays.
 pub const AP_MAX_MOTORS: usize = 32;
 /// `mavlink:init` caps both its arguments at 25 (AP_Scripting bindings).
 pub const MAVLINK_CAP: u32 = 25;
+/// MAVLINK_COMM_NUM_BUFFERS: `mavlink:send_chan` accepts channels 0..7.
+pub const MAVLINK_COMM_NUM_BUFFERS: u8 = 8;
+/// GCS_MAVLINK::txspace never reports more than this (SITL's UART buffers hold 16384 bytes).
+pub const MAVLINK_TX_SPACE: usize = 8192;
+/// MAVLINK_NUM_NON_PAYLOAD_BYTES: a MAVLink 2 frame's header and checksum (unsigned).
+pub const MAVLINK_FRAME_OVERHEAD: usize = 12;
 /// `poscontrol:set_posvelaccel_offset` offsets lapse this long after the last call.
 pub const OFFSET_TIMEOUT_MS: u64 = 3000;
 
@@ -24,6 +30,9 @@ pub struct MotorsState {
     /// (motor number 0-based, testing order) in the order added.
     pub added: Vec<(u8, u8)>,
     pub initialized: bool,
+    /// AP_MotorsMatrix_Scripting_Dynamic::had_table: `load_factors` was called at least once,
+    /// which `init` requires.
+    pub had_table: bool,
     pub factors: [[f32; 4]; AP_MAX_MOTORS], // throttle, roll, pitch, yaw
     pub loads: u64,
     /// When `Some`, every distinct table loaded (as f32 bit patterns of the added motors).
@@ -130,15 +139,39 @@ pub struct MavlinkSent {
     pub payload: Vec<u8>,
 }
 
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct MavlinkState {
-    /// (num_rx_msgid, msg_queue_length) from `mavlink:init`.
+    /// (queue_size, num_rx_msgid) from the first `mavlink:init`, in its argument order.
     pub init: Option<(u32, u32)>,
     pub rx_ids: Vec<u32>,
     /// (mavlink_message_t bytes, channel, receive time ms).
     pub queue: VecDeque<(Vec<u8>, u8, u32)>,
     pub dropped: u64,
     pub sent: Vec<MavlinkSent>,
+    /// gcs().num_gcs(): `send_chan` on a channel at or above this returns nothing.
+    pub channels: u8,
+    /// Bytes each channel's TX buffer can hold; `send_chan` needs room for a whole frame.
+    pub tx_capacity: usize,
+    /// Bytes queued per channel and not yet taken by the link ([`super::ScriptHost::mavlink_take`]).
+    pub tx_queued: [usize; MAVLINK_COMM_NUM_BUFFERS as usize],
+    /// `send_chan` calls that returned false for want of TX space.
+    pub tx_full: u64,
+}
+
+impl Default for MavlinkState {
+    fn default() -> MavlinkState {
+        MavlinkState {
+            init: None,
+            rx_ids: Vec::new(),
+            queue: VecDeque::new(),
+            dropped: 0,
+            sent: Vec::new(),
+            channels: MAVLINK_COMM_NUM_BUFFERS,
+            tx_capacity: MAVLINK_TX_SPACE,
+            tx_queued: [0; MAVLINK_COMM_NUM_BUFFERS as usize],
+            tx_full: 0,
+        }
+    }
 }
 
 /// Everything the stand-in holds. One owner: the [`super::ScriptHost`].
@@ -149,6 +182,10 @@ pub struct HostState {
     pub params: BTreeMap<String, f32>,
     /// Script parameter tables: key → (prefix, size).
     pub param_tables: BTreeMap<u32, (String, u32)>,
+    /// Parameters whose value came from a defaults file and nothing else since.
+    pub from_defaults_file: BTreeSet<String>,
+    /// Defaults-file lines dropped because they name a script parameter: name → value.
+    pub ignored_defaults: BTreeMap<String, f32>,
     pub gcs: Vec<GcsText>,
     pub armed: bool,
     pub motors: MotorsState,
@@ -165,6 +202,45 @@ pub struct HostState {
 impl HostState {
     pub fn param(&self, name: &str) -> Option<f32> {
         self.params.get(name).copied()
+    }
+
+    /// A value that sticks: PARAM_SET, a script's set, or one stored in eeprom before boot.
+    pub fn set_stored_param(&mut self, name: &str, value: f32) {
+        self.from_defaults_file.remove(name);
+        self.params.insert(name.to_string(), value);
+    }
+
+    /// A defaults-file line. Held like any parameter until a script claims its prefix with
+    /// `param:add_table`, which drops it (see [`HostState::claim_prefix`]): on the firmware a
+    /// script parameter does not exist when the defaults files are read.
+    pub fn set_default_param(&mut self, name: &str, value: f32) {
+        let claimed = self
+            .param_tables
+            .values()
+            .any(|(prefix, _)| name.starts_with(prefix.as_str()));
+        if claimed && !self.params.contains_key(name) {
+            self.ignored_defaults.insert(name.to_string(), value);
+            return;
+        }
+        self.params.insert(name.to_string(), value);
+        self.from_defaults_file.insert(name.to_string());
+    }
+
+    /// A script registered `prefix`: every defaults-file value under it is one the firmware
+    /// would have ignored, so it goes, and is recorded.
+    pub(crate) fn claim_prefix(&mut self, prefix: &str) {
+        let names: Vec<String> = self
+            .from_defaults_file
+            .iter()
+            .filter(|n| n.starts_with(prefix))
+            .cloned()
+            .collect();
+        for n in names {
+            self.from_defaults_file.remove(&n);
+            if let Some(v) = self.params.remove(&n) {
+                self.ignored_defaults.insert(n, v);
+            }
+        }
     }
 
     /// The NED acceleration offset the position controller applies now: zero once

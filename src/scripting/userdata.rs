@@ -123,13 +123,11 @@ impl UserData for ParameterHandle {
                 return Ok(false);
             };
             let mut st = this.state.borrow_mut();
-            match st.params.get_mut(n) {
-                Some(p) => {
-                    *p = v as f32;
-                    Ok(true)
-                }
-                None => Ok(false),
+            if !st.params.contains_key(n) {
+                return Ok(false);
             }
+            st.set_stored_param(n, v as f32);
+            Ok(true)
         };
         m.add_method("set", set);
         m.add_method("set_and_save", set);

@@ -53,7 +53,10 @@ pub struct EmbeddedVehicle {
 
 impl EmbeddedVehicle {
     /// A vehicle on the ground at the origin, disarmed, in GUIDED, with the scripts in
-    /// `scripts_dir` loaded and `parm_files` applied on top of ArduCopter-like defaults.
+    /// `scripts_dir` loaded and `parm_files` applied on top of ArduCopter-like defaults, as
+    /// SITL's `-w --defaults` does: lines for the scripts' own parameters are ignored (see
+    /// [`ScriptHost::ignored_defaults`]); set those with [`Autopilot::param_set`] afterwards. A
+    /// script that fails at load is reported in the GCS texts and the vehicle still boots.
     pub fn new(
         vehicle: Vehicle,
         mut cfg: SimVehicleConfig,
@@ -73,6 +76,9 @@ impl EmbeddedVehicle {
         if let Some(instance) = scripting_serial {
             host.add_serial_port(instance);
         }
+        // One MAVLink link (the endpoint's); what the scripts send on it is taken every
+        // script step, which empties its TX buffer as a TCP link's timer tick does on SITL.
+        host.state_mut().mavlink.channels = 1;
         let sim = SimVehicle::new(vehicle, cfg);
         let mut ev = EmbeddedVehicle {
             sim,
@@ -208,7 +214,9 @@ impl EmbeddedVehicle {
                 }
             }
             if !self.host.state().motors.initialized {
-                return Err("PreArm: Motors: scripting matrix not initialised (is the mixer script running?)".into());
+                // ArduCopter's words when Motors_dynamic:init never succeeded (the mixer script
+                // failed, overran its budget at load, or is missing).
+                return Err("Arm: Motors: Check frame class and type".into());
             }
         }
         Ok(())

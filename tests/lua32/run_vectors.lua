@@ -1,11 +1,14 @@
 --[[
 Runs lua/nfft_mixer.lua on a Lua 5.3 built with LUA_32BITS (ArduPilot's 32-bit integers and
-floats) against tests/data/channel_vectors.lua, then through a short random fuzz.
+floats) against tests/data/channel_vectors.lua, then through a short random fuzz, then through a
+burst on both transports (serial and TUNNEL) with send_chan refusing for a while.
 Usage (from .ci/run): lua32 tests/lua32/run_vectors.lua <repository root>
 
-The mock API here is minimal and pure Lua (only what nfft_mixer.lua calls on the serial
-transport, with docs.lua's signatures); the full stand-in is src/scripting, exercised by the
-cargo tests on a 64-bit VM. This run exists to catch 32-bit integer and float32 traps.
+The mock API here is minimal and pure Lua (only what nfft_mixer.lua calls, with docs.lua's
+signatures); the full stand-in is src/scripting, exercised by the cargo tests on a 64-bit VM.
+This run exists to catch 32-bit integer and float32 traps, and it counts every VM instruction
+of every run of the script (a count hook of 1, as SCR_VM_I_COUNT counts them) so that the
+instruction budget is checked on ArduPilot's own number format too.
 --]]
 local root = arg[1] or "."
 assert(math.maxinteger == 2147483647, "this must run on a LUA_32BITS interpreter")
@@ -16,7 +19,10 @@ for line in io.lines(root .. "/params/sitl-octa.parm") do
     local name, value = line:match("^%s*([%u%d_]+)[%s,]+([-%d%.]+)")
     if name then params[name] = tonumber(value) end
 end
-params.NFFT_TRANSPORT = 0
+-- Both transports (the script's default); TUNNEL replies start once a TUNNEL frame came in.
+params.NFFT_TRANSPORT = 2
+-- The budget the script is held to here: ArduPilot's default SCR_VM_I_COUNT is 10,000.
+local AIM = 6000
 
 local rx, tx = "", {}
 local loaded, offset, added = nil, nil, 0
@@ -73,12 +79,41 @@ local port = methods({
     writestring = function(_, s) tx[#tx + 1] = s; return #s end,
 })
 env.serial = {find_serial = function(_, i) if i == 0 then return port end end}
+-- mavlink: lua_mavlink_init(queue length, number of ids); send_chan false while `tx_full`.
+local mq, msent, tx_full, mav_init = {}, {}, false, nil
+env.mavlink = {
+    init = function(_, queue, ids) mav_init = {queue, ids} end,
+    register_rx_msgid = function(_, id) assert(id == 385); return true end,
+    receive_chan = function() local m = table.remove(mq, 1); if m then return m, 0, nil end end,
+    send_chan = function(_, chan, id, payload)
+        assert(chan == 0 and id == 385 and #payload == 133, "TUNNEL payload of 133 bytes")
+        if tx_full then return false end
+        msent[#msent + 1] = payload
+        return true
+    end,
+}
+
+-- Every VM instruction of a run, counted by a hook called on each one. The mock API above is
+-- Lua, so its instructions count too: these figures read high against the firmware's C bindings
+-- (tests/lua_mixer.rs counts with the stand-in's, tests/py/sitl_budget.py on SITL itself).
+local count, peak = 0, 0
+local function counted(f)
+    count = 0
+    debug.sethook(function() count = count + 1 end, "", 1)
+    local a, b = f()
+    debug.sethook()
+    if count > peak then peak = count end
+    return a, b
+end
 
 collectgarbage()
 local heap_before = collectgarbage("count")
 local chunk = assert(loadfile(root .. "/lua/nfft_mixer.lua", "t", env))
-local update, delay = chunk()
+local update, delay = counted(chunk)
+local load_count = count
+peak = 0
 assert(type(update) == "function" and delay == 10)
+assert(mav_init[1] == 25 and mav_init[2] == 1, "mavlink:init(queue 25, 1 id)")
 collectgarbage()
 local heap_kb = collectgarbage("count") - heap_before
 
@@ -93,7 +128,7 @@ for _, v in ipairs(vectors) do
     local ack = unhex(v.ack)
     for _ = 1, 5 do
         now = now + 10
-        update = update()
+        update = counted(update)
         if table.concat(tx):find(ack, 1, true) then break end
     end
     local ok = table.concat(tx):find(ack, 1, true) ~= nil
@@ -135,7 +170,7 @@ for _ = 1, 20000 do
     end
     rx = rx .. s
     now = now + 10
-    update = update()
+    update = counted(update)
 end
 for _, t in ipairs(texts) do
     if t:find("internal error", 1, true) then
@@ -144,10 +179,85 @@ for _, t in ipairs(texts) do
         break
     end
 end
+-- A burst on both transports: four whole tables with feed-forward on the UART and four in the
+-- TUNNEL queue, answered a few per loop; then send_chan refuses and the replies wait.
+local function crc32(str)
+    local c = 0xFFFFFFFF
+    for i = 1, #str do
+        c = c ~ str:byte(i)
+        for _ = 1, 8 do
+            if c & 1 ~= 0 then c = (c >> 1) ~ 0xEDB88320 else c = c >> 1 end
+        end
+    end
+    return c ~ 0xFFFFFFFF
+end
+local heavy = unhex(vectors[1].hex)
+assert(vectors[1].name == "mixer_full_with_feedforward")
+local function with_seq(seq)
+    local body = heavy:sub(2, 3) .. string.char(seq) .. heavy:sub(5, -5)
+    return "\250" .. body .. string.pack("<I4", crc32(body))
+end
+-- The 291-byte mavlink_message_t of a TUNNEL from 255/190, payload_type 0.
+local function tunnel(frame)
+    local payload = string.pack("<HBBB", 0, 1, 1, #frame) .. frame .. string.rep("\0", 128 - #frame)
+    local head = string.pack("<HBBBBBBBI3", 0, 0xFD, #payload, 0, 0, 0, 255, 190, 385)
+    return head .. payload .. string.rep("\0", 291 - #head - #payload)
+end
+-- Whether a mixer frame `seq` was answered (with any status: after the fuzz some may be stale).
+local function acked(seq)
+    local want = string.char(seq, 1)
+    local found_serial = table.concat(tx):find("\250\1\129\0\3" .. want, 1, true) ~= nil
+    local found_tunnel = false
+    for _, m in ipairs(msent) do
+        if m:sub(6, 12) == "\250\1\129\0\3" .. want then found_tunnel = true end
+    end
+    return found_serial, found_tunnel
+end
+-- A second of silence first: the watchdog trips and any sequence number is accepted again,
+-- whatever the fuzz left behind. The fuzz also left far more bytes than a UART buffers.
+rx = ""
+for _ = 1, 100 do now = now + 10; update = counted(update) end
+tx, msent = {}, {}
+local burst_first = 100
+for i = 0, 3 do rx = rx .. with_seq(burst_first + i) end
+for i = 4, 7 do mq[#mq + 1] = tunnel(with_seq(burst_first + i)) end
+for _ = 1, 10 do now = now + 10; update = counted(update) end
+for i = 0, 7 do
+    local s1, s2 = acked(burst_first + i)
+    if not (s1 or s2) then
+        failures = failures + 1
+        print("FAIL burst frame " .. (burst_first + i) .. " not answered")
+    end
+end
+tx_full = true
+mq[#mq + 1] = tunnel(with_seq(120))
+for _ = 1, 3 do now = now + 10; update = counted(update) end
+local _, before = acked(120)
+tx_full = false
+now = now + 10
+update = counted(update)
+local _, after = acked(120)
+assert(update)
+if before or not after then
+    failures = failures + 1
+    print("FAIL a reply send_chan refused was not retried on the next loop")
+end
+if load_count > AIM or peak > AIM then
+    failures = failures + 1
+    print(string.format("FAIL VM instructions: load %d, loop peak %d (aim %d)", load_count, peak, AIM))
+end
+for _, t in ipairs(texts) do
+    if #t > 50 then
+        failures = failures + 1
+        print("FAIL STATUSTEXT longer than 50 characters: " .. t)
+    end
+end
+
 -- SCR_HEAP_SIZE is 204800 bytes in params/sitl-octa.parm, shared by all scripts.
 if heap_kb > 100 then
     failures = failures + 1
     print(string.format("FAIL nfft_mixer.lua holds %.1f kB of Lua heap", heap_kb))
 end
-print(string.format("lua32: %d vectors, %d failures; nfft_mixer.lua heap %.1f kB", #vectors, failures, heap_kb))
+print(string.format("lua32: %d vectors, %d failures; nfft_mixer.lua heap %.1f kB; VM instructions: load %d, loop peak %d",
+    #vectors, failures, heap_kb, load_count, peak))
 os.exit(failures == 0 and 0 or 1)
