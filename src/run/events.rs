@@ -17,7 +17,11 @@ pub struct IdentificationEvent {
     /// ArduPilot motor number, 1-based.
     pub motor: usize,
     pub kind: EventKind,
+    /// When the crossing began: the earliest the estimate showed it.
     pub time_boot_ms: u64,
+    /// When it was confirmed (held for `confirm_ms`): the moment the bridge acts on it and
+    /// reports it, so the time-to-identification a flight sees.
+    pub confirmed_ms: u64,
     /// The optimiser's η̂ (before eq. 24 shaping) at that moment.
     pub effectiveness: f64,
 }
@@ -113,6 +117,7 @@ impl EventDetector {
                     motor: i + 1,
                     kind,
                     time_boot_ms: since,
+                    confirmed_ms: time_boot_ms,
                     effectiveness: e,
                 });
             }
