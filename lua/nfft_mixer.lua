@@ -56,7 +56,7 @@ do
       // @Range: 0.1 5
       // @User: Standard
     --]]
-    NFFT_TIMEOUT = bind_add_param("TIMEOUT", 2, 0.5)
+    NFFT_TIMEOUT = bind_add_param("TIMEOUT", 2, 0.4)
     --[[
       // @Param: NFFT_PORT
       // @DisplayName: NFFT scripting serial port

@@ -39,8 +39,8 @@ const END_S: f64 = 26.0;
 /// The scenario's failure, vehicle time (checked against the truth in every test).
 const ONSET_S: f64 = 16.0;
 const FAILED_MOTOR: usize = 6;
-/// NFFT_TIMEOUT in params/sitl-octa.parm / lua/nfft_mixer.lua's default.
-const WATCHDOG_S: f64 = 0.5;
+/// NFFT_TIMEOUT, lua/nfft_mixer.lua's default.
+const WATCHDOG_S: f64 = 0.4;
 /// What lua/nfft_mixer.lua says when its watchdog reverts (not the bridge's own STATUSTEXT).
 const RESTORED_TEXT: &str = "nominal mixer restored: no valid frame";
 
@@ -88,6 +88,7 @@ fn sim_args() -> SimArgs {
         gusts: 0.0,
         duration: None,
         sysid: 1,
+        peer_timeout_s: 5.0,
     }
 }
 
@@ -321,6 +322,7 @@ fn start_bridge(proxy_port: u16) -> Bridge {
         uplink: Default::default(),
         shadow: false,
         requirements,
+        ready_timeout: Some(nfft::run::bridge::DEFAULT_READY_TIMEOUT),
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let (report_tx, report_rx) = watch::channel(BridgeReport::default());

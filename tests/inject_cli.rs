@@ -112,7 +112,10 @@ fn inject_applies_when_enabled_and_refuses_when_not() {
     let (ok, text) = inject(base, &["--duration", "1", "--sim"]);
     assert!(ok && text.contains("restored"), "{text}");
     let (ok, text) = inject(base, &["--duration", "100"]);
-    assert!(!ok && text.contains("at most 30 s"), "{text}");
+    assert!(
+        !ok && text.contains("--duration") && text.contains("at most 30"),
+        "{text}"
+    );
 
     let _disabled = sim(base + 1, "params/cube-orange-octa.parm");
     let (ok, text) = inject(base + 1, &["--duration", "1"]);

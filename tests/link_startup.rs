@@ -1,6 +1,7 @@
 //! `nfft run`'s start against a pymavlink vehicle: it refuses a vehicle not set up for the
-//! bridge (saying what to fix), accepts it in --shadow, requests its streams itself, and
-//! gives up on a silent address within its bound.
+//! bridge (saying what to fix) at once, waits for scripts that have not started (bounded),
+//! accepts any frame in --shadow, requests its streams itself, and gives up on a silent
+//! address within its bound.
 
 mod pymavlink_support;
 
@@ -8,7 +9,7 @@ use std::time::Duration;
 
 use nfft::link::{LinkConfig, VehicleRequirements};
 use nfft::model::Vehicle;
-use nfft::run::{connect_and_check, StartupConfig, StartupError};
+use nfft::run::{connect_and_check, ReadyStep, StartupConfig, StartupError};
 use nfft::telemetry::{SampleData, TelemetryConfig};
 use pymavlink_support::{free_udp_port, python, Peer};
 
@@ -50,7 +51,9 @@ async fn refuses_a_vehicle_without_the_scripting_frame_and_says_what_to_fix() {
     println!("{text}");
     for needle in [
         "FRAME_CLASS is 3: expected 17",
-        "scripts are not running: their parameters [\"NFFT_ENABLE\"] are absent",
+        // The peer never had the other two; with a wrong FRAME_CLASS beside them, their
+        // absence is listed, not waited for.
+        "scripts are not running: their parameters [\"NFFT_ENABLE\", \"NFFT_TRANSPORT\", \"NFFT_FRAME\"] are absent",
         "motor 2: the vehicle file puts it on SERVO2, but the vehicle drives it from no servo output",
     ] {
         assert!(text.contains(needle), "`{needle}` not in:\n{text}");
@@ -116,4 +119,47 @@ async fn a_silent_address_is_reported_within_the_connect_timeout() {
         )),
         "{err}"
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn scripts_not_started_are_waited_for_within_the_bound_and_the_step_is_named() {
+    let Some(py) = python() else { return };
+    let port = free_udp_port();
+    // Set up right, but the scripts never create their parameters: "not yet", for ever.
+    let _peer = Peer::spawn(
+        &py,
+        &[
+            "--link",
+            &format!("udpin:127.0.0.1:{port}"),
+            "--param",
+            "NFFT_ENABLE=none",
+        ],
+    );
+    let mut cfg = config(port, false);
+    cfg.connect_timeout = Duration::from_secs(3);
+    let start = std::time::Instant::now();
+    let err = match connect_and_check(cfg).await {
+        Err(e) => e,
+        Ok(_) => panic!("started with no scripts running"),
+    };
+    let waited = start.elapsed();
+    let text = err.to_string();
+    println!("{text} (after {:.1} s)", waited.as_secs_f64());
+    assert!(
+        matches!(
+            err,
+            StartupError::NotReady {
+                step: ReadyStep::ScriptParameters,
+                ..
+            }
+        ),
+        "{text}"
+    );
+    assert!(
+        text.starts_with("the vehicle was not ready within 3 s: still waiting for the scripts' parameters (NFFT_ENABLE, NFFT_TRANSPORT, NFFT_FRAME absent"),
+        "{text}"
+    );
+    // It waited the bound for that step (the HEARTBEAT and the first read come before it).
+    assert!(waited >= Duration::from_secs(3), "gave up after {waited:?}");
+    assert!(waited < Duration::from_secs(12), "waited {waited:?}");
 }

@@ -191,9 +191,9 @@ fn watchdog_reverts_to_nominal_and_clears_feedforward_on_silence() {
     .unwrap();
     host.tick(10);
     assert_ne!(host.state().motors.table().unwrap(), nominal);
-    host.tick(500); // 490 ms of silence: still inside NFFT_TIMEOUT = 0.5 s
+    host.tick(400); // 390 ms of silence: still inside NFFT_TIMEOUT = 0.4 s
     assert_ne!(host.state().motors.table().unwrap(), nominal);
-    host.tick(520);
+    host.tick(420);
     let st = host.state();
     assert_eq!(st.motors.table().unwrap(), nominal);
     assert_eq!(
@@ -201,11 +201,11 @@ fn watchdog_reverts_to_nominal_and_clears_feedforward_on_silence() {
         [0.0; 3],
         "feed-forward cleared explicitly, not left to the 3 s lapse"
     );
-    let texts = st.texts_with("nominal mixer restored: no valid frame 0.50s");
+    let texts = st.texts_with("nominal mixer restored: no valid frame 0.40s");
     assert_eq!(texts.len(), 1);
     assert_eq!(texts[0].severity, 4);
     assert!(
-        texts[0].time_ms > 500 && texts[0].time_ms <= 520,
+        texts[0].time_ms > 400 && texts[0].time_ms <= 420,
         "{:?}",
         texts[0]
     );

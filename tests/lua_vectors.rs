@@ -21,7 +21,7 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
         let ack = unhex(&v.get::<String>("ack").unwrap());
         host.serial_push(0, &frame).unwrap();
         // Injection requests are answered by the other script a loop or two later; nothing
-        // else may take more than one loop. Rejections do not feed the 0.5 s watchdog, so the
+        // else may take more than one loop. Rejections do not feed the 0.4 s watchdog, so the
         // whole run must stay well inside it after the last applied frame.
         let mut out = Vec::new();
         for _ in 0..5 {

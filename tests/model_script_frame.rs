@@ -24,7 +24,7 @@ fn lua_frames() -> Vec<(u8, Vec<(f64, f64)>)> {
             .split('{')
             .filter_map(|m| {
                 let nums: Vec<f64> = m
-                    .split(|c: char| c == ',' || c == '}')
+                    .split([',', '}'])
                     .filter_map(|x| x.trim().parse().ok())
                     .collect();
                 (nums.len() >= 2).then(|| (nums[0], nums[1]))

@@ -19,6 +19,22 @@ pub fn row_scales(b0: &ActuationMatrix) -> [f64; 4] {
     s
 }
 
+/// Refuses a nominal matrix with a row that is all zero (or not finite), naming that row's
+/// axis: the motors cannot produce it at all, whatever fails.
+pub fn require_nonzero_rows(scales: &[f64; 4]) -> Result<(), Rejection> {
+    match Axis::ALL.into_iter().find(|a| {
+        let s = scales[a.index()];
+        !(s > 0.0 && s.is_finite())
+    }) {
+        Some(axis) => Err(Rejection::Uncontrollable {
+            axis,
+            detail: "the nominal actuation matrix has an all-zero row",
+            yaw_given_up: false,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// Condition number sqrt(λmax/λmin) of the scaled Gram matrix on all four rows and on the
 /// thrust, roll and pitch rows. Infinite when singular.
 pub fn conditions(b: &ActuationMatrix, scales: &[f64; 4]) -> (f64, f64) {
@@ -57,13 +73,7 @@ pub fn axis_to_drop(
     scales: &[f64; 4],
     max_condition: f64,
 ) -> Result<Option<Axis>, Rejection> {
-    if scales.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
-        return Err(Rejection::Uncontrollable {
-            axis: Axis::Thrust,
-            detail: "the nominal actuation matrix has an all-zero row",
-            yaw_given_up: false,
-        });
-    }
+    require_nonzero_rows(scales)?;
     let (all, without_yaw) = conditions(b, scales);
     if all <= max_condition {
         Ok(None)

@@ -19,7 +19,7 @@
 use nalgebra::Matrix4;
 
 use super::column_program::ColumnProgram;
-use super::controllability::{axis_to_drop, row_scales};
+use super::controllability::{axis_to_drop, require_nonzero_rows, row_scales};
 use super::envelope::Envelope;
 use super::{validate_input, ActuationMatrix, AllocationMatrix, Axis, Method, Rejection, Solved};
 
@@ -163,13 +163,7 @@ impl MaxAuthority {
         }
         check_limits(settings.max_iterations, settings.time_limit_s).map_err(Rejection::Solver)?;
         let scales = row_scales(b0);
-        if scales.iter().any(|s| !(*s > 0.0)) {
-            return Err(Rejection::Uncontrollable {
-                axis: Axis::Thrust,
-                detail: "the nominal actuation matrix has an all-zero row",
-                yaw_given_up: false,
-            });
-        }
+        require_nonzero_rows(&scales)?;
         // First target: the paper's nominal answer, thrust 1 and min(h, 1−h)·sign(B0ᵀ).
         let mut guess = AllocationMatrix::zeros(m);
         let half_range = h.min(1.0 - h);

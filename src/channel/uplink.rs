@@ -117,6 +117,23 @@ pub struct Uplink {
 }
 
 impl Uplink {
+    /// Starts the frame sequence at `first_seq` rather than 0. The script accepts a frame only
+    /// 1..127 ahead of the last one it took, and forgets that one only when its watchdog trips,
+    /// which needs a frame of ours to have been applied first; a short-lived sender (`nfft
+    /// inject`) may leave it holding our last sequence, so the next process must not begin
+    /// where this one did.
+    pub fn starting_at(cfg: UplinkConfig, first_seq: u8) -> Uplink {
+        Uplink {
+            next_seq: first_seq,
+            ..Uplink::new(cfg)
+        }
+    }
+
+    /// The sequence the next frame will carry.
+    pub fn next_seq(&self) -> u8 {
+        self.next_seq
+    }
+
     pub fn new(cfg: UplinkConfig) -> Uplink {
         Uplink {
             cfg: UplinkConfig {

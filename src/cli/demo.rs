@@ -14,6 +14,7 @@ use super::sim::{build_vehicle, SimArgs};
 use crate::demo::figures::save_demo_pngs;
 use crate::demo::metrics::{attitude_error_deg, flight_metrics, FlightMetrics};
 use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
+use crate::demo::verdict::{self, BridgeActivity, Pace};
 use crate::estimate::config::EstimatorConfig;
 use crate::evaluate::paper::PaperScenario;
 use crate::link::{LinkAddress, LinkConfig, VehicleRequirements};
@@ -35,9 +36,9 @@ pub struct DemoArgs {
     #[arg(long)]
     pub json: bool,
     /// Simulated seconds per wall second.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 4.0, value_parser = crate::cli::validate::f64_above(0.0, super::sim::MAX_SPEEDUP))]
     pub speedup: f64,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     pub seed: u64,
     #[arg(long, default_value = "params/octocopter.toml")]
     pub vehicle: PathBuf,
@@ -81,6 +82,11 @@ struct Flight {
     truth: Vec<TruthRow>,
     onset_us: Option<u64>,
     report: Option<BridgeReport>,
+    /// How fast the simulator really ran.
+    pace: Pace,
+    /// The simulated seconds the flight reached, and was planned for.
+    reached_s: f64,
+    planned_s: f64,
     /// The bridge's estimate log (also written to `nfft_estimates.csv`); empty without it.
     estimates: Vec<EstimateLogRow>,
 }
@@ -98,6 +104,7 @@ fn sim_args(args: &DemoArgs) -> SimArgs {
         gusts: wind.turbulence_std_mps,
         duration: None,
         sysid: 1,
+        peer_timeout_s: 5.0,
     }
 }
 
@@ -178,6 +185,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 uplink: Default::default(),
                 shadow: false,
                 requirements,
+                ready_timeout: Some(crate::run::bridge::DEFAULT_READY_TIMEOUT),
             };
             tokio::spawn(run_bridge_logged(
                 cfg,
@@ -212,8 +220,13 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
             }
         }
         let _ = bridge_stop_tx.send(true);
+        // A bridge that stopped on an error says why; the flight without it proves nothing.
         let report = match bridge {
-            Some(b) => b.await.ok().and_then(|r| r.ok()),
+            Some(b) => Some(
+                b.await
+                    .context("the demo's bridge task")?
+                    .context("the demo's bridge stopped")?,
+            ),
             None => None,
         };
         // The bridge dropped its log handle when it stopped, which ends the logger.
@@ -227,6 +240,11 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
     let (truth, onset_us) = sim_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
+    let st = *stats_rx.borrow();
+    let pace = Pace {
+        sim_s: st.sim_time_s,
+        wall_s: st.wall_time_s,
+    };
     if !quiet {
         eprintln!();
     }
@@ -234,8 +252,33 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
         truth,
         onset_us,
         report,
+        pace,
+        reached_s: st.sim_time_s,
+        planned_s: total_s,
         estimates,
     })
+}
+
+/// A flight that fell behind its speed-up, or whose bridge took no part, is refused: its
+/// numbers would not be the experiment asked for.
+fn judge(args: &DemoArgs, flight: &Flight, label: &str) -> anyhow::Result<()> {
+    verdict::kept_up(
+        args.speedup,
+        flight.pace,
+        (flight.reached_s, flight.planned_s),
+        label,
+    )
+    .map_err(|e| anyhow::anyhow!("nfft demo: {e}"))?;
+    if let Some(r) = &flight.report {
+        let activity = BridgeActivity {
+            estimates: r.estimates,
+            frames_sent: r.uplink.frames_sent,
+            first_estimate_us: flight.estimates.first().map(|e| e.time_us),
+        };
+        verdict::bridge_ran(activity, flight.onset_us, args.speedup, flight.pace.wall_s)
+            .map_err(|e| anyhow::anyhow!("nfft demo: {e}"))?;
+    }
+    Ok(())
 }
 
 fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
@@ -290,6 +333,7 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     // A bad tuning or weights file is refused here, naming the file, not found out by a bridge
     // that never starts while the vehicle flies on alone.
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
+    verdict::flyable(&vehicle, &args.vehicle.display().to_string()).map_err(anyhow::Error::msg)?;
     crate::run::Pipeline::new(
         &vehicle,
         estimator_config(&args)?,
@@ -300,10 +344,13 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let with = fly(&args, true, "nfft", args.json)?;
+    judge(&args, &with, "nfft")?;
     let base = if args.no_baseline {
         None
     } else {
-        Some(fly(&args, false, "baseline", args.json)?)
+        let b = fly(&args, false, "baseline", args.json)?;
+        judge(&args, &b, "baseline")?;
+        Some(b)
     };
     write_truth_csv(&args.out.join("nfft_truth.csv"), &with.truth)?;
     if let Some(b) = &base {
@@ -378,8 +425,8 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
                 .unwrap_or_default()
         );
         println!(
-            "  identified motor: {:?}, isolation {:?} s, new mixer acked by Lua {:?} s after onset",
-            identified, isolation_s, realloc_s
+            "  {}",
+            verdict::outcome_words(identified, isolation_s, realloc_s)
         );
         println!(
             "  {:<10} {:>10} {:>10} {:>10} {:>14}",

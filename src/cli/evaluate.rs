@@ -35,16 +35,16 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub phi: Option<PathBuf>,
     /// Seed of the paper scenario's wind and sensor noise.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     pub seed: u64,
     /// The pipeline's allocation rate limit, Hz (the bridge's default is 50; the paper's Lua 10).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::validate::f64_in(0.1, 400.0))]
     pub allocation_hz: Option<f64>,
     /// Estimate-to-script latency of mixer and feed-forward, ms.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::validate::f64_in(0.0, 1000.0))]
     pub latency_ms: Option<f64>,
     /// Worker threads (default: every core).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::validate::count_in(1, 1024))]
     pub jobs: Option<usize>,
 }
 
@@ -58,17 +58,9 @@ fn setup(args: &EvaluateArgs) -> anyhow::Result<EvalSetup> {
     }
     super::demo::apply_phi(&mut setup.estimator, args.phi.as_deref());
     if let Some(hz) = args.allocation_hz {
-        anyhow::ensure!(
-            hz.is_finite() && (0.1..=400.0).contains(&hz),
-            "--allocation-hz: expected 0.1..=400, got {hz}"
-        );
         setup.pipeline.allocation_rate_hz = hz;
     }
     if let Some(ms) = args.latency_ms {
-        anyhow::ensure!(
-            ms.is_finite() && (0.0..=1000.0).contains(&ms),
-            "--latency-ms: expected 0..=1000, got {ms}"
-        );
         setup.uplink.latency_ms = ms;
     }
     Ok(setup)
@@ -111,7 +103,7 @@ pub fn main(args: EvaluateArgs) -> anyhow::Result<()> {
     };
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(j) = args.jobs {
-        pool = pool.num_threads(j.max(1));
+        pool = pool.num_threads(j);
     }
     let pool = pool.build().context("starting the worker threads")?;
     let t0 = Instant::now();

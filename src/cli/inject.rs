@@ -21,13 +21,13 @@ pub struct InjectArgs {
     #[command(flatten)]
     pub link: LinkArgs,
     /// ArduPilot motor number, 1-based.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::validate::motor_number)]
     pub motor: u8,
     /// What is left of the motor: 0 is dead.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.0, value_parser = crate::cli::validate::f32_in(0.0, 1.0))]
     pub effectiveness: f32,
     /// Seconds, at most 30.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 5.0, value_parser = crate::cli::validate::f64_above(0.0, MAX_DURATION_S))]
     pub duration: f64,
     /// Use SITL's SIM_ENGINE_FAIL / SIM_ENGINE_MUL instead of the failure-injection script.
     #[arg(long)]
@@ -35,24 +35,6 @@ pub struct InjectArgs {
 }
 
 pub fn main(args: InjectArgs) -> anyhow::Result<()> {
-    if !(args.duration > 0.0 && args.duration <= MAX_DURATION_S) {
-        bail!(
-            "--duration {} s: expected more than 0 and at most {MAX_DURATION_S} s",
-            args.duration
-        );
-    }
-    if !(0.0..=1.0).contains(&args.effectiveness) {
-        bail!(
-            "--effectiveness {}: expected a number from 0 to 1",
-            args.effectiveness
-        );
-    }
-    if !(1..=12).contains(&args.motor) {
-        bail!(
-            "--motor {}: expected an ArduPilot motor number from 1 to 12",
-            args.motor
-        );
-    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -83,6 +65,53 @@ async fn param_set(link: &LinkHandle, target: u8, name: &str, value: f32) -> any
     bail!("the vehicle did not acknowledge {name} = {value}")
 }
 
+/// Motor `n`'s output function in ArduPilot: Motor1..8 are 33..40, Motor9..12 are 82..85.
+fn motor_of_function(function: f32) -> Option<u8> {
+    let f = function.round() as i64;
+    match f {
+        33..=40 => Some((f - 32) as u8),
+        82..=85 => Some((f - 73) as u8),
+        _ => None,
+    }
+}
+
+/// SIM_ENGINE_FAIL takes any bit and SITL ignores one past its motors, so failing a motor the
+/// vehicle does not have would "succeed"; the vehicle's output functions say which it has.
+async fn require_motor(link: &LinkHandle, target: u8, motor: u8) -> anyhow::Result<()> {
+    let names: Vec<String> = (1..=16).map(|i| format!("SERVO{i}_FUNCTION")).collect();
+    let readout = read_params(
+        link,
+        ParamTarget {
+            system: target,
+            rounds: 2,
+            ..ParamTarget::default()
+        },
+        &names,
+    )
+    .await?;
+    if readout.values.is_empty() {
+        eprintln!(
+            "nfft inject: warning: the vehicle did not answer for SERVOn_FUNCTION, so motor {motor} was not checked"
+        );
+        return Ok(());
+    }
+    let mut motors: Vec<u8> = readout
+        .values
+        .values()
+        .filter_map(|&f| motor_of_function(f))
+        .collect();
+    motors.sort_unstable();
+    motors.dedup();
+    if !motors.contains(&motor) {
+        let list: Vec<String> = motors.iter().map(u8::to_string).collect();
+        bail!(
+            "--motor {motor}: the vehicle has no motor {motor} (none of SERVO1..16_FUNCTION drives it); its motors are {}",
+            if list.is_empty() { "none".to_string() } else { list.join(", ") }
+        );
+    }
+    Ok(())
+}
+
 async fn run(args: InjectArgs) -> anyhow::Result<()> {
     let config = args.link.link_config()?;
     let target = config.target_system;
@@ -94,6 +123,7 @@ async fn run(args: InjectArgs) -> anyhow::Result<()> {
         );
     }
     if args.sim {
+        require_motor(&link, target, args.motor).await?;
         param_set(&link, target, "SIM_ENGINE_MUL", args.effectiveness).await?;
         param_set(
             &link,
@@ -127,42 +157,83 @@ async fn run(args: InjectArgs) -> anyhow::Result<()> {
         Some(v) if v < 0.5 => bail!("refused: NFFI_ENABLE is 0 on the vehicle; failure injection is disabled there (on a test vehicle or SITL only: set NFFI_ENABLE 1, e.g. `param set NFFI_ENABLE 1` in MAVProxy; it takes effect at once and is saved)"),
         Some(_) => {}
     }
-    let mut uplink = Uplink::new(UplinkConfig::default());
-    uplink.inject(
-        args.motor,
-        args.effectiveness,
-        (args.duration * 1000.0) as u16,
-    )?;
     let mut inbound = link.subscribe();
     let start = Instant::now();
     let now_ms = || start.elapsed().as_millis() as u64;
-    while start.elapsed() < Duration::from_secs(3) {
-        while let Some(frame) = uplink.poll(now_ms()) {
-            link.send(tunnel::wrap(frame, target, 1)?).await?;
-        }
-        if let Ok(Ok(frame)) = tokio::time::timeout(Duration::from_millis(10), inbound.recv()).await
-        {
-            if let MavMessage::TUNNEL(t) = &frame.message {
-                if let Ok((_, msg)) = tunnel::unwrap(t).and_then(decode) {
-                    uplink.on_reply(now_ms(), &msg);
+    let mut first_seq = clock_sequence();
+    for _ in 0..STALE_RETRIES {
+        let mut uplink = Uplink::starting_at(UplinkConfig::default(), first_seq);
+        uplink.inject(
+            args.motor,
+            args.effectiveness,
+            (args.duration * 1000.0) as u16,
+        )?;
+        let deadline = Instant::now() + Duration::from_secs(3);
+        let status = loop {
+            if Instant::now() > deadline {
+                bail!("no acknowledgement of the injection within 3 s");
+            }
+            while let Some(frame) = uplink.poll(now_ms()) {
+                link.send(tunnel::wrap(frame, target, 1)?).await?;
+            }
+            if let Ok(Ok(frame)) =
+                tokio::time::timeout(Duration::from_millis(10), inbound.recv()).await
+            {
+                if let MavMessage::TUNNEL(t) = &frame.message {
+                    if let Ok((_, msg)) = tunnel::unwrap(t).and_then(decode) {
+                        uplink.on_reply(now_ms(), &msg);
+                    }
                 }
             }
-        }
-        match uplink.stats().last_command_result {
-            Some((_, AckStatus::Applied)) => {
+            if let Some((_, status)) = uplink.stats().last_command_result {
+                break status;
+            }
+        };
+        match status {
+            AckStatus::Applied => {
                 eprintln!(
                     "nfft inject: motor {} at {} for {} s (the script ends it by itself)",
                     args.motor, args.effectiveness, args.duration
                 );
                 return Ok(());
             }
-            Some((_, AckStatus::Disabled)) => bail!(
+            AckStatus::StaleSeq => {
+                first_seq = resynchronised(first_seq, &uplink);
+            }
+            AckStatus::Disabled => bail!(
                 "refused by the vehicle: its failure-injection script is disabled (NFFI_ENABLE)"
             ),
-            Some((_, AckStatus::Busy)) => bail!("the vehicle did not acknowledge the injection"),
-            Some((_, status)) => bail!("refused by the vehicle: {}", status.as_str()),
-            None => {}
+            AckStatus::Busy => bail!("the vehicle did not acknowledge the injection"),
+            status => bail!("refused by the vehicle: {}", status.as_str()),
         }
     }
-    bail!("no acknowledgement of the injection within 3 s")
+    bail!(
+        "the vehicle's mixer script refused {STALE_RETRIES} sequence numbers as stale; \
+         another sender is talking to it (an `nfft run` or `nfft inject` still running?)"
+    )
+}
+
+/// Starts after a stale answer: each costs one round trip, and a step of 64 reaches the
+/// script's window (1..127 past the last sequence it took) within three.
+const STALE_RETRIES: usize = 4;
+
+/// A first sequence from the wall clock, at the uplink's 50 Hz pace: a process started later
+/// begins ahead of where an earlier one began, so back-to-back runs are usually taken at once.
+fn clock_sequence() -> u8 {
+    let ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis());
+    (ms / UplinkConfig::default().pace_ms as u128) as u8
+}
+
+/// Where to start again after the script called our command stale. If it took any of our
+/// frames (a heartbeat), it now holds one of ours and the sequence simply runs on; if it took
+/// none, the last sequence it holds is some other sender's, `first_seq` lies outside its
+/// window by 0..128, and a step of 64 moves towards the window without overshooting it.
+fn resynchronised(first_seq: u8, uplink: &Uplink) -> u8 {
+    if uplink.stats().acks_applied > 0 {
+        uplink.next_seq()
+    } else {
+        first_seq.wrapping_add(64)
+    }
 }

@@ -17,6 +17,8 @@ pub enum LinkArgsError {
     Rate(#[from] StreamError),
     #[error("--signing-key: expected 64 hex digits (32 bytes), got {got} characters")]
     SigningKey { got: usize },
+    #[error("--heartbeat-timeout-s {0}: expected a time of more than 0 s")]
+    HeartbeatTimeout(f64),
     #[error("--signing-passphrase and --signing-key both given: choose one")]
     TwoKeys,
 }
@@ -28,16 +30,16 @@ pub struct LinkArgs {
     #[arg(long, default_value = "udpin:0.0.0.0:14550")]
     pub connect: String,
     /// Our MAVLink system id (a companion shares the vehicle's).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1, value_parser = crate::cli::validate::mavlink_id)]
     pub sysid: u8,
     /// Our MAVLink component id (191: MAV_COMP_ID_ONBOARD_COMPUTER).
-    #[arg(long, default_value_t = 191)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 191, value_parser = crate::cli::validate::mavlink_id)]
     pub compid: u8,
     /// The vehicle's system id; other systems are ignored (and counted).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1, value_parser = crate::cli::validate::mavlink_id)]
     pub target_system: u8,
     /// Telemetry rate to request for each stream, Hz (ArduPilot's ceiling is 333).
-    #[arg(long, default_value_t = 200.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 200.0, value_parser = crate::cli::validate::f64_above(0.0, crate::telemetry::streams::MAX_RATE_HZ + 0.01))]
     pub rate_hz: f64,
     /// Write the link's traffic to this .tlog (MAVProxy's format).
     #[arg(long)]
@@ -52,7 +54,7 @@ pub struct LinkArgs {
     #[arg(long)]
     pub allow_unsigned: bool,
     /// Seconds without a vehicle HEARTBEAT before the link counts as lost.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 3.0, value_parser = crate::cli::validate::f64_above(0.0, 3600.0))]
     pub heartbeat_timeout_s: f64,
 }
 
@@ -64,9 +66,12 @@ impl LinkArgs {
         config.component_id = self.compid;
         config.target_system = self.target_system;
         config.tlog = self.tlog.clone();
-        if self.heartbeat_timeout_s.is_finite() && self.heartbeat_timeout_s > 0.0 {
-            config.watchdog_timeout = Duration::from_secs_f64(self.heartbeat_timeout_s);
+        // Refused when not positive, not silently replaced by the default: a LinkArgs built
+        // in code rather than parsed gets the same rule as the command line.
+        if !(self.heartbeat_timeout_s.is_finite() && self.heartbeat_timeout_s > 0.0) {
+            return Err(LinkArgsError::HeartbeatTimeout(self.heartbeat_timeout_s));
         }
+        config.watchdog_timeout = Duration::from_secs_f64(self.heartbeat_timeout_s);
         let key = match (&self.signing_passphrase, &self.signing_key) {
             (Some(_), Some(_)) => return Err(LinkArgsError::TwoKeys),
             (Some(p), None) => Some(Signing::key_from_passphrase(p)),
@@ -142,8 +147,16 @@ mod tests {
             .link_config()
             .unwrap_err();
         assert!(e.to_string().starts_with("--connect: "), "{e}");
-        let e = parse(&["--rate-hz", "400"]).telemetry_config().unwrap_err();
-        assert!(e.to_string().starts_with("--rate-hz: "), "{e}");
+        let e = Cli::try_parse_from(["nfft", "--rate-hz", "400"])
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("--rate-hz"), "{e}");
+        let a = LinkArgs {
+            heartbeat_timeout_s: 0.0,
+            ..parse(&[])
+        };
+        let e = a.link_config().unwrap_err();
+        assert!(e.to_string().starts_with("--heartbeat-timeout-s 0"), "{e}");
         let e = parse(&["--signing-key", "abcd"]).link_config().unwrap_err();
         assert!(e.to_string().contains("64 hex digits"), "{e}");
         let key = "00".repeat(31) + "zz";

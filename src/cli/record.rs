@@ -17,41 +17,26 @@ pub struct RecordArgs {
     #[arg(long, default_value = "params/octocopter.toml")]
     pub vehicle: PathBuf,
     /// Steady wind speed of each condition, m/s (directions drawn from the seed).
-    #[arg(long, value_delimiter = ',', default_value = "0,1.2,2.4,3.6,4.8,6")]
+    #[arg(long, allow_hyphen_values = true, value_delimiter = ',', default_value = "0,1.2,2.4,3.6,4.8,6", value_parser = crate::cli::validate::f64_in(0.0, super::sim::MAX_WIND_MPS))]
     pub winds: Vec<f64>,
     /// Simulated seconds per condition.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 100.0, value_parser = crate::cli::validate::f64_above(0.0, 1e6))]
     pub duration: f64,
     /// Turbulence standard deviation per axis, m/s.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.5, value_parser = crate::cli::validate::f64_in(0.0, super::sim::MAX_GUSTS_MPS))]
     pub gusts: f64,
     /// Largest commanded ground speed, m/s.
-    #[arg(long, default_value_t = 7.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 7.0, value_parser = crate::cli::validate::f64_above(0.0, 50.0))]
     pub max_speed: f64,
     /// Telemetry rows per simulated second.
-    #[arg(long, default_value_t = 200.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 200.0, value_parser = crate::cli::validate::f64_above(0.0, 10_000.0))]
     pub rate_hz: f64,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     pub seed: u64,
 }
 
 pub fn main(args: RecordArgs) -> anyhow::Result<()> {
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
-    if args.winds.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
-        anyhow::bail!("--winds: expected speeds ≥ 0 m/s, got {:?}", args.winds);
-    }
-    for (field, v) in [
-        ("--duration", args.duration),
-        ("--rate-hz", args.rate_hz),
-        ("--max-speed", args.max_speed),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            anyhow::bail!("{field}: expected a value > 0, got {v}");
-        }
-    }
-    if !(args.gusts.is_finite() && args.gusts >= 0.0) {
-        anyhow::bail!("--gusts: expected a value ≥ 0 m/s, got {}", args.gusts);
-    }
     let cfg = RecordConfig {
         winds_mps: args.winds.clone(),
         seconds_per_condition: args.duration,

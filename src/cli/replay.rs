@@ -11,7 +11,7 @@ use crate::model::Vehicle;
 use crate::run::estimate_log::{csv_header, write_csv_row};
 use crate::run::estimate_plots::{save_estimate_pngs, FigureContext};
 use crate::run::events::{EventKind, IdentificationEvent};
-use crate::run::replay::{replay, ReplayOutcome};
+use crate::run::replay::{replay_with, Clock, ClockGap, ReplayOptions, ReplayOutcome};
 use crate::run::PipelineConfig;
 
 #[derive(clap::Args, Clone, Debug)]
@@ -30,6 +30,10 @@ pub struct ReplayArgs {
     /// Print one JSON object: {"events": [{motor, kind, time_boot_ms, effectiveness}], ...}.
     #[arg(long)]
     pub json: bool,
+    /// Replay even when the log's own parameters (FRAME_CLASS, motors, MOT_*) contradict
+    /// --vehicle.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
@@ -38,8 +42,21 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => EstimatorConfig::default(),
     };
-    let out = replay(&args.tlog, &vehicle, est.clone(), PipelineConfig::default())
-        .with_context(|| format!("replaying {}", args.tlog.display()))?;
+    let opts = ReplayOptions {
+        force: args.force,
+        vehicle_path: args.vehicle.display().to_string(),
+    };
+    let out = replay_with(
+        &args.tlog,
+        &vehicle,
+        est.clone(),
+        PipelineConfig::default(),
+        &opts,
+    )
+    .with_context(|| format!("replaying {}", args.tlog.display()))?;
+    for m in &out.vehicle_mismatches {
+        eprintln!("nfft replay: warning (--force): {m}");
+    }
     if let Some(dir) = &args.out {
         write_outputs(dir, &out, &est)?;
     }
@@ -49,6 +66,9 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             "events": out.events,
             "records": out.records,
             "undecodable": out.undecodable,
+            "skipped_bytes": out.skipped_bytes,
+            "gaps": out.gaps,
+            "vehicle_mismatches": out.vehicle_mismatches,
             "mixer_updates": out.mixer_updates,
         });
         println!("{v}");
@@ -66,10 +86,32 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             );
         }
         if out.events.is_empty() {
-            println!("no failure identified in {} records", out.records);
+            println!("no failure identified");
+        }
+        println!(
+            "read {} records: {} undecodable, {} bytes skipped between records",
+            out.records, out.undecodable, out.skipped_bytes
+        );
+        for g in &out.gaps {
+            println!("{}", gap_words(g));
         }
     }
     Ok(())
+}
+
+fn gap_words(g: &ClockGap) -> String {
+    let step_s = (g.to_ms as f64 - g.from_ms as f64) / 1000.0;
+    let what = match (g.clock, step_s < 0.0) {
+        (Clock::Host, _) => "the logger's clock jumps",
+        (Clock::Vehicle, true) => {
+            "the vehicle's clock steps back (a reboot; the estimator starts afresh)"
+        }
+        (Clock::Vehicle, false) => "the vehicle's clock jumps",
+    };
+    format!(
+        "gap at record {}: {what} by {step_s:+.3} s (from {} ms to {} ms)",
+        g.record, g.from_ms, g.to_ms
+    )
 }
 
 /// From each identification to the same motor's clearing (or the log's end), in seconds.

@@ -34,7 +34,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub shadow: bool,
     /// Most mixer tables per second; the allocation runs when the estimate changes.
-    #[arg(long, default_value_t = 50.0, value_parser = parse_rate_hz)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 50.0, value_parser = parse_rate_hz)]
     pub allocation_hz: f64,
     /// Write the estimate log here as CSV: η̂ raw and shaped, φâ, the mixer in effect, the
     /// allocation's decision and the update timings (columns: docs/bridge.md).
@@ -42,8 +42,14 @@ pub struct RunArgs {
     pub estimates_csv: Option<PathBuf>,
     /// Rows per second of vehicle time in the estimate log (0: every estimate). A row where the
     /// allocation did something is always written.
-    #[arg(long, default_value_t = crate::run::estimate_log::DEFAULT_RATE_HZ)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = crate::run::estimate_log::DEFAULT_RATE_HZ, value_parser = crate::cli::validate::f64_in(0.0, 10_000.0))]
     pub estimates_hz: f64,
+    /// Seconds to wait for each step of the vehicle's readiness (its HEARTBEAT, parameters,
+    /// the scripts' parameters, the mixer script's first channel ack), at the start and after
+    /// a loss or reboot; 0 waits for ever. A vehicle set up wrong is refused at once.
+    /// At most a day: a longer wait is meant as "for ever", which 0 says.
+    #[arg(long, allow_hyphen_values = true, default_value_t = 60.0, value_parser = crate::cli::validate::f64_in(0.0, 86_400.0))]
+    pub ready_timeout_s: f64,
 }
 
 pub fn main(args: RunArgs) -> anyhow::Result<()> {
@@ -79,6 +85,8 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         uplink: Default::default(),
         shadow: args.shadow,
         requirements,
+        ready_timeout: (args.ready_timeout_s > 0.0)
+            .then(|| Duration::from_secs_f64(args.ready_timeout_s)),
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let (report_tx, mut report_rx) = watch::channel(BridgeReport::default());
@@ -109,12 +117,21 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
     let mut last_status: Option<Instant> = None;
     let mut status_shown = false;
     let mut seen_events = 0;
+    let mut seen_notes = 0;
     let mut seen_applied = 0;
     // The vehicle starts on its nominal mixer.
     let mut last_nominal: Option<bool> = Some(true);
     while report_rx.changed().await.is_ok() {
         let r = report_rx.borrow_and_update().clone();
-        for e in &r.events[seen_events..] {
+        for n in r.notes.iter().skip(seen_notes) {
+            if terminal && status_shown {
+                eprint!("\r\x1b[2K");
+                status_shown = false;
+            }
+            eprintln!("nfft run: {}", n.text);
+        }
+        seen_notes = seen_notes.max(r.notes.len());
+        for e in r.events.iter().skip(seen_events) {
             if terminal && status_shown {
                 eprint!("\r\x1b[2K");
                 status_shown = false;
@@ -129,7 +146,7 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         seen_events = r.events.len();
         // Trim updates re-send the failure table often; the switches are what an operator reads.
-        for a in &r.applied[seen_applied..] {
+        for a in r.applied.iter().skip(seen_applied) {
             if last_nominal.replace(a.nominal) == Some(a.nominal) {
                 continue;
             }

@@ -24,7 +24,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "phi.safetensors")]
     pub out: PathBuf,
     /// Basis functions including the constant.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 3, value_parser = crate::cli::validate::count_in(1, 256))]
     pub h: usize,
     /// φ's inputs, in order (docs/estimator.md §3).
     #[arg(long, default_value = "v_ned,q_wxyz,pwm_div_1000")]
@@ -32,25 +32,25 @@ pub struct TrainArgs {
     /// Frame of the force φᵀa predicts: ned or body.
     #[arg(long, default_value = "ned")]
     pub frame: String,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1000, value_parser = crate::cli::validate::count_in(1, 10_000_000))]
     pub epochs: usize,
     /// Stop when validation has not improved for this many epochs.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 300, value_parser = crate::cli::validate::count_in(1, 10_000_000))]
     pub patience: usize,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     pub seed: u64,
     /// Rows per second taken from each flight.
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 50.0, value_parser = crate::cli::validate::f64_above(0.0, 10_000.0))]
     pub sample_hz: f64,
     /// Weight of the adversarial term.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.01, value_parser = crate::cli::validate::f64_in(0.0, 1000.0))]
     pub alpha: f64,
     /// Adam learning rate of φ and of the discriminator.
-    #[arg(long, default_value_t = 5e-4)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 5e-4, value_parser = crate::cli::validate::f64_above(0.0, 1.0))]
     pub lr: f64,
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 32, value_parser = crate::cli::validate::count_in(1, 1_000_000))]
     pub k_shot: usize,
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 256, value_parser = crate::cli::validate::count_in(1, 1_000_000))]
     pub batch: usize,
     /// Print the scores as one JSON object on stdout.
     #[arg(long)]
@@ -128,9 +128,6 @@ fn job(args: &TrainArgs) -> anyhow::Result<crate::learn::train_run::TrainJob> {
         "body" => ForceFrame::Body,
         other => anyhow::bail!("--frame: expected ned or body, got {other}"),
     };
-    if !(args.sample_hz.is_finite() && args.sample_hz > 0.0) {
-        anyhow::bail!("--sample-hz: expected a rate > 0, got {}", args.sample_hz);
-    }
     Ok(crate::learn::train_run::TrainJob {
         data: args.data.clone(),
         validate: args.validate.clone(),

@@ -4,3 +4,4 @@ pub mod figures;
 pub mod in_process;
 pub mod metrics;
 pub mod scenario;
+pub mod verdict;

@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::model::toml_spans::{line_of, line_of_field};
+
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("{file}: cannot read: {source}")]
@@ -278,10 +280,9 @@ impl EstimatorConfig {
             message: e.message().to_string(),
         })?;
         if let Err((field, message)) = cfg.validate() {
-            let key = field.rsplit('.').next().unwrap_or(field);
             return Err(ConfigError::Invalid {
                 file: file.to_path_buf(),
-                line: line_of_key(text, key),
+                line: line_of_field(text, field),
                 field,
                 message,
             });
@@ -392,27 +393,6 @@ impl EstimatorConfig {
         }
         Ok(())
     }
-}
-
-/// 1-based line of byte offset `at`.
-fn line_of(text: &str, at: usize) -> usize {
-    text.as_bytes()[..at.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-/// 1-based line where `key = ...` is written, or 0 when the key is absent (a default).
-fn line_of_key(text: &str, key: &str) -> usize {
-    text.lines()
-        .position(|l| {
-            let l = l.trim_start();
-            l.strip_prefix(key)
-                .is_some_and(|rest| rest.trim_start().starts_with('='))
-        })
-        .map(|i| i + 1)
-        .unwrap_or(0)
 }
 
 #[cfg(test)]

@@ -172,6 +172,23 @@ pub struct PreflightFailure {
     pub problems: Vec<PreflightError>,
 }
 
+impl PreflightError {
+    /// Whether this problem goes away by itself on a vehicle that is still booting: the
+    /// scripts create their parameters seconds after the flight controller answers, so their
+    /// absence is "not yet". Everything else is a setting someone must change: "wrong".
+    pub fn is_not_yet(&self) -> bool {
+        matches!(self, PreflightError::ScriptsNotRunning { missing }
+            if missing.iter().all(|n| SCRIPT_PARAMS.contains(&n.as_str())))
+    }
+}
+
+impl PreflightFailure {
+    /// Every problem is one a booting vehicle outgrows: wait rather than refuse.
+    pub fn is_not_yet(&self) -> bool {
+        self.problems.iter().all(PreflightError::is_not_yet)
+    }
+}
+
 /// ArduPilot motor number (1-based) of a servo function, if it is a motor
 /// (SRV_Channel.h: k_motor1..8 = 33..40, k_motor9..12 = 82..85).
 pub fn motor_of_function(function: f32) -> Option<usize> {
@@ -575,6 +592,50 @@ mod tests {
         // Without shadow, scripting off is its own complaint.
         let e = check(&r, &req()).unwrap_err().to_string();
         assert!(e.contains("SCR_ENABLE"), "{e}");
+    }
+
+    #[test]
+    fn only_absent_script_parameters_are_not_yet_everything_else_is_wrong() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/params/sitl-octa.toml");
+        let vehicle = Vehicle::load(path).unwrap();
+        let req = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false);
+        // A booting vehicle: the flight controller answers, the scripts have not run yet.
+        let mut booting = octa_scripting();
+        for n in SCRIPT_PARAMS {
+            booting.values.remove(n);
+        }
+        let e = check(&booting, &req).unwrap_err();
+        assert!(e.is_not_yet(), "{e}");
+        assert_eq!(e.problems.len(), 1, "{e}");
+        // The same, plus one wrong setting: the whole is wrong, and both are named.
+        let mut wrong = booting.clone();
+        wrong.values.insert("FRAME_CLASS".into(), 1.0);
+        let e = check(&wrong, &req).unwrap_err();
+        assert!(!e.is_not_yet(), "{e}");
+        assert_eq!(e.problems.len(), 2, "{e}");
+        // Firmware without scripting never grows SCR_ENABLE: wrong, not a wait.
+        let mut no_scripting = booting.clone();
+        no_scripting.values.remove("SCR_ENABLE");
+        assert!(!check(&no_scripting, &req).unwrap_err().is_not_yet());
+        // Each of these is set wrong on a vehicle whose scripts run: refused, not waited for.
+        for (name, value) in [
+            ("NFFT_ENABLE", 0.0),
+            ("NFFT_TRANSPORT", 0.0),
+            ("NFFT_FRAME", 2.0),
+            ("MOT_SPIN_MIN", 0.3),
+            ("SERVO1_FUNCTION", 0.0),
+        ] {
+            let mut r = octa_scripting();
+            r.values.insert(name.into(), value);
+            let e = check(&r, &req).unwrap_err();
+            assert!(!e.is_not_yet(), "{name} = {value}: {e}");
+        }
+        // A vehicle file for another frame: wrong even while the scripts are still absent.
+        let quad =
+            Vehicle::load(concat!(env!("CARGO_MANIFEST_DIR"), "/params/quad-x.toml")).unwrap();
+        let req = VehicleRequirements::for_vehicle(&quad, "params/quad-x.toml", false);
+        let e = check(&booting, &req).unwrap_err();
+        assert!(!e.is_not_yet(), "{e}");
     }
 
     #[test]

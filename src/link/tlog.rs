@@ -95,6 +95,15 @@ impl Tlog {
         Tlog { bytes }
     }
 
+    /// Size of the file, bytes.
+    pub fn len(&self) -> usize {
+        self.bytes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+
     /// Every record whose framing is intact, in file order. CRCs are checked by `decode`.
     pub fn raw_records(&self) -> RawRecords<'_> {
         RawRecords {
@@ -124,6 +133,12 @@ impl Tlog {
         stats.resync_bytes = raw.resync_bytes;
         (out, stats)
     }
+}
+
+fn crc_checks(frame: &[u8]) -> bool {
+    MavlinkReader::new(frame)
+        .read_any_message::<MavMessage>()
+        .is_ok()
 }
 
 /// Iterator over the framed records of a tlog.
@@ -175,7 +190,12 @@ impl<'a> Iterator for RawRecords<'a> {
                 .ok()?;
             let time_us = u64::from_be_bytes(ts);
             let at = self.pos + TIMESTAMP_LEN;
-            if let Some(len) = self.frame_len(at).filter(|_| self.plausible_time(time_us)) {
+            // A jump of the logger's clock (a day, a reboot of the host) is still a record when
+            // its frame's CRC checks: the time test only keeps damage from being misframed.
+            let framed = self.frame_len(at).filter(|&len| {
+                self.plausible_time(time_us) || crc_checks(&self.bytes[at..at + len])
+            });
+            if let Some(len) = framed {
                 self.pos = at + len;
                 self.last_time_us = Some(time_us);
                 return Some(RawRecord {
@@ -239,6 +259,18 @@ mod tests {
         assert!(stats.resync_bytes >= 3, "{stats:?}");
         assert!(matches!(records[0].message, MavMessage::HEARTBEAT(_)));
         assert_eq!(log.raw_records().next().unwrap().message_id(), 0);
+    }
+
+    #[test]
+    fn a_jump_of_the_loggers_clock_does_not_end_the_log() {
+        const TWO_DAYS_US: u64 = 2 * 86_400_000_000;
+        let mut bytes = heartbeat_record(1_000, 0);
+        bytes.extend_from_slice(&heartbeat_record(TWO_DAYS_US, 1));
+        bytes.extend_from_slice(&heartbeat_record(TWO_DAYS_US + 1_000, 2));
+        let (records, stats) = Tlog::from_bytes(bytes).decode_all();
+        let times: Vec<u64> = records.iter().map(|r| r.time_us).collect();
+        assert_eq!(times, vec![1_000, TWO_DAYS_US, TWO_DAYS_US + 1_000]);
+        assert_eq!(stats.resync_bytes, 0);
     }
 
     #[test]

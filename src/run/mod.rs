@@ -2,6 +2,7 @@
 //! Data flows one way: link → telemetry → estimator → allocation → uplink, through bounded
 //! channels and watches.
 
+pub mod announce;
 pub mod bridge;
 pub mod estimate_log;
 pub mod estimate_plots;
@@ -10,6 +11,9 @@ pub mod pipeline;
 pub mod replay;
 pub mod startup;
 pub mod uplink_clock;
+pub mod washout;
 
 pub use pipeline::{MixerCommand, Pipeline, PipelineConfig, PipelineError};
-pub use startup::{connect_and_check, ConnectedVehicle, StartupConfig, StartupError};
+pub use startup::{
+    connect_and_check, wait_set_up, ConnectedVehicle, ReadyStep, SetUp, StartupConfig, StartupError,
+};

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 
+use super::washout::Washout;
 use crate::allocate::attainable;
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
 use crate::allocate::trim::{fit_trim, TrimLimits};
@@ -47,6 +48,11 @@ pub enum PipelineError {
 /// estimate tries again.
 pub const FLIGHT_SOLVE_BUDGET: Duration = Duration::from_millis(10);
 
+/// Washout time constant of the feed-forward in flight, s: longer than the failure's first
+/// second, which the feed-forward is there for, and short next to a leg of steady flight,
+/// whose drag ArduCopter's velocity integrator holds by itself.
+pub const FLIGHT_FEEDFORWARD_WASHOUT_S: f64 = 2.0;
+
 /// Which allocation turns B = B0·diag(η̂) into the mixer (`nfft evaluate` compares them).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum AllocationMethod {
@@ -69,6 +75,10 @@ pub struct PipelineConfig {
     pub feedforward: bool,
     /// Largest feed-forward magnitude sent, m/s² (the Lua side bounds it again).
     pub feedforward_max_mps2: f64,
+    /// Send only the changing part of −φâ/m, its steady part low-passed out with this time
+    /// constant, s (run/washout.rs: ArduCopter turns a held acceleration offset into speed).
+    /// `None`: the whole of it, as eq. 25 has it and as the in-process evaluation flies it.
+    pub feedforward_washout_s: Option<f64>,
     /// A motor's drop below ζ must hold this long before the allocation acts on it (and
     /// before it is reported): manoeuvres shake η̂ for a few updates.
     pub confirm_ms: u64,
@@ -99,6 +109,8 @@ impl PipelineConfig {
     /// a budget was already chosen. Start-up stays unbounded either way.
     pub fn in_flight(mut self) -> Self {
         self.solve_budget.get_or_insert(FLIGHT_SOLVE_BUDGET);
+        self.feedforward_washout_s
+            .get_or_insert(FLIGHT_FEEDFORWARD_WASHOUT_S);
         self
     }
 }
@@ -111,6 +123,7 @@ impl Default for PipelineConfig {
             keep_failed_rows_nominal: true,
             feedforward: true,
             feedforward_max_mps2: 3.0,
+            feedforward_washout_s: None,
             min_altitude_m: 1.0,
             confirm_ms: super::events::DEFAULT_CONFIRM_MS,
             moment_trim_axes: [false, false, true],
@@ -218,6 +231,9 @@ pub struct Pipeline {
     excitation_ned: Vector3<f64>,
     /// Allocation solves that ran out of `solve_budget` (the last good table stayed).
     allocation_timeouts: u64,
+    washout: Option<Washout>,
+    /// φâ as the feed-forward sends it (washed out or whole), N, NED.
+    feedforward_force_ned_n: Vector3<f64>,
 }
 
 impl Pipeline {
@@ -305,6 +321,8 @@ impl Pipeline {
             excitation,
             excitation_ned: Vector3::zeros(),
             allocation_timeouts: 0,
+            washout: cfg.feedforward_washout_s.map(Washout::new),
+            feedforward_force_ned_n: Vector3::zeros(),
         })
     }
 
@@ -367,6 +385,9 @@ impl Pipeline {
             }
             self.excitation.reset();
             self.excitation_ned = Vector3::zeros();
+            if let Some(w) = &mut self.washout {
+                w.reset();
+            }
             self.allocated_eta = [1.0; MAX_MOTORS];
         }
         self.flying = flying;
@@ -403,6 +424,10 @@ impl Pipeline {
                 );
             }
             self.excitation_ned = self.excitation.step(est.time_us, ambiguous);
+            self.feedforward_force_ned_n = match &mut self.washout {
+                Some(w) => w.step(est.time_us, est.residual_force_ned_n),
+                None => est.residual_force_ned_n,
+            };
             Some(est)
         } else {
             None
@@ -429,7 +454,11 @@ impl Pipeline {
         }
         let mut a = Vector3::zeros();
         if self.cfg.feedforward {
-            a = -est.residual_force_ned_n / self.mass_kg;
+            a = if self.washout.is_some() {
+                -self.feedforward_force_ned_n / self.mass_kg
+            } else {
+                -est.residual_force_ned_n / self.mass_kg
+            };
             if !a.iter().all(|v| v.is_finite()) {
                 if !exciting {
                     return None;

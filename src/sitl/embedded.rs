@@ -257,11 +257,19 @@ fn default_params(v: &Vehicle) -> Vec<(String, f32)> {
         ("SIM_VIB_MOT_MAX".into(), 250.0),
         ("MAV_SYSID".into(), 1.0),
     ];
-    for i in 0..v.motor_count() {
-        p.push((
-            format!("SERVO{}_FUNCTION", i + 1),
-            SERVO_FUNCTION_MOTOR1 + i as f32,
-        ));
+    // SERVOn drives motor n, as on ArduCopter's own frames; motors 9-12 are functions 82-85.
+    for r in v.rotors() {
+        let function = if r.motor <= 8 {
+            SERVO_FUNCTION_MOTOR1 + f32::from(r.motor - 1)
+        } else {
+            82.0 + f32::from(r.motor - 9)
+        };
+        p.push((format!("SERVO{}_FUNCTION", r.motor), function));
+    }
+    // As stored by whoever set the vehicle up: the mixer script reads its nominal layout at
+    // boot, so a .parm line (ignored for script parameters on a fresh start) cannot set it.
+    if let Some(f) = crate::model::script_frame::script_frame_of(v) {
+        p.push(("NFFT_FRAME".into(), f32::from(f.index)));
     }
     p
 }

@@ -2,7 +2,9 @@
 //!
 //! Simulated time runs at `speedup` × wall time. Every peer that sends a datagram is
 //! remembered and gets all traffic from then on (SITL behind MAVProxy behaves the same way to
-//! each of its outputs). All vehicle timestamps are simulated time, so a bridge that works on
+//! each of its outputs). When all places are taken, a peer silent for `peer_timeout` gives its
+//! place to the newcomer, so a long-running sim does not fill up with peers that left, while a
+//! peer that only listens keeps being served as long as nobody needs its place. All vehicle timestamps are simulated time, so a bridge that works on
 //! vehicle timestamps gets the same results at any speedup.
 
 use std::net::SocketAddr;
@@ -36,8 +38,13 @@ const MAX_STEPS_PER_TICK: usize = 2_000;
 #[derive(Clone, Debug)]
 pub struct RunnerConfig {
     pub speedup: f64,
-    /// At most this many peers; later ones are ignored (and counted).
+    /// At most this many peers at once; more are refused (and counted) until one goes silent.
     pub max_peers: usize,
+    /// Wall time without a datagram after which a peer may be dropped for a newcomer. A
+    /// ground station sends a HEARTBEAT a second, so a few seconds of silence means it left.
+    pub peer_timeout: Duration,
+    /// Say on stderr when a peer is dropped or refused (`nfft sim`); quiet inside the demo.
+    pub announce_peers: bool,
 }
 
 impl Default for RunnerConfig {
@@ -45,7 +52,61 @@ impl Default for RunnerConfig {
         RunnerConfig {
             speedup: 1.0,
             max_peers: 8,
+            peer_timeout: Duration::from_secs(5),
+            announce_peers: false,
         }
+    }
+}
+
+/// The peers served now, each with when it was last heard from.
+struct Peers {
+    list: Vec<(SocketAddr, tokio::time::Instant)>,
+    /// The last refusal announced: one line per refused address, not one per datagram.
+    last_refused: Option<(SocketAddr, tokio::time::Instant)>,
+}
+
+impl Peers {
+    /// Records a datagram from `from`; false when it is refused for want of a place.
+    fn heard(&mut self, from: SocketAddr, config: &RunnerConfig, stats: &mut RunnerStats) -> bool {
+        let now = tokio::time::Instant::now();
+        if let Some(p) = self.list.iter_mut().find(|(a, _)| *a == from) {
+            p.1 = now;
+            return true;
+        }
+        if self.list.len() >= config.max_peers {
+            self.drop_silent(config);
+        }
+        if self.list.len() < config.max_peers {
+            self.list.push((from, now));
+            return true;
+        }
+        stats.peers_refused += 1;
+        let repeat = self
+            .last_refused
+            .is_some_and(|(a, t)| a == from && now.duration_since(t) < Duration::from_secs(10));
+        if config.announce_peers && !repeat {
+            eprintln!(
+                "nfft sim: refused peer {from}: already serving {} peers (a place frees when one is silent for {:.0} s)",
+                config.max_peers,
+                config.peer_timeout.as_secs_f64()
+            );
+            self.last_refused = Some((from, now));
+        }
+        false
+    }
+
+    fn drop_silent(&mut self, config: &RunnerConfig) {
+        let now = tokio::time::Instant::now();
+        self.list.retain(|(addr, last)| {
+            let alive = now.duration_since(*last) < config.peer_timeout;
+            if !alive && config.announce_peers {
+                eprintln!(
+                    "nfft sim: dropped peer {addr}: silent for {:.0} s",
+                    config.peer_timeout.as_secs_f64()
+                );
+            }
+            alive
+        });
     }
 }
 
@@ -53,6 +114,8 @@ impl Default for RunnerConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunnerStats {
     pub sim_time_s: f64,
+    /// Wall seconds since serving began: with `sim_time_s`, the speed-up really reached.
+    pub wall_time_s: f64,
     pub datagrams_in: u64,
     pub undecodable_in: u64,
     pub messages_out: u64,
@@ -71,7 +134,10 @@ pub async fn serve<V: SimulatedAutopilot>(
     duration_s: Option<f64>,
 ) -> (V, RunnerStats) {
     let mut stats = RunnerStats::default();
-    let mut peers: Vec<SocketAddr> = Vec::with_capacity(config.max_peers);
+    let mut peers = Peers {
+        list: Vec::with_capacity(config.max_peers),
+        last_refused: None,
+    };
     let mut out: Vec<MavMessage> = Vec::with_capacity(64);
     let mut texts: Vec<(MavSeverity, String)> = Vec::new();
     let mut wire: Vec<u8> = Vec::with_capacity(300);
@@ -91,8 +157,8 @@ pub async fn serve<V: SimulatedAutopilot>(
             recv = socket.recv_from(&mut rx) => {
                 let Ok((n, from)) = recv else { continue };
                 stats.datagrams_in += 1;
-                if !peers.contains(&from) {
-                    if peers.len() < config.max_peers { peers.push(from); } else { stats.peers_refused += 1; continue; }
+                if !peers.heard(from, &config, &mut stats) {
+                    continue;
                 }
                 // A datagram may hold several frames; the reader skips garbage and bad CRCs.
                 let mut reader = MavlinkReader::new(&rx[..n]);
@@ -134,14 +200,15 @@ pub async fn serve<V: SimulatedAutopilot>(
             if mavlink::write_versioned_msg(&mut wire, MavlinkVersion::V2, header, &msg).is_err() {
                 continue;
             }
-            for peer in &peers {
+            for (peer, _) in &peers.list {
                 // A vanished peer is not an error for a server: UDP has no connection to lose.
                 let _ = socket.send_to(&wire, peer).await;
             }
             stats.messages_out += 1;
         }
         stats.sim_time_s = (vehicle.time_us() - sim_start_us) as f64 * 1e-6;
-        stats.peers = peers.len();
+        stats.wall_time_s = wall_start.elapsed().as_secs_f64();
+        stats.peers = peers.list.len();
         if let Some(tx) = &stats_tx {
             let _ = tx.send(stats);
         }

@@ -50,7 +50,11 @@ fn setup() -> EvalSetup {
         "{root}/params/estimator.toml"
     )))
     .unwrap();
-    EvalSetup::new(vehicle, estimator)
+    let mut setup = EvalSetup::new(vehicle, estimator);
+    // As `nfft run` flies it (the feed-forward washout among it); evaluate::flight still
+    // solves without a wall-clock budget.
+    setup.pipeline = setup.pipeline.in_flight();
+    setup
 }
 
 /// One failure of `motor` in `regime`, flown with `controller` (Nfft or Baseline).

@@ -1,0 +1,232 @@
+//! Complete motor failures on real ArduCopter SITL, in hover and at 6 m/s forward, flown
+//! twice at once: with `nfft run` and without it (same .parm, same scripts). Asserted per
+//! failure, in vehicle time: identified without rpm within 0.3 s, failure mixer acked within
+//! 0.4 s, altitude within 1 m, tilt ≤ 0.8×, yaw ≤ 0.5× and cross-track ≤ 0.5× of the flight
+//! without the bridge; after the clear, the motor healthy and the nominal mixer back in 2 s.
+
+mod embedded_twin;
+mod sitl_support;
+
+use nfft::evaluate::controller::Controller;
+use sitl_support::bridge::Bridge;
+use sitl_support::channel_log::ChannelLog;
+use sitl_support::flight::{fly_failure_program, FailureRecord, Regime, Vehicle, FORWARD_MPS};
+use sitl_support::gcs::AUTOPILOT;
+use sitl_support::metrics::Excursion;
+use sitl_support::report::{bridge_response, failure_excursion, ms, BridgeResponse};
+
+const PLAN: [(u8, Regime); 6] = [
+    (1, Regime::Hover),
+    (3, Regime::Hover),
+    (6, Regime::Hover),
+    (1, Regime::Forward),
+    (3, Regime::Forward),
+    (6, Regime::Forward),
+];
+const FAIL_S: f64 = 4.0;
+const RECOVER_S: f64 = 5.0;
+
+struct Flown {
+    records: Vec<FailureRecord>,
+    excursions: Vec<Excursion>,
+    responses: Vec<BridgeResponse>,
+}
+
+fn fly(label: &str, with_bridge: bool) -> Option<Flown> {
+    let v = Vehicle::boot(label)?;
+    v.gcs.wait_for(30.0, "the mixer script", |t| {
+        !t.texts_from(AUTOPILOT, "NFFT: mixer ready", 0).is_empty()
+    });
+    let bridge = with_bridge.then(|| Bridge::start(&v.sitl, "bridge"));
+    if bridge.is_some() {
+        v.gcs.wait_for(20.0, "\"NFFT: bridge up\"", |t| {
+            !t.texts_from(sitl_support::gcs::COMPANION, "NFFT: bridge up", 0)
+                .is_empty()
+        });
+    }
+    let hold = v.take_off();
+    let records = fly_failure_program(&v.gcs, hold, &PLAN, FAIL_S, RECOVER_S);
+    v.gcs.save(&v.sitl.dir);
+    assert!(v.gcs.truth().armed, "[{label}] disarmed during the program");
+    let excursions = records
+        .iter()
+        .map(|f| failure_excursion(&v.gcs, f))
+        .collect();
+    let responses = match &bridge {
+        Some(b) => {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            let log = ChannelLog::read(&b.tlog, 8);
+            records
+                .iter()
+                .map(|f| bridge_response(&v.gcs, b, &log, f))
+                .collect()
+        }
+        None => Vec::new(),
+    };
+    Some(Flown {
+        records,
+        excursions,
+        responses,
+    })
+}
+
+#[test]
+fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
+    let with = std::thread::spawn(|| fly("failures-bridge", true));
+    let without = std::thread::spawn(|| fly("failures-baseline", false));
+    let (with, without) = (with.join().unwrap(), without.join().unwrap());
+    let (Some(with), Some(without)) = (with, without) else {
+        return;
+    };
+    let mut problems = Vec::new();
+    let mut twins = Vec::new();
+    eprintln!(
+        "| motor | regime | speed m/s nfft / base | onset ± ms | identified s (event) | mixer ack s (text) | tilt ° nfft / base | yaw ° nfft / base | cross-track m nfft / base | alt m nfft / base | healthy s | nominal s |"
+    );
+    for (i, f) in with.records.iter().enumerate() {
+        let (e, b, r) = (
+            &with.excursions[i],
+            &without.excursions[i],
+            &with.responses[i],
+        );
+        eprintln!(
+            "| {} | {} | {:.1} / {:.1} | {} | {} ({}) | {} ({}) | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {} | {} |",
+            f.motor,
+            f.regime.name(),
+            e.speed_mps,
+            b.speed_mps,
+            f.onset_uncertainty_ms(),
+            ms(r.identified_ms),
+            ms(r.event_ms),
+            ms(r.mixer_ack_ms),
+            ms(r.mixer_text_ms),
+            e.tilt_deg,
+            b.tilt_deg,
+            e.yaw_deg,
+            b.yaw_deg,
+            e.cross_track_m,
+            b.cross_track_m,
+            e.altitude_m,
+            b.altitude_m,
+            ms(r.healthy_ms),
+            ms(r.nominal_ms),
+        );
+        let name = format!("motor {} {}", f.motor, f.regime.name());
+        let mut check = |ok: bool, what: String| {
+            if !ok {
+                problems.push(format!("{name}: {what}"));
+            }
+        };
+        if f.regime == Regime::Forward {
+            check(
+                e.speed_mps >= 5.0,
+                format!("flown at {:.1} m/s", e.speed_mps),
+            );
+            // Like for like: both flights must meet the failure at the same speed.
+            check(
+                (e.speed_mps - b.speed_mps).abs() <= 1.0,
+                format!(
+                    "at the onset {:.1} m/s with the bridge, {:.1} m/s without (commanded {FORWARD_MPS})",
+                    e.speed_mps, b.speed_mps
+                ),
+            );
+        }
+        check(
+            r.identified_ms.is_some_and(|t| t <= 300),
+            format!("identified after {} s", ms(r.identified_ms)),
+        );
+        check(
+            r.wrongly_blamed.is_empty(),
+            format!("also blamed {:?}", r.wrongly_blamed),
+        );
+        check(
+            r.mixer_ack_ms.is_some_and(|t| t <= 400),
+            format!("failure mixer acked after {} s", ms(r.mixer_ack_ms)),
+        );
+        check(
+            e.altitude_m <= 1.0,
+            format!("altitude off by {:.2} m", e.altitude_m),
+        );
+        check(
+            e.tilt_deg <= 0.8 * b.tilt_deg,
+            format!(
+                "tilt {:.1}° against {:.1}° without the bridge",
+                e.tilt_deg, b.tilt_deg
+            ),
+        );
+        check(
+            e.yaw_deg <= 0.5 * b.yaw_deg,
+            format!("yaw {:.1}° against {:.1}°", e.yaw_deg, b.yaw_deg),
+        );
+        check(
+            e.cross_track_m <= 0.5 * b.cross_track_m,
+            format!(
+                "cross-track {:.2} m against {:.2} m",
+                e.cross_track_m, b.cross_track_m
+            ),
+        );
+        check(
+            r.healthy_ms.is_some_and(|t| t <= 2000),
+            format!("reported healthy after {} s", ms(r.healthy_ms)),
+        );
+        check(
+            r.nominal_ms.is_some_and(|t| t <= 2000),
+            format!("nominal mixer back after {} s", ms(r.nominal_ms)),
+        );
+        // The embedded default, flown through the same failure (issue 14, point 5): within
+        // 30 % of the firmware on isolation and tilt, and on yaw too unless both are within
+        // half a degree (1–2° of yaw is the hover's own wander).
+        let regime = match f.regime {
+            Regime::Hover => embedded_twin::Regime::Hover,
+            Regime::Forward => embedded_twin::Regime::Forward,
+        };
+        let twin = embedded_twin::fly_failure(f.motor, regime, Controller::Nfft, 1);
+        twins.push((name.clone(), twin, r.identified_ms, e.tilt_deg, e.yaw_deg));
+        let near = |a: f64, b: f64, floor: f64| (a - b).abs() <= (0.3 * b).max(floor);
+        match (twin.isolation_s, r.identified_ms) {
+            (Some(t), Some(s)) => check(
+                near(t, s as f64 / 1000.0, 0.0),
+                format!(
+                    "embedded isolation {t:.3} s against SITL's {:.3} s",
+                    s as f64 / 1000.0
+                ),
+            ),
+            _ => check(
+                false,
+                "isolation missing on the embedded vehicle or SITL".into(),
+            ),
+        }
+        check(
+            near(twin.tilt_deg, e.tilt_deg, 0.0),
+            format!(
+                "embedded tilt {:.1}° against SITL's {:.1}°",
+                twin.tilt_deg, e.tilt_deg
+            ),
+        );
+        check(
+            near(twin.yaw_deg, e.yaw_deg, 0.5),
+            format!(
+                "embedded yaw {:.1}° against SITL's {:.1}°",
+                twin.yaw_deg, e.yaw_deg
+            ),
+        );
+    }
+    eprintln!(
+        "| flight | isolation s SITL / embedded | tilt ° SITL / embedded | yaw ° SITL / embedded |"
+    );
+    for (name, twin, sitl_ms, tilt, yaw) in &twins {
+        eprintln!(
+            "| {name} | {} / {} | {tilt:.1} / {:.1} | {yaw:.1} / {:.1} |",
+            ms(*sitl_ms),
+            twin.isolation_s.map_or("—".into(), |t| format!("{t:.3}")),
+            twin.tilt_deg,
+            twin.yaw_deg
+        );
+    }
+    assert!(
+        problems.is_empty(),
+        "{} problems:\n{}",
+        problems.len(),
+        problems.join("\n")
+    );
+}

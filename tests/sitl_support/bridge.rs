@@ -1,0 +1,153 @@
+//! The real `nfft run` binary against a SITL's SERIAL1, with its logs in the test's directory.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use super::sitl::{repo, Sitl};
+
+/// An identification line of `nfft run`'s stderr: the bridge's own vehicle-time stamp.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BridgeEvent {
+    pub t_ms: u64,
+    pub motor: usize,
+    pub identified: bool,
+}
+
+pub struct Bridge {
+    child: Option<Child>,
+    output: Arc<Mutex<String>>,
+    reader: Option<JoinHandle<()>>,
+    pub tlog: PathBuf,
+    pub estimates: PathBuf,
+}
+
+/// The estimator's defaults with ESC rpm ignored: the tests prove identification from the
+/// vehicle's response alone, although the shipped .parm makes SITL report rpm.
+pub fn no_rpm_estimator(dir: &Path) -> PathBuf {
+    let p = dir.join("estimator-no-rpm.toml");
+    std::fs::write(&p, "[rpm]\nenabled = false\n").unwrap();
+    p
+}
+
+impl Bridge {
+    pub fn start(sitl: &Sitl, name: &str) -> Bridge {
+        let tlog = sitl.dir.join(format!("{name}.tlog"));
+        let estimates = sitl.dir.join(format!("{name}-estimates.csv"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_nfft"))
+            .current_dir(repo())
+            .arg("run")
+            .arg("--connect")
+            .arg(sitl.companion_connect())
+            .arg("--vehicle")
+            .arg(repo().join("params/sitl-octa.toml"))
+            .arg("--estimator")
+            .arg(no_rpm_estimator(&sitl.dir))
+            .arg("--tlog")
+            .arg(&tlog)
+            .arg("--estimates-csv")
+            .arg(&estimates)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("cannot start nfft run");
+        let output = Arc::new(Mutex::new(String::new()));
+        let mut err = child.stderr.take().unwrap();
+        let mut out = child.stdout.take().unwrap();
+        let sink = output.clone();
+        let log_path = sitl.dir.join(format!("{name}.stderr"));
+        let reader = std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            let mut file = std::fs::File::create(log_path).ok();
+            loop {
+                match err.read(&mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => {
+                        if let Some(f) = file.as_mut() {
+                            use std::io::Write;
+                            let _ = f.write_all(&buf[..n]);
+                        }
+                        sink.lock()
+                            .unwrap()
+                            .push_str(&String::from_utf8_lossy(&buf[..n]));
+                    }
+                }
+            }
+            let mut rest = String::new();
+            let _ = out.read_to_string(&mut rest);
+            sink.lock().unwrap().push_str(&rest);
+        });
+        Bridge {
+            child: Some(child),
+            output,
+            reader: Some(reader),
+            tlog,
+            estimates,
+        }
+    }
+
+    /// Everything it printed, progress lines (`\r`) split into lines of their own.
+    pub fn output(&self) -> String {
+        self.output.lock().unwrap().replace('\r', "\n")
+    }
+
+    /// `nfft run: {t} s motor {m} Identified|Cleared (η̂ ..)`. Split on the prefix, not on
+    /// lines: the event is printed right after an unterminated `\r` progress line.
+    pub fn events(&self) -> Vec<BridgeEvent> {
+        self.output()
+            .split("nfft run:")
+            .filter_map(|l| {
+                let rest = l.trim_start();
+                let (t, rest) = rest.split_once(" s motor ")?;
+                let mut it = rest.split_whitespace();
+                let motor = it.next()?.parse().ok()?;
+                let identified = match it.next()? {
+                    "Identified" => true,
+                    "Cleared" => false,
+                    _ => return None,
+                };
+                Some(BridgeEvent {
+                    t_ms: (t.trim().parse::<f64>().ok()? * 1000.0).round() as u64,
+                    motor,
+                    identified,
+                })
+            })
+            .collect()
+    }
+
+    pub fn running(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+
+    /// SIGKILL: no shutdown path runs, the vehicle is on its own.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// A one-shot `nfft` subcommand (e.g. `inject`) against the vehicle; waits for it to end.
+pub fn nfft_command(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_nfft"))
+        .current_dir(repo())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("cannot run nfft")
+}
