@@ -308,7 +308,8 @@ local tunnel_enabled = false
 local tunnel_peer = nil     -- {chan, sysid, compid} of the last companion heard on TUNNEL
 local tunnel_held = nil     -- {frame, chan, sysid, compid}: popped, waiting for budget
 local tx_queue = {}         -- {chan, message, first_try_ms}: TUNNEL replies send_chan refused
-local tx = {deferred = 0, lost = 0, reported = 0, warned = false}
+-- serial_heard: a valid frame came in on the serial port, so someone reads its replies.
+local tx = {deferred = 0, lost = 0, reported = 0, warned = false, serial_heard = false}
 local pending_inject = nil  -- {seq, id, sent_ms}
 local serial_first = true
 local frames_left, crc_left, steps_left = 0, 0, 0
@@ -396,7 +397,13 @@ local function send_frame(kind, seq, payload, now)
     local frame = encode_frame(kind, seq, payload)
     if port then
         if #serial_tx > LIMIT.serial_tx then
-            lose_reply()
+            -- Unread replies on a port no companion has spoken on (a TUNNEL-only setup with
+            -- SERIALn_PROTOCOL 28 left open) are nobody's loss: dropped, not reported.
+            if tx.serial_heard then
+                lose_reply()
+            else
+                serial_tx = ""
+            end
         else
             serial_tx = serial_tx .. frame
             flush_serial()
@@ -629,6 +636,7 @@ local function parse_stream(now)
                 local ver, kind, seq = byte(rx_buf, 2, 4)
                 local p = sub(rx_buf, HEADER_LEN + 1, HEADER_LEN + len)
                 rx_buf = sub(rx_buf, total + 1)
+                tx.serial_heard = true
                 handle_frame(ver, kind, seq, p, now)
             else
                 counts.bad = counts.bad + 1

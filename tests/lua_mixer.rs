@@ -814,6 +814,33 @@ fn tunnel_replies_refused_by_a_full_tx_buffer_are_retried_then_counted_as_lost()
     assert_texts_fit(&host);
 }
 
+/// Real SITL, fresh boot, no companion on SERIAL2: the port's TX buffer fills with health
+/// reports nobody reads, and the script used to warn "reply lost" about them (docs/sitl.md).
+/// Unread replies on a port no companion has spoken on are dropped quietly; once one has, a
+/// lost reply is reported as before.
+#[test]
+fn a_serial_port_nobody_reads_is_not_a_lost_reply_until_a_companion_speaks_on_it() {
+    let mut host = octa_host(|_| {});
+    host.set_serial_tx_capacity(0, 64);
+    for now in (10..=30_000).step_by(10) {
+        host.tick(now);
+    }
+    assert!(
+        host.state().texts_with("reply lost").is_empty(),
+        "{:?}",
+        host.state().gcs
+    );
+    host.serial_push(0, &enc(Message::Heartbeat, 1)).unwrap();
+    for now in (30_010..=60_000).step_by(10) {
+        host.tick(now);
+    }
+    let st = host.state();
+    let warned = st.texts_with("NFFT: reply lost, TX buffer full");
+    assert_eq!(warned.len(), 1, "{:?}", st.gcs);
+    drop(st);
+    assert_texts_fit(&host);
+}
+
 /// On a fresh start the .parm's NFFT_*/NFFI_* lines are ignored (the parameters do not exist
 /// when it is read), so the script's own defaults are what runs: both transports, injection
 /// off. A vehicle without a scripting serial port then works over TUNNEL and says so once.

@@ -28,6 +28,10 @@ const RECOVER_S: f64 = 5.0;
 
 struct Flown {
     records: Vec<FailureRecord>,
+    /// ArduCopter's own thrust-boost trigger (Copter::thrust_loss_check: "Potential Thrust
+    /// Loss (n)"): with boost on, AP_MotorsMatrix ignores its highest-output motor, which under
+    /// an NFFT table is a healthy one.
+    thrust_loss_texts: Vec<String>,
     excursions: Vec<Excursion>,
     responses: Vec<BridgeResponse>,
 }
@@ -63,8 +67,16 @@ fn fly(label: &str, with_bridge: bool) -> Option<Flown> {
         }
         None => Vec::new(),
     };
+    let thrust_loss_texts = v
+        .gcs
+        .truth()
+        .texts_from(AUTOPILOT, "Thrust Loss", 0)
+        .into_iter()
+        .map(|t| t.text)
+        .collect();
     Some(Flown {
         records,
+        thrust_loss_texts,
         excursions,
         responses,
     })
@@ -80,6 +92,14 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
     };
     let mut problems = Vec::new();
     let mut twins = Vec::new();
+    for (label, flown) in [("with the bridge", &with), ("without it", &without)] {
+        if !flown.thrust_loss_texts.is_empty() {
+            problems.push(format!(
+                "ArduCopter's thrust boost triggered {label}: {:?}",
+                flown.thrust_loss_texts
+            ));
+        }
+    }
     eprintln!(
         "| motor | regime | speed m/s nfft / base | onset ± ms | identified s (event) | mixer ack s (text) | tilt ° nfft / base | yaw ° nfft / base | cross-track m nfft / base | alt m nfft / base | healthy s | nominal s |"
     );

@@ -302,6 +302,13 @@ impl ScriptHost {
             .collect()
     }
 
+    /// Bounds serial port `instance`'s TX buffer to `bytes` (a UART nobody reads).
+    pub fn set_serial_tx_capacity(&self, instance: u8, bytes: usize) {
+        if let Some(p) = self.state.borrow_mut().serial.get_mut(&instance) {
+            p.tx_capacity = Some(bytes);
+        }
+    }
+
     /// Makes `serial:find_serial(instance)` return a port.
     pub fn add_serial_port(&self, instance: u8) {
         self.state

@@ -117,6 +117,9 @@ pub struct SerialPort {
     pub rx_capacity: usize,
     pub rx_dropped: u64,
     pub tx: Vec<u8>,
+    /// Bytes the port's TX buffer holds (`serial_take` empties it); `None`: unbounded. A
+    /// UART nobody reads fills up, and `writestring` then takes only what fits.
+    pub tx_capacity: Option<usize>,
     pub baud: Option<u32>,
 }
 
@@ -127,6 +130,7 @@ impl SerialPort {
             rx_capacity,
             rx_dropped: 0,
             tx: Vec::new(),
+            tx_capacity: None,
             baud: None,
         }
     }

@@ -195,10 +195,14 @@ impl UserData for SerialHandle {
         });
         m.add_method("writestring", |_, this, data: mlua::LuaString| {
             let bytes = data.as_bytes();
+            let mut taken = bytes.len();
             if let Some(p) = this.state.borrow_mut().serial.get_mut(&this.instance) {
-                p.tx.extend_from_slice(&bytes);
+                if let Some(cap) = p.tx_capacity {
+                    taken = taken.min(cap.saturating_sub(p.tx.len()));
+                }
+                p.tx.extend_from_slice(&bytes[..taken]);
             }
-            Ok(bytes.len() as i64)
+            Ok(taken as i64)
         });
     }
 }

@@ -1,5 +1,7 @@
 //! Turning a flight's records into the figures the tests assert and docs/sitl.md tabulates.
 
+use nfft::channel::message::kind;
+
 use super::bridge::Bridge;
 use super::channel_log::ChannelLog;
 use super::flight::FailureRecord;
@@ -16,7 +18,8 @@ pub struct BridgeResponse {
     pub event_ms: Option<u64>,
     /// Other motors the bridge blamed while this one was failed.
     pub wrongly_blamed: Vec<usize>,
-    /// First ack of a failure table (throttle factors no longer all equal), from the tlog.
+    /// First ack of a failure table (a patch, or a whole table whose throttle factors are no
+    /// longer all equal), from the tlog.
     pub mixer_ack_ms: Option<u64>,
     /// The bridge's "failure mixer applied" STATUSTEXT (upper bound, includes routing).
     pub mixer_text_ms: Option<u64>,
@@ -71,8 +74,13 @@ pub fn bridge_response(
                 && e.t_ms <= clear
         })
         .map(|e| e.t_ms);
+    // A failure table goes whole, or as a patch of the rows that changed against a table the
+    // vehicle already acked in this session; the nominal one is restored by a revert frame,
+    // never by a mixer frame, so after the onset either kind is the failure table.
     let mixer_ack = log
-        .first_applied(onset, |s| s.throttle_spread.is_some_and(|d| d > 0.05))
+        .first_applied(onset, |s| {
+            s.kind == kind::MIXER && s.throttle_spread.is_none_or(|d| d > 0.05)
+        })
         .filter(|a| a.t_ms <= clear)
         .map(|a| a.t_ms);
     let mixer_text = text_time(COMPANION, "NFFT: failure mixer applied", onset, clear);
