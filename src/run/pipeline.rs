@@ -77,7 +77,10 @@ pub struct PipelineConfig {
     pub feedforward_max_mps2: f64,
     /// Send only the changing part of −φâ/m, its steady part low-passed out with this time
     /// constant, s (run/washout.rs: ArduCopter turns a held acceleration offset into speed).
-    /// `None`: the whole of it, as eq. 25 has it and as the in-process evaluation flies it.
+    /// `None`: the whole of it, as eq. 25 has it and as the in-process evaluation flies it;
+    /// [`PipelineConfig::in_flight`] then picks [`FLIGHT_FEEDFORWARD_WASHOUT_S`]. `Some(0.0)`:
+    /// the whole of it in flight too, for a flight controller that adds the offset as plain
+    /// feed-forward (the embedded vehicle, `nfft demo`).
     pub feedforward_washout_s: Option<f64>,
     /// A motor's drop below ζ must hold this long before the allocation acts on it (and
     /// before it is reported): manoeuvres shake η̂ for a few updates.
@@ -321,7 +324,10 @@ impl Pipeline {
             excitation,
             excitation_ned: Vector3::zeros(),
             allocation_timeouts: 0,
-            washout: cfg.feedforward_washout_s.map(Washout::new),
+            washout: cfg
+                .feedforward_washout_s
+                .filter(|t| t.is_finite() && *t > 0.0)
+                .map(Washout::new),
             feedforward_force_ned_n: Vector3::zeros(),
         })
     }
