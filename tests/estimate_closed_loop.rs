@@ -222,7 +222,11 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             gyro_rps: tel.gyro_body_radps,
         }));
         if f.excite {
-            sim.set_accel_offset_ned(excitation.step(t_us, e.ambiguous));
+            sim.set_posvelaccel_offset(
+                Vector3::zeros(),
+                Vector3::zeros(),
+                excitation.step(t_us, e.ambiguous),
+            );
         }
         // The allocation follows η̂ at 10 Hz (the paper's Lua-side limit), unless it is
         // ambiguous.
@@ -484,9 +488,15 @@ fn closed_loop_double_failures_where_the_allocation_keeps_control() {
             f.duration_s = 9.0;
             let mut iso = None;
             let (mut excited_s, mut tilt, mut last_n, mut last_ok) = (0.0, 0.0f64, 0, 0);
+            let mut wrong = 0usize;
             fly(&f, |r| {
                 if r.t_s < at {
                     return;
+                }
+                if !r.est.ambiguous
+                    && (0..M).any(|i| i != a - 1 && i != b - 1 && r.est.eta[i] <= 0.0)
+                {
+                    wrong += 1;
                 }
                 let ok = identified(&r.est, &[a - 1, b - 1]);
                 if iso.is_none() && ok {
@@ -508,12 +518,17 @@ fn closed_loop_double_failures_where_the_allocation_keeps_control() {
                 100.0 * held
             );
             report.push(((a, b), iso, held, tilt));
-            excitation_s.push(((a, b), excited_s));
+            excitation_s.push(((a, b), excited_s, wrong));
         }
     }
+    // The four pairs steady hover cannot separate need the excitation, and ArduCopter's
+    // offset shaper (sim/fc/offsets.rs) caps it: turning 1 m/s² at 2 Hz asks for 12.6 m/s³ of
+    // jerk where PSC_JERK_NE allows 5, so the outboard pairs take longer and the inboard ones
+    // may stay ambiguous (docs/estimator.md, "Ambiguous failures").
+    const AMBIGUOUS_IN_HOVER: [(usize, usize); 4] = [(1, 2), (7, 8), (3, 6), (4, 5)];
     let missed: Vec<_> = report
         .iter()
-        .filter(|(_, t, _, _)| t.is_none_or(|t| t > 1.0))
+        .filter(|(p, t, _, _)| !AMBIGUOUS_IN_HOVER.contains(p) && t.is_none_or(|t| t > 1.0))
         .collect();
     let worst = report.iter().filter_map(|r| r.1).fold(0.0f64, f64::max);
     println!(
@@ -523,12 +538,24 @@ fn closed_loop_double_failures_where_the_allocation_keeps_control() {
     );
     assert!(report.len() >= 24, "only {} pairs flyable", report.len());
     assert!(missed.is_empty(), "not isolated within 1 s: {missed:?}");
-    // The four pairs that steady hover cannot separate were separated by the excitation.
-    for pair in [(1, 2), (7, 8), (3, 6), (4, 5)] {
-        let excited = excitation_s.iter().find(|(p, _)| *p == pair).map(|e| e.1);
-        assert!(
-            excited.is_some_and(|s| s > 0.5),
-            "{pair:?}: excitation {excited:?} s"
-        );
+    for pair in AMBIGUOUS_IN_HOVER {
+        let (_, excited, wrong) = *excitation_s.iter().find(|(p, _, _)| *p == pair).unwrap();
+        let (_, iso, _, tilt) = *report.iter().find(|r| r.0 == pair).unwrap();
+        assert!(excited > 0.5, "{pair:?}: excitation {excited} s");
+        if matches!(pair, (3, 6) | (4, 5)) {
+            // Outboard: the excitation separates them.
+            assert!(
+                iso.is_some_and(|t| t <= 2.0),
+                "{pair:?}: isolated in {iso:?} s"
+            );
+        } else if iso.is_none() {
+            // Inboard, unresolved: reported ambiguous, no healthy motor named, and the vehicle
+            // flies on the nominal mixer.
+            assert_eq!(
+                wrong, 0,
+                "{pair:?}: a healthy motor named in {wrong} updates"
+            );
+            assert!(tilt < 10.0, "{pair:?}: peak tilt {tilt:.1}°");
+        }
     }
 }

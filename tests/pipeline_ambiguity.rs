@@ -70,11 +70,13 @@ fn an_ambiguous_pair_is_held_excited_and_then_named() {
             ambiguous_s > 0.0,
             "never ambiguous: the test proves nothing"
         );
-        // Both named within 1.5 s, and at the end exactly they are (a wrong set the estimate
+        // Both named within 3 s, and at the end exactly they are (a wrong set the estimate
         // passes through on the way may be reported and cleared again: see docs/estimator.md).
+        // 3 s, not the 1.5 s an unshaped feed-forward gave: ArduCopter's offset shaper holds
+        // the turning excitation to PSC_JERK_NE (sim/fc/offsets.rs, docs/estimator.md).
         for m in [pair.0, pair.1] {
             let t = ids.iter().find(|i| i.0 == usize::from(m)).map(|i| i.1);
-            assert!(t.is_some_and(|t| t <= 1.5), "motor {m}: {t:?}");
+            assert!(t.is_some_and(|t| t <= 3.0), "motor {m}: {t:?}");
         }
         let mut failed = std::collections::BTreeSet::new();
         for e in &rec.events {

@@ -354,3 +354,39 @@ fn sitl_octa_parameters_are_the_ones_sitl_flew_with() {
         );
     }
 }
+
+/// Speed along north after holding `offset_mps2` north for `hold_s`, re-issued every 10 ms as
+/// nfft_mixer.lua does, while guided flies 6 m/s north.
+fn speed_with_held_offset(offset_mps2: f64, hold_s: f64) -> f64 {
+    let v = Vehicle::load(format!(
+        "{}/params/sitl-octa.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut sv = SimVehicle::new(v, SimVehicleConfig::default());
+    sv.set_guided(GuidedCommand {
+        velocity_ned_mps: Some(Vector3::new(6.0, 0.0, 0.0)),
+        yaw_rad: Some(0.0),
+        ..Default::default()
+    });
+    sv.run_for(15.0);
+    let a = Vector3::new(offset_mps2, 0.0, 0.0);
+    for _ in 0..(hold_s / 0.01).round() as usize {
+        sv.set_posvelaccel_offset(Vector3::zeros(), Vector3::zeros(), a);
+        sv.run_for(0.01);
+    }
+    sv.telemetry().velocity_ned_mps.x
+}
+
+/// Real SITL, given the bridge's drag feed-forward whole (3 m/s² along travel), flew commanded
+/// 6 m/s legs at 8.3–10.4 m/s (docs/sitl.md): AC_PosControl shapes an acceleration offset as a
+/// trajectory whose correction is held to the guidance's 2.5 m/s², so what exceeds that becomes
+/// speed, and an offset below it becomes a displacement. The embedded vehicle does the same.
+#[test]
+fn a_held_acceleration_offset_becomes_speed_as_on_arducopter() {
+    let above = speed_with_held_offset(3.0, 6.0);
+    let below = speed_with_held_offset(1.5, 6.0);
+    println!("6 m/s commanded: 3.0 m/s² held 6 s → {above:.2} m/s; 1.5 m/s² → {below:.2} m/s");
+    assert!(above > 8.0, "{above}");
+    assert!((below - 6.0).abs() < 0.3, "{below}");
+}

@@ -100,7 +100,11 @@ fn non_finite_commands_are_ignored() {
         yaw_rad: Some(f64::INFINITY),
         ..Default::default()
     });
-    sv.set_accel_offset_ned(Vector3::new(f64::NAN, 1.0, 0.0));
+    sv.set_posvelaccel_offset(
+        Vector3::zeros(),
+        Vector3::zeros(),
+        Vector3::new(f64::NAN, 1.0, 0.0),
+    );
     sv.set_sitl_engine_failure(0b1, f64::NAN);
     sv.run_for(3.0);
     let t = sv.telemetry();

@@ -181,14 +181,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
                 telemetry: TelemetryConfig::default(),
                 vehicle,
                 estimator: est,
-                // The embedded vehicle's position controller adds the offset as plain
-                // feed-forward, as the paper's controller does, so eq. 25 goes whole here;
-                // ArduCopter shapes it into speed, and `nfft run` washes its steady part out
-                // (run/washout.rs, docs/demo.md).
-                pipeline: PipelineConfig {
-                    feedforward_washout_s: Some(0.0),
-                    ..PipelineConfig::default()
-                },
+                pipeline: PipelineConfig::default(),
                 uplink: Default::default(),
                 shadow: false,
                 requirements,

@@ -166,7 +166,7 @@ mod tests {
         );
         assert_eq!(script.applied.len(), 1);
         assert!(!script.applied[0].1);
-        let (_, _, a) = sim.fc().position.offsets();
+        let (_, _, a) = sim.fc().position.offset_targets();
         assert_eq!(a, Vector3::new(0.5, 0.0, 0.0));
         // Beyond NFFT_FF_MAX the script refuses it and keeps the last one.
         script.send_feedforward(sim.time_us(), Vector3::new(0.0, 6.0, 0.0));
@@ -174,7 +174,7 @@ mod tests {
             script.step(&mut sim);
             sim.step();
         }
-        let (_, _, a) = sim.fc().position.offsets();
+        let (_, _, a) = sim.fc().position.offset_targets();
         assert_eq!(a, Vector3::new(0.5, 0.0, 0.0));
         script.send_table(sim.time_us(), &table, true);
         for _ in 0..60 {

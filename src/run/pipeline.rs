@@ -48,10 +48,10 @@ pub enum PipelineError {
 /// estimate tries again.
 pub const FLIGHT_SOLVE_BUDGET: Duration = Duration::from_millis(10);
 
-/// Washout time constant of the feed-forward in flight, s: longer than the failure's first
-/// second, which the feed-forward is there for, and short next to a leg of steady flight,
-/// whose drag ArduCopter's velocity integrator holds by itself.
-pub const FLIGHT_FEEDFORWARD_WASHOUT_S: f64 = 2.0;
+/// Washout time constant of the feed-forward, s: longer than the failure's first second,
+/// which the feed-forward is there for, and short next to a leg of steady flight, whose drag
+/// ArduCopter's velocity integrator holds by itself.
+pub const FEEDFORWARD_WASHOUT_S: f64 = 2.0;
 
 /// Which allocation turns B = B0·diag(η̂) into the mixer (`nfft evaluate` compares them).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -76,12 +76,11 @@ pub struct PipelineConfig {
     /// Largest feed-forward magnitude sent, m/s² (the Lua side bounds it again).
     pub feedforward_max_mps2: f64,
     /// Send only the changing part of −φâ/m, its steady part low-passed out with this time
-    /// constant, s (run/washout.rs: ArduCopter turns a held acceleration offset into speed).
-    /// `None`: the whole of it, as eq. 25 has it and as the in-process evaluation flies it;
-    /// [`PipelineConfig::in_flight`] then picks [`FLIGHT_FEEDFORWARD_WASHOUT_S`]. `Some(0.0)`:
-    /// the whole of it in flight too, for a flight controller that adds the offset as plain
-    /// feed-forward (the embedded vehicle, `nfft demo`).
-    pub feedforward_washout_s: Option<f64>,
+    /// constant, s; 0 sends the whole of it, as eq. 25 has it. Every position controller this
+    /// project flies, ArduCopter's and the embedded vehicle's (sim/fc/offsets.rs), turns a held
+    /// acceleration offset into a position offset or, above its acceleration limit, into speed
+    /// (run/washout.rs), so the default washes it out everywhere.
+    pub feedforward_washout_s: f64,
     /// A motor's drop below ζ must hold this long before the allocation acts on it (and
     /// before it is reported): manoeuvres shake η̂ for a few updates.
     pub confirm_ms: u64,
@@ -112,8 +111,6 @@ impl PipelineConfig {
     /// a budget was already chosen. Start-up stays unbounded either way.
     pub fn in_flight(mut self) -> Self {
         self.solve_budget.get_or_insert(FLIGHT_SOLVE_BUDGET);
-        self.feedforward_washout_s
-            .get_or_insert(FLIGHT_FEEDFORWARD_WASHOUT_S);
         self
     }
 }
@@ -126,7 +123,7 @@ impl Default for PipelineConfig {
             keep_failed_rows_nominal: true,
             feedforward: true,
             feedforward_max_mps2: 3.0,
-            feedforward_washout_s: None,
+            feedforward_washout_s: FEEDFORWARD_WASHOUT_S,
             min_altitude_m: 1.0,
             confirm_ms: super::events::DEFAULT_CONFIRM_MS,
             moment_trim_axes: [false, false, true],
@@ -324,10 +321,8 @@ impl Pipeline {
             excitation,
             excitation_ned: Vector3::zeros(),
             allocation_timeouts: 0,
-            washout: cfg
-                .feedforward_washout_s
-                .filter(|t| t.is_finite() && *t > 0.0)
-                .map(Washout::new),
+            washout: (cfg.feedforward_washout_s.is_finite() && cfg.feedforward_washout_s > 0.0)
+                .then(|| Washout::new(cfg.feedforward_washout_s)),
             feedforward_force_ned_n: Vector3::zeros(),
         })
     }

@@ -347,12 +347,7 @@ impl SimVehicle {
         self.fc.load_factors(table)
     }
 
-    /// `poscontrol:set_posvelaccel_offset` with only the acceleration part (NED, m/s²).
-    pub fn set_accel_offset_ned(&mut self, accel: Vector3<f64>) {
-        let (p, v, _) = self.fc.position.offsets();
-        self.fc.set_posvelaccel_offset(p, v, accel);
-    }
-
+    /// `poscontrol:set_posvelaccel_offset`: a new offset target (sim/fc/offsets.rs).
     pub fn set_posvelaccel_offset(
         &mut self,
         pos: Vector3<f64>,

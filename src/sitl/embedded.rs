@@ -45,6 +45,8 @@ pub struct EmbeddedVehicle {
     idle_us: u64,
     last_script_ms: u64,
     last_table: Option<FactorTable>,
+    /// The script's last `set_posvelaccel_offset` call already handed to the controller.
+    last_offset: Option<crate::scripting::state::OffsetState>,
     texts_forwarded: usize,
     outgoing: Vec<MavMessage>,
     texts: Vec<(MavSeverity, String)>,
@@ -89,6 +91,7 @@ impl EmbeddedVehicle {
             idle_us: 0,
             last_script_ms: 0,
             last_table: None,
+            last_offset: None,
             texts_forwarded: 0,
             outgoing: Vec::new(),
             texts: Vec::new(),
@@ -145,12 +148,15 @@ impl EmbeddedVehicle {
                 }
             }
         }
-        let a = self.host.state().accel_offset_ned_mss();
-        self.sim.set_accel_offset_ned(Vector3::new(
-            f64::from(a[0]),
-            f64::from(a[1]),
-            f64::from(a[2]),
-        ));
+        // One controller call per script call: AC_PosControl advances and times out the
+        // target itself between calls.
+        let offset = self.host.state().offset;
+        if let Some(o) = offset.filter(|_| offset != self.last_offset) {
+            let v = |a: [f32; 3]| Vector3::new(f64::from(a[0]), f64::from(a[1]), f64::from(a[2]));
+            self.sim
+                .set_posvelaccel_offset(v(o.pos_ned_m), v(o.vel_ned_ms), v(o.accel_ned_mss));
+            self.last_offset = offset;
+        }
         let mut forced = [None; crate::model::MAX_MOTORS];
         for (chan, pwm) in self.host.state().active_overrides() {
             if let Some(slot) = forced.get_mut(usize::from(chan)) {

@@ -5,6 +5,7 @@
 pub mod attitude;
 pub mod filters;
 pub mod mixer;
+pub mod offsets;
 pub mod params;
 pub mod pid;
 pub mod position;

@@ -1,13 +1,15 @@
 //! AC_PosControl as guided mode drives it (libraries/AC_AttitudeControl/AC_PosControl.cpp):
 //! kinematic shaping of the guided set-point, position P (square-root controller) → velocity PID
 //! → acceleration (+ feed-forward + offsets) → lean angles; vertically position P → velocity P →
-//! acceleration PID → throttle about the hover throttle. Offsets are applied as
-//! `set_posvelaccel_offset` does: added to the shaped targets. SI units throughout; the PSC_ACCZ
+//! acceleration PID → throttle about the hover throttle. `set_posvelaccel_offset` sets an offset
+//! target that the applied offsets follow through AC_PosControl's own shaper (offsets.rs), and
+//! those are added to the shaped targets. SI units throughout; the PSC_ACCZ
 //! gains are converted (see params.rs).
 
 use nalgebra::{Vector2, Vector3};
 
 use super::filters::lowpass_alpha;
+use super::offsets::{OffsetLimits, OffsetPath};
 use super::params::FcParams;
 use super::pid::{sqrt_controller, Pid, PidGains};
 use crate::model::vehicle::GRAVITY_MSS;
@@ -108,9 +110,7 @@ pub struct PosControl {
     pos_target: Vector3<f64>,
     vel_desired: Vector3<f64>,
     accel_desired: Vector3<f64>,
-    pos_offset: Vector3<f64>,
-    vel_offset: Vector3<f64>,
-    accel_offset: Vector3<f64>,
+    offsets: OffsetPath,
     pid_vel_xy: Pid2d,
     pid_vel_z: Pid,
     pid_accel_z: Pid,
@@ -136,9 +136,7 @@ impl PosControl {
             pos_target: Vector3::zeros(),
             vel_desired: Vector3::zeros(),
             accel_desired: Vector3::zeros(),
-            pos_offset: Vector3::zeros(),
-            vel_offset: Vector3::zeros(),
-            accel_offset: Vector3::zeros(),
+            offsets: OffsetPath::default(),
             pid_vel_xy: Pid2d::new(p.vel_xy),
             pid_vel_z: Pid::new(p.vel_z),
             pid_accel_z: Pid::new(p.accel_z),
@@ -170,23 +168,27 @@ impl PosControl {
         self.primed
     }
 
-    /// `set_posvelaccel_offset`: NED offsets added to the shaped targets.
+    /// `set_posvelaccel_offset`: a new NED offset target, which the controller's offsets then
+    /// follow as AC_PosControl's do (offsets.rs).
     pub fn set_posvelaccel_offset(
         &mut self,
         pos: Vector3<f64>,
         vel: Vector3<f64>,
         accel: Vector3<f64>,
     ) {
-        let ok = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
-        if ok(&pos) && ok(&vel) && ok(&accel) {
-            self.pos_offset = pos;
-            self.vel_offset = vel;
-            self.accel_offset = accel;
-        }
+        self.offsets.set_target(pos, vel, accel);
     }
 
+    /// The offsets the controller applies now: (position, velocity, acceleration), NED.
     pub fn offsets(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-        (self.pos_offset, self.vel_offset, self.accel_offset)
+        let k = self.offsets.applied();
+        (k.pos, k.vel, k.accel)
+    }
+
+    /// The offset target as the controller holds it now (the last call, advanced since).
+    pub fn offset_targets(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let k = self.offsets.target();
+        (k.pos, k.vel, k.accel)
     }
 
     /// Moves the targets one loop towards `cmd`: position commands are approached with the
@@ -263,8 +265,22 @@ impl PosControl {
         dt: f64,
     ) -> PosOutput {
         let p = self.p;
+        // update_offsets_NE/U run first, so this loop's targets carry this loop's offsets.
+        self.offsets.step(
+            &OffsetLimits {
+                speed_xy_mps: p.speed_xy_mps,
+                accel_xy_mss: p.accel_xy_mss,
+                jerk_xy_msss: p.jerk_xy_msss,
+                speed_up_mps: p.speed_up_mps,
+                speed_down_mps: p.speed_down_mps,
+                accel_z_mss: p.accel_z_mss,
+                jerk_z_msss: p.jerk_z_msss,
+            },
+            dt,
+        );
+        let off = self.offsets.applied();
         // Horizontal.
-        let target = self.pos_target + self.pos_offset;
+        let target = self.pos_target + off.pos;
         let e = Vector2::new(target.x - pos.x, target.y - pos.y);
         let n = e.norm();
         let corr = if n > 0.0 {
@@ -274,15 +290,15 @@ impl PosControl {
         };
         let vel_target = corr
             + Vector2::new(
-                self.vel_desired.x + self.vel_offset.x,
-                self.vel_desired.y + self.vel_offset.y,
+                self.vel_desired.x + off.vel.x,
+                self.vel_desired.y + off.vel.y,
             );
         let mut accel =
             self.pid_vel_xy
                 .update_all(vel_target, Vector2::new(vel.x, vel.y), dt, self.limit_xy);
         accel += Vector2::new(
-            self.accel_desired.x + self.accel_offset.x,
-            self.accel_desired.y + self.accel_offset.y,
+            self.accel_desired.x + off.accel.x,
+            self.accel_desired.y + off.accel.y,
         );
         let accel_max = GRAVITY_MSS * p.angle_max_rad.tan();
         self.limit_xy = accel;
@@ -302,12 +318,12 @@ impl PosControl {
         // Vertical, up positive as ArduPilot computes it.
         let pos_err_up = -(target.z - pos.z);
         let vel_target_up = sqrt_controller(pos_err_up, p.pos_z_p, p.accel_z_mss, dt)
-            - (self.vel_desired.z + self.vel_offset.z);
+            - (self.vel_desired.z + off.vel.z);
         let vel_up = -vel.z;
         let accel_up =
             self.pid_vel_z
                 .update_all(vel_target_up, vel_up, dt, limit_lower || limit_upper)
-                - (self.accel_desired.z + self.accel_offset.z);
+                - (self.accel_desired.z + off.accel.z);
         let thr =
             self.pid_accel_z
                 .update_all(accel_up, accel_up_meas, dt, limit_lower || limit_upper)
@@ -329,7 +345,7 @@ impl PosControl {
     }
 
     pub fn pos_target(&self) -> Vector3<f64> {
-        self.pos_target + self.pos_offset
+        self.pos_target + self.offsets.applied().pos
     }
 
     pub fn vel_desired(&self) -> Vector3<f64> {
