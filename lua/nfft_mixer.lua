@@ -3,7 +3,8 @@ nfft_mixer.lua: the NFFT companion's mixer and feed-forward channel (see nfft_mi
 
 Sets up the dynamic scripting matrix (FRAME_CLASS 17) with the nominal factors of the
 configured frame, then receives framed messages from the companion over a scripting serial
-port and/or MAVLink TUNNEL, validates them, applies mixer tables with
+port and/or MAVLink TUNNEL (from the companion's system and component ids only, NFFT_CSYS and
+NFFT_CCMP), validates them, applies mixer tables with
 Motors_dynamic:load_factors and feed-forward with poscontrol:set_posvelaccel_offset, and acks
 every frame. A watchdog reverts to the nominal mixer when no valid frame arrives in time.
 
@@ -28,10 +29,11 @@ local byte, sub, find, pack, unpack = string.byte, string.sub, string.find, stri
 -- The handles are the only names the parameter set-up leaves behind (ArduPilot's Lua allows
 -- 100 local variables in a chunk, and this one is close).
 local NFFT_ENABLE, NFFT_TIMEOUT, NFFT_PORT, NFFT_TRANSPORT, NFFT_FRAME, NFFT_BAUD, NFFT_FF_MAX, NFFT_DEBUG
+local NFFT_CSYS, NFFT_CCMP
 do
     local PARAM_TABLE_KEY = 78
     local PARAM_TABLE_PREFIX = "NFFT_"
-    assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 8), "NFFT: could not add param table")
+    assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 10), "NFFT: could not add param table")
 
     local function bind_add_param(name, idx, default_value)
         assert(param:add_param(PARAM_TABLE_KEY, idx, name, default_value), string.format("NFFT: could not add param %s", name))
@@ -105,6 +107,26 @@ do
       // @User: Advanced
     --]]
     NFFT_DEBUG = bind_add_param("DEBUG", 8, 0)
+    -- Anything on the vehicle's MAVLink network can send a TUNNEL message, and the autopilot
+    -- routes it here: only the companion's ids may load a mixer. This is no defence against a
+    -- sender that lies about its ids; MAVLink signing on every link others can reach is
+    -- (docs/channel.md, "Who may send").
+    --[[
+      // @Param: NFFT_CSYS
+      // @DisplayName: NFFT companion system id
+      // @Description: TUNNEL frames are accepted only from this MAVLink system id. 0 is the autopilot's own MAV_SYSID, which a companion computer shares
+      // @Range: 0 255
+      // @User: Advanced
+    --]]
+    NFFT_CSYS = bind_add_param("CSYS", 9, 0)
+    --[[
+      // @Param: NFFT_CCMP
+      // @DisplayName: NFFT companion component id
+      // @Description: TUNNEL frames are accepted only from this MAVLink component id (191 is MAV_COMP_ID_ONBOARD_COMPUTER). The autopilot's own component, 1, is always refused
+      // @Range: 2 255
+      // @User: Advanced
+    --]]
+    NFFT_CCMP = bind_add_param("CCMP", 10, 191)
 end
 
 -- Protocol constants (docs/channel.md).
@@ -299,7 +321,8 @@ local last_ff_set_ms = 0
 local last_valid_ms = nil
 local last_seq = nil
 local link_warned = false
-local counts = {good = 0, bad = 0, rejected = 0, trips = 0, last_reject = 0}
+-- refused: TUNNEL frames from anyone but the companion (never parsed, never answered).
+local counts = {good = 0, bad = 0, rejected = 0, trips = 0, last_reject = 0, refused = 0}
 local last_health_ms = 0
 local rx_buf = ""
 local port = nil
@@ -309,7 +332,9 @@ local tunnel_peer = nil     -- {chan, sysid, compid} of the last companion heard
 local tunnel_held = nil     -- {frame, chan, sysid, compid}: popped, waiting for budget
 local tx_queue = {}         -- {chan, message, first_try_ms}: TUNNEL replies send_chan refused
 -- serial_heard: a valid frame came in on the serial port, so someone reads its replies.
-local tx = {deferred = 0, lost = 0, reported = 0, warned = false, serial_heard = false}
+-- refusal_warned, refused_reported: what the GCS has been told of counts.refused.
+local tx = {deferred = 0, lost = 0, reported = 0, warned = false, serial_heard = false,
+            refusal_warned = false, refused_reported = 0}
 local pending_inject = nil  -- {seq, id, sent_ms}
 local serial_first = true
 local frames_left, crc_left, steps_left = 0, 0, 0
@@ -444,6 +469,10 @@ local function send_health(now)
         tx.reported = tx.deferred + tx.lost
         gcs:send_text(MAV_SEVERITY.DEBUG, string.format("NFFT: TX full: %d replies deferred, %d lost",
             tx.deferred, tx.lost))
+    end
+    if NFFT_DEBUG:get() > 0 and counts.refused ~= tx.refused_reported then
+        tx.refused_reported = counts.refused
+        gcs:send_text(MAV_SEVERITY.DEBUG, string.format("NFFT: %d TUNNEL frames refused", counts.refused))
     end
 end
 
@@ -677,7 +706,8 @@ local function handle_datagram(frame, chan, sysid, compid, now)
         return true
     end
     frames_left = frames_left - 1
-    -- Replies go to whoever sent the last good frame.
+    -- Replies go to the channel the last good frame came in on (only the companion's reach
+    -- this far: poll_tunnel refuses the others).
     if tunnel_peer == nil or tunnel_peer[1] ~= chan or tunnel_peer[2] ~= sysid or tunnel_peer[3] ~= compid then
         tunnel_peer = {chan, sysid, compid}
     end
@@ -708,6 +738,32 @@ local function tunnel_frame(msg)
     return sub(msg, ofs + 5, ofs + 4 + plen), sysid, compid
 end
 
+-- Whether a TUNNEL message comes from the companion (NFFT_CSYS, NFFT_CCMP). The autopilot's
+-- own component never is: its messages do not arrive over a link, so one that claims to be
+-- component 1 is another vehicle's autopilot or a forgery, and NFFT_CCMP 1 set by mistake
+-- must not open the channel to them. The serial transport has no ids to check: it is a wire
+-- of its own from the companion, which nothing else on the MAVLink network can reach.
+local function from_companion(sysid, compid)
+    if compid == 1 or compid ~= math.floor(NFFT_CCMP:get()) then return false end
+    local want = math.floor(NFFT_CSYS:get())
+    if want <= 0 then
+        -- MAV_SYSID since ArduPilot 4.7; SYSID_THISMAV before.
+        want = param:get("MAV_SYSID") or param:get("SYSID_THISMAV")
+    end
+    return sysid == want
+end
+
+-- Counted and never parsed: a refused frame reaches neither the mixer, nor the watchdog, nor
+-- the reply path (its sender does not become the TUNNEL peer), and costs no CRC allowance.
+local function refuse(sysid, compid)
+    counts.refused = counts.refused + 1
+    if not tx.refusal_warned then
+        -- Once: a flood must not flood the GCS too (NFFT_DEBUG 1 reports the count).
+        tx.refusal_warned = true
+        gcs:send_text(MAV_SEVERITY.WARNING, string.format("NFFT: refused TUNNEL from %d/%d", sysid, compid))
+    end
+end
+
 local function poll_tunnel(now)
     local h = tunnel_held
     if h then
@@ -719,9 +775,13 @@ local function poll_tunnel(now)
         local msg, chan = mavlink:receive_chan()
         if not msg then return end
         local frame, sysid, compid = tunnel_frame(msg)
-        if frame and not handle_datagram(frame, chan, sysid, compid, now) then
-            tunnel_held = {frame, chan, sysid, compid}
-            return
+        if frame then
+            if not from_companion(sysid, compid) then
+                refuse(sysid, compid)
+            elseif not handle_datagram(frame, chan, sysid, compid, now) then
+                tunnel_held = {frame, chan, sysid, compid}
+                return
+            end
         end
     end
 end

@@ -22,9 +22,10 @@ impl Drop for Killed {
 
 fn send(sock: &UdpSocket, msg: &MavMessage, seq: &mut u8) {
     let mut wire = Vec::with_capacity(300);
+    // The companion's ids (the bridge's defaults): nfft_mixer.lua refuses anyone else's TUNNEL.
     let header = MavHeader {
-        system_id: 255,
-        component_id: 190,
+        system_id: 1,
+        component_id: 191,
         sequence: *seq,
     };
     *seq = seq.wrapping_add(1);

@@ -101,7 +101,7 @@ fn pymavlink_tunnel_frames_are_applied_and_acks_decode_in_pymavlink() {
         assert_eq!(g["payload_type"], 0);
         assert_eq!(
             (g["target_system"].as_u64(), g["target_component"].as_u64()),
-            (Some(255), Some(190))
+            (Some(1), Some(191))
         );
         assert_eq!(g["frame"].as_str().unwrap(), e);
     }

@@ -259,19 +259,42 @@ fn tunnel_messages_with_random_and_mutated_frames_apply_nothing_that_was_not_sen
                 .unwrap();
             pool.push(out[..n].to_vec());
         }
+        // Valid tables that nobody sends from the companion's ids: a ground station's, and
+        // one claiming the autopilot's own component. Never in `allowed`, so never loaded.
+        let forged: Vec<Vec<u8>> = (0..=255u8)
+            .map(|seq| {
+                let mut t = nominal;
+                t.rows_mut()[(seq % 8) as usize].throttle = 0.25 - seq as f32 / 2048.0;
+                let mut out = [0u8; MAX_FRAME];
+                let n = Message::Mixer(MixerUpdate::full(&t, None))
+                    .encode(seq, &mut out)
+                    .unwrap();
+                out[..n].to_vec()
+            })
+            .collect();
         host.state_mut().motors.distinct_loads = Some(HashSet::new());
-        let header = MavHeader {
-            system_id: 255,
-            component_id: 190,
+        // The companion's ids, the bridge's defaults (NFFT_CSYS 0 = MAV_SYSID 1, NFFT_CCMP 191).
+        let companion = MavHeader {
+            system_id: 1,
+            component_id: 191,
             sequence: 0,
         };
+        let strangers = [(255u8, 190u8), (1, 1), (2, 191), (1, 190)];
         let (mut valid, mut now, mut next_valid) = (0u64, 0u64, 0usize);
         for _ in 0..50_000 {
             let r = next() % 100;
             let mut payload = [0u8; 128];
             let mut len;
             let mut payload_type = MavTunnelPayloadType::MAV_TUNNEL_PAYLOAD_TYPE_UNKNOWN;
-            if r < 10 {
+            let mut header = companion;
+            if r >= 95 {
+                let f = &forged[(next() % 256) as usize];
+                let (s, c) = strangers[(next() % 4) as usize];
+                header.system_id = u32::from(s);
+                header.component_id = c;
+                payload[..f.len()].copy_from_slice(f);
+                len = f.len() as u8;
+            } else if r < 10 {
                 let f = &pool[next_valid % 256];
                 next_valid += 1;
                 valid += 1;

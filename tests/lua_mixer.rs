@@ -321,10 +321,12 @@ fn tunnel_replies(host: &ScriptHost) -> Vec<Message> {
         .collect()
 }
 
+/// A TUNNEL from the companion: the vehicle's system id, MAV_COMP_ID_ONBOARD_COMPUTER (the
+/// bridge's defaults, and what NFFT_CSYS 0 and NFFT_CCMP 191 accept).
 fn deliver(host: &ScriptHost, frame: &[u8]) -> bool {
     let header = MavHeader {
-        system_id: 255,
-        component_id: 190,
+        system_id: 1,
+        component_id: 191,
         sequence: 0,
     };
     host.mavlink_deliver(0, header, &tunnel::wrap(frame, 1, 1).unwrap())
@@ -360,7 +362,7 @@ fn tunnel_transport_applies_frames_and_acks_over_mavlink_in_both_struct_layouts(
                 };
                 assert_eq!(
                     (t.target_system, t.target_component),
-                    (255, 190),
+                    (1, 191),
                     "ack goes back to the sender"
                 );
                 decode(tunnel::unwrap(&t).unwrap()).unwrap().1
@@ -552,8 +554,8 @@ fn tunnel_messages_of_another_payload_type_are_left_alone() {
     };
     t.payload_type = MavTunnelPayloadType::MAV_TUNNEL_PAYLOAD_TYPE_MODALAI_REMOTE_OSD;
     let header = MavHeader {
-        system_id: 255,
-        component_id: 190,
+        system_id: 1,
+        component_id: 191,
         sequence: 0,
     };
     assert!(host

@@ -174,9 +174,10 @@ fn tunnel(byte: u8) -> MavMessage {
     })
 }
 
+// The companion's ids (the bridge's defaults): nfft_mixer.lua refuses TUNNEL from anyone else.
 const HEADER: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
+    system_id: 1,
+    component_id: 191,
     sequence: 0,
 };
 

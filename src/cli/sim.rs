@@ -118,6 +118,9 @@ pub async fn run_sim(
     stats: Option<watch::Sender<RunnerStats>>,
 ) -> anyhow::Result<RunnerStats> {
     let vehicle = build_vehicle(&args)?;
+    // The firmware's MAV_SYSID is the id it speaks with: nfft_mixer.lua (NFFT_CSYS 0) accepts
+    // TUNNEL frames only from that system, so a `--sysid 7` vehicle takes a `--sysid 7` bridge.
+    vehicle.host().set_param("MAV_SYSID", f32::from(args.sysid));
     let motors = vehicle.sim().vehicle().motor_count();
     let socket = UdpSocket::bind(args.listen)
         .await

@@ -21,6 +21,8 @@ for line in io.lines(root .. "/params/sitl-octa.parm") do
 end
 -- Both transports (the script's default); TUNNEL replies start once a TUNNEL frame came in.
 params.NFFT_TRANSPORT = 2
+-- The firmware's own system id, which NFFT_CSYS 0 stands for (it is no line of the .parm).
+params.MAV_SYSID = 1
 -- The budget the script is held to here: ArduPilot's default SCR_VM_I_COUNT is 10,000.
 local AIM = 6000
 
@@ -197,10 +199,11 @@ local function with_seq(seq)
     local body = heavy:sub(2, 3) .. string.char(seq) .. heavy:sub(5, -5)
     return "\250" .. body .. string.pack("<I4", crc32(body))
 end
--- The 291-byte mavlink_message_t of a TUNNEL from 255/190, payload_type 0.
-local function tunnel(frame)
+-- The 291-byte mavlink_message_t of a TUNNEL, payload_type 0, from the companion (1/191, the
+-- bridge's ids) unless `sysid` and `compid` say otherwise.
+local function tunnel(frame, sysid, compid)
     local payload = string.pack("<HBBB", 0, 1, 1, #frame) .. frame .. string.rep("\0", 128 - #frame)
-    local head = string.pack("<HBBBBBBBI3", 0, 0xFD, #payload, 0, 0, 0, 255, 190, 385)
+    local head = string.pack("<HBBBBBBBI3", 0, 0xFD, #payload, 0, 0, 0, sysid or 1, compid or 191, 385)
     return head .. payload .. string.rep("\0", 291 - #head - #payload)
 end
 -- Whether a mixer frame `seq` was answered (with any status: after the fuzz some may be stale).
@@ -241,6 +244,33 @@ assert(update)
 if before or not after then
     failures = failures + 1
     print("FAIL a reply send_chan refused was not retried on the next loop")
+end
+-- A valid table from a ground station (255/190) and from one claiming to be the autopilot's own
+-- component (1/1) is refused: no mixer change, no ack, the sender is no TUNNEL peer, a warning.
+-- The companion's next frame is applied.
+msent, texts = {}, {}
+local before_refusal = loaded
+mq[#mq + 1] = tunnel(with_seq(121), 255, 190)
+mq[#mq + 1] = tunnel(with_seq(122), 1, 1)
+for _ = 1, 3 do now = now + 10; update = counted(update) end
+if loaded ~= before_refusal or #msent > 0 then
+    failures = failures + 1
+    print("FAIL a table from another component was applied or answered")
+end
+local warned = false
+for _, t in ipairs(texts) do
+    if t == "NFFT: refused TUNNEL from 255/190" then warned = true end
+end
+if not warned then
+    failures = failures + 1
+    print("FAIL no warning for a refused TUNNEL frame")
+end
+mq[#mq + 1] = tunnel(with_seq(123))
+for _ = 1, 3 do now = now + 10; update = counted(update) end
+local _, companion_acked = acked(123)
+if loaded == before_refusal or not companion_acked then
+    failures = failures + 1
+    print("FAIL the companion's table after refused ones was not applied and acked")
 end
 if load_count > AIM or peak > AIM then
     failures = failures + 1

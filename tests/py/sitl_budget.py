@@ -220,10 +220,18 @@ class Sitl:
     def has_text(self, needle):
         return any(needle in t for _, _, t in self.texts)
 
-    def send_tunnel(self, frames, target_system=1):
-        for f in frames:
-            payload = list(f + bytes(128 - len(f)))
-            self.gcs.mav.tunnel_send(target_system, 1, 0, len(f), payload)
+    def send_tunnel(self, frames, target_system=1, source=(1, 191)):
+        """Sends as the companion (the vehicle's sysid, component 191) unless `source` says
+        otherwise: nfft_mixer.lua refuses TUNNEL frames from anyone else (NFFT_CSYS/NFFT_CCMP)."""
+        mav_ = self.gcs.mav
+        saved = (mav_.srcSystem, mav_.srcComponent)
+        mav_.srcSystem, mav_.srcComponent = source
+        try:
+            for f in frames:
+                payload = list(f + bytes(128 - len(f)))
+                mav_.tunnel_send(target_system, 1, 0, len(f), payload)
+        finally:
+            mav_.srcSystem, mav_.srcComponent = saved
 
     def set_param(self, name, value):
         self.gcs.mav.param_set_send(1, 1, name.encode(), float(value),

@@ -1,6 +1,7 @@
 """pymavlink's side of the channel's TUNNEL transport (tests/channel_tunnel_pymavlink.rs).
 
-  tunnel.py encode HEX...   one MAVLink 2 TUNNEL (payload_type 0, target 1/1, from 255/190)
+  tunnel.py encode HEX...   one MAVLink 2 TUNNEL (payload_type 0, target 1/1, from 1/191,
+                            the companion's ids, which nfft_mixer.lua alone accepts)
                             per channel frame; prints a JSON list of wire-byte hex strings
   tunnel.py decode HEX      parses a MAVLink 2 byte stream; prints a JSON list of the TUNNEL
                             messages in it: payload_type, targets, the carried frame's hex
@@ -12,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 
 def main():
-    link = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=191)
     link.robust_parsing = True
     if sys.argv[1] == "encode":
         out = []
