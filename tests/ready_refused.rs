@@ -70,3 +70,35 @@ fn the_ready_timeout_is_checked() {
         assert!(err.contains("--ready-timeout-s"), "{bad}: {err}");
     }
 }
+
+/// Issue 15: nfft_mixer.lua takes TUNNEL frames only from NFFT_CSYS/NFFT_CCMP and refuses the
+/// rest without a word to the sender. A bridge started with other ids would be refused frame
+/// by frame in silence; the pre-flight refuses it instead, and says how to fix it.
+#[test]
+fn a_bridge_whose_ids_the_script_refuses_is_refused_with_the_fix() {
+    // Clear of the 19000..20600 the other ready tests spread over.
+    let port = port(2) + 1600;
+    let connect = format!("udpout:127.0.0.1:{port}");
+    let _sim = Sim::start(port);
+    let mut run = Run::start(&[
+        "--connect",
+        &connect,
+        "--compid",
+        "190",
+        "--ready-timeout-s",
+        "30",
+    ]);
+    let status = run
+        .exited_within(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("still running after 30 s:\n{}", run.output()));
+    let out = run.output();
+    assert!(!status.success(), "{out}");
+    for needle in [
+        "the vehicle is not set up for the bridge",
+        "nfft_mixer.lua accepts TUNNEL frames only from system 1 (NFFT_CSYS 0: the vehicle's own), component 191 (NFFT_CCMP), but the bridge sends as system 1, component 190",
+        "run with --sysid 1 --compid 191, or set NFFT_CSYS 1 and NFFT_CCMP 190",
+    ] {
+        assert!(out.contains(needle), "`{needle}` not in:\n{out}");
+    }
+    assert!(!out.contains("first channel ack"), "{out}");
+}

@@ -10,6 +10,7 @@ use tokio::sync::watch;
 use super::assets::resolve;
 use super::link_args::LinkArgs;
 use crate::estimate::config::EstimatorConfig;
+use crate::link::preflight::CompanionIds;
 use crate::link::VehicleRequirements;
 use crate::model::Vehicle;
 use crate::run::bridge::{eta_text, run_bridge_logged, BridgeConfig, BridgeReport};
@@ -67,11 +68,18 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => EstimatorConfig::default(),
     };
-    let requirements = VehicleRequirements::for_vehicle(
-        &vehicle,
-        &vehicle_path.display().to_string(),
-        args.shadow,
-    );
+    let requirements = VehicleRequirements {
+        companion: Some(CompanionIds {
+            system: args.link.sysid,
+            component: args.link.compid,
+            vehicle_system: args.link.target_system,
+        }),
+        ..VehicleRequirements::for_vehicle(
+            &vehicle,
+            &vehicle_path.display().to_string(),
+            args.shadow,
+        )
+    };
     let motor_count = vehicle.motor_count();
     let cfg = BridgeConfig {
         link: args.link.link_config()?,

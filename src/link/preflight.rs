@@ -29,6 +29,20 @@ pub struct VehicleRequirements {
     /// The output chain the vehicle file assumes, and the file's name for messages. The
     /// flight controller's MOT_* must agree, or the model's thrust would be wrong.
     pub expected_output: Option<(OutputParams, String)>,
+    /// The ids the bridge sends with: the script must accept them (None: not checked).
+    pub companion: Option<CompanionIds>,
+}
+
+/// Who the bridge is on the vehicle's MAVLink network. nfft_mixer.lua takes TUNNEL frames
+/// only from NFFT_CSYS (0: the vehicle's own system id) and NFFT_CCMP, never from component 1,
+/// and it refuses the others without a word to the sender: a mismatch must be caught here.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompanionIds {
+    /// `--sysid` and `--compid`.
+    pub system: u8,
+    pub component: u8,
+    /// `--target-system`: the vehicle's MAV_SYSID, which NFFT_CSYS 0 stands for.
+    pub vehicle_system: u8,
 }
 
 impl VehicleRequirements {
@@ -42,6 +56,7 @@ impl VehicleRequirements {
             script_frame: None,
             unknown_frame: false,
             expected_output: None,
+            companion: None,
         }
     }
 
@@ -70,6 +85,7 @@ impl VehicleRequirements {
                 },
                 file.to_string(),
             )),
+            companion: None,
         }
     }
 
@@ -95,7 +111,13 @@ impl VehicleRequirements {
 
 /// Parameters lua/nfft_mixer.lua creates when it starts: their presence shows it runs, and
 /// their values say whether it listens to the bridge.
-pub const SCRIPT_PARAMS: [&str; 3] = ["NFFT_ENABLE", "NFFT_TRANSPORT", "NFFT_FRAME"];
+pub const SCRIPT_PARAMS: [&str; 5] = [
+    "NFFT_ENABLE",
+    "NFFT_TRANSPORT",
+    "NFFT_FRAME",
+    "NFFT_CSYS",
+    "NFFT_CCMP",
+];
 
 /// The output chain the model needs (MOT_* is ArduPilot's thrust curve, AP_MotorsMulticopter.cpp).
 #[derive(Debug, Clone, PartialEq)]
@@ -139,6 +161,12 @@ pub enum PreflightError {
         article: &'static str,
         file: String,
     },
+    #[error("{}", companion_text(*.csys, *.ccmp, *.ids))]
+    CompanionIds {
+        csys: f32,
+        ccmp: f32,
+        ids: CompanionIds,
+    },
     #[error("{file} is none of nfft_mixer.lua's layouts (NFFT_FRAME: octa plus, octa X, quad X, hexa X, with ArduPilot's motor order and spins), so its nominal mixer cannot be installed on the vehicle")]
     UnknownFrame { file: String },
     #[error("motor {motor}: the vehicle file puts it on SERVO{expected}, but the vehicle drives it from {found}")]
@@ -163,6 +191,26 @@ pub enum PreflightError {
         motor: usize,
         motor_count: usize,
     },
+}
+
+fn companion_text(csys: f32, ccmp: f32, ids: CompanionIds) -> String {
+    let (sys, comp) = (ids.system, ids.component);
+    if comp == 1 {
+        return format!("--compid 1 is the autopilot's own component, from which nfft_mixer.lua never takes a frame: run with --compid {ccmp} (NFFT_CCMP), or the default 191");
+    }
+    let accepted_sys = if csys <= 0.0 {
+        format!("{} (NFFT_CSYS 0: the vehicle's own)", ids.vehicle_system)
+    } else {
+        format!("{csys} (NFFT_CSYS)")
+    };
+    let want_sys = if csys <= 0.0 {
+        f32::from(ids.vehicle_system)
+    } else {
+        csys
+    };
+    format!(
+        "nfft_mixer.lua accepts TUNNEL frames only from system {accepted_sys}, component {ccmp} (NFFT_CCMP), but the bridge sends as system {sys}, component {comp}: run with --sysid {want_sys} --compid {ccmp}, or set NFFT_CSYS {sys} and NFFT_CCMP {comp} (they take effect at once)"
+    )
 }
 
 /// All problems found, so a user fixes them in one go.
@@ -452,6 +500,25 @@ fn check_script_settings(
             problems.push(PreflightError::ScriptTransport { got: v });
         }
     }
+    if let (Some(ids), Some(csys), Some(ccmp)) = (
+        req.companion,
+        readout.get("NFFT_CSYS"),
+        readout.get("NFFT_CCMP"),
+    ) {
+        // As the script compares them (math.floor of the stored float).
+        let (csys, ccmp) = (csys.floor(), ccmp.floor());
+        let want_sys = if csys <= 0.0 {
+            f32::from(ids.vehicle_system)
+        } else {
+            csys
+        };
+        if ids.component == 1
+            || f32::from(ids.component) != ccmp
+            || f32::from(ids.system) != want_sys
+        {
+            problems.push(PreflightError::CompanionIds { csys, ccmp, ids });
+        }
+    }
     let file = req
         .expected_output
         .as_ref()
@@ -498,6 +565,8 @@ mod tests {
             ("NFFT_ENABLE", 1.0),
             ("NFFT_TRANSPORT", 2.0),
             ("NFFT_FRAME", 0.0),
+            ("NFFT_CSYS", 0.0),
+            ("NFFT_CCMP", 191.0),
         ] {
             r.values.insert(k.into(), v);
         }
@@ -667,5 +736,60 @@ mod tests {
         r.values.insert("NFFT_TRANSPORT".into(), 0.0);
         let shadow = VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", true);
         assert!(check(&r, &shadow).is_ok());
+    }
+
+    #[test]
+    fn a_bridge_whose_ids_the_script_refuses_is_refused_with_the_fix() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/params/sitl-octa.toml");
+        let vehicle = Vehicle::load(path).unwrap();
+        let with_ids = |system, component| VehicleRequirements {
+            companion: Some(CompanionIds {
+                system,
+                component,
+                vehicle_system: 1,
+            }),
+            ..VehicleRequirements::for_vehicle(&vehicle, "params/sitl-octa.toml", false)
+        };
+        // The defaults on both sides agree.
+        assert!(check(&octa_scripting(), &with_ids(1, 191)).is_ok());
+        for (ids, r, needle) in [
+            (
+                (1, 190),
+                octa_scripting(),
+                "accepts TUNNEL frames only from system 1 (NFFT_CSYS 0: the vehicle's own), component 191 (NFFT_CCMP), but the bridge sends as system 1, component 190: run with --sysid 1 --compid 191, or set NFFT_CSYS 1 and NFFT_CCMP 190",
+            ),
+            (
+                (5, 191),
+                octa_scripting(),
+                "but the bridge sends as system 5, component 191: run with --sysid 1 --compid 191, or set NFFT_CSYS 5 and NFFT_CCMP 191",
+            ),
+            (
+                (1, 1),
+                octa_scripting(),
+                "--compid 1 is the autopilot's own component",
+            ),
+            ((1, 191), {
+                let mut r = octa_scripting();
+                r.values.insert("NFFT_CSYS".into(), 7.0);
+                r
+            }, "only from system 7 (NFFT_CSYS), component 191"),
+        ] {
+            let e = check(&r, &with_ids(ids.0, ids.1)).unwrap_err();
+            assert!(!e.is_not_yet(), "{e}");
+            let text = e.to_string();
+            assert!(text.contains(needle), "missing `{needle}` in:\n{text}");
+            assert_eq!(e.problems.len(), 1, "{text}");
+        }
+        // Set on the vehicle to the bridge's ids: accepted.
+        let mut r = octa_scripting();
+        r.values.insert("NFFT_CSYS".into(), 5.0);
+        r.values.insert("NFFT_CCMP".into(), 195.0);
+        assert!(check(&r, &with_ids(5, 195)).is_ok());
+        // --shadow sends nothing: nothing to check.
+        let shadow = VehicleRequirements {
+            shadow: true,
+            ..with_ids(1, 190)
+        };
+        assert!(check(&octa_scripting(), &shadow).is_ok());
     }
 }
