@@ -5,7 +5,7 @@ use std::path::Path;
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use nfft::channel::message::kind;
-use nfft::channel::{decode, tunnel, Message};
+use nfft::channel::{decode, tunnel, Health, Message};
 use nfft::link::tlog::Tlog;
 
 #[derive(Clone, Copy, Debug)]
@@ -33,6 +33,8 @@ pub struct ChannelLog {
     pub acks: Vec<Ack>,
     pub sent: Vec<Sent>,
     pub health: Vec<u64>,
+    /// The same health reports with what they say.
+    pub health_reports: Vec<(u64, Health)>,
     /// Every feed-forward the bridge sent (alone or inside a mixer frame), NED m/s².
     pub feedforward: Vec<(u64, [f32; 3])>,
 }
@@ -67,7 +69,10 @@ impl ChannelLog {
                             kind,
                             status,
                         }),
-                        Message::Health(_) if from_vehicle => log.health.push(now),
+                        Message::Health(h) if from_vehicle => {
+                            log.health.push(now);
+                            log.health_reports.push((now, h));
+                        }
                         other if !from_vehicle => {
                             match &other {
                                 Message::FeedForward { accel_ned_mss } => {

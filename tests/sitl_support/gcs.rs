@@ -75,6 +75,9 @@ pub struct Truth {
     pub custom_mode: u32,
     pub heartbeats: u64,
     pub companion_heartbeats: u64,
+    /// TUNNEL messages the autopilot sent on this link (its scripts' replies): vehicle time,
+    /// target system, target component.
+    pub tunnels: Vec<(u64, u8, u8)>,
 }
 
 impl Truth {
@@ -173,6 +176,10 @@ impl Truth {
                 value: p.param_value,
             }),
             MavMessage::COMMAND_ACK(a) => self.acks.push((a.command, a.result, self.now_ms)),
+            MavMessage::TUNNEL(t) => {
+                self.tunnels
+                    .push((self.now_ms, t.target_system, t.target_component))
+            }
             _ => {}
         }
     }
@@ -329,6 +336,11 @@ impl Gcs {
 
     pub fn send(&self, m: &MavMessage) {
         send_on(&self.shared, m);
+    }
+
+    /// Sends from other ids on this link, as anything on a ground-station link can.
+    pub fn send_as(&self, system: u8, component: u8, m: &MavMessage) {
+        send_from(&self.shared, system, component, m);
     }
 
     pub fn set_setpoint(&self, sp: Option<Setpoint>) {
@@ -681,12 +693,16 @@ fn setpoint_message(sp: &Setpoint, now_ms: u64) -> MavMessage {
 }
 
 fn send_on(s: &Shared, m: &MavMessage) {
+    send_from(s, GCS_SYSTEM, GCS_COMPONENT, m);
+}
+
+fn send_from(s: &Shared, system: u8, component: u8, m: &MavMessage) {
     let mut g = s.stream.lock().unwrap_or_else(|e| e.into_inner());
     let seq = g.1;
     g.1 = seq.wrapping_add(1);
     let header = MavHeader {
-        system_id: u32::from(GCS_SYSTEM),
-        component_id: GCS_COMPONENT,
+        system_id: u32::from(system),
+        component_id: component,
         sequence: seq,
     };
     let mut buf = Vec::with_capacity(300);
