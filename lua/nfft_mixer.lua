@@ -114,7 +114,7 @@ do
     --[[
       // @Param: NFFT_CSYS
       // @DisplayName: NFFT companion system id
-      // @Description: TUNNEL frames are accepted only from this MAVLink system id. 0 is the autopilot's own MAV_SYSID, which a companion computer shares
+      // @Description: TUNNEL frames only from this system id; 0 is the autopilot's own MAV_SYSID
       // @Range: 0 255
       // @User: Advanced
     --]]
@@ -122,7 +122,7 @@ do
     --[[
       // @Param: NFFT_CCMP
       // @DisplayName: NFFT companion component id
-      // @Description: TUNNEL frames are accepted only from this MAVLink component id (191 is MAV_COMP_ID_ONBOARD_COMPUTER). The autopilot's own component, 1, is always refused
+      // @Description: TUNNEL frames only from this component id (191: onboard computer); 1 is never accepted
       // @Range: 2 255
       // @User: Advanced
     --]]

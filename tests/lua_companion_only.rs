@@ -97,7 +97,10 @@ fn a_table_from_a_ground_station_or_the_autopilots_own_component_is_refused_and_
         host.tick(20);
         assert_eq!(host.state().motors.table().unwrap(), nominal, "wide={wide}");
         assert_eq!(host.state().motors.loads, loads, "not even reloaded");
-        assert!(sent(&host).is_empty(), "no ack, and no sender became the peer");
+        assert!(
+            sent(&host).is_empty(),
+            "no ack, and no sender became the peer"
+        );
         let warned = host.state().texts_with("refused").len();
         assert_eq!(warned, 1, "one warning for four: {:?}", host.state().gcs);
         assert_eq!(
@@ -155,12 +158,12 @@ fn refused_frames_neither_feed_the_watchdog_nor_take_the_replies() {
     // The companion falls silent; a GCS sends heartbeats and tables every 20 ms, each with a
     // fresh sequence number, as a spoofer that knows the protocol would.
     let mut seq = 2u8;
-    let mut now = 10;
+    let mut now = 10u64;
     let mut reverted_at = None;
     while now < 1000 {
         now += 10;
-        if now % 20 == 0 {
-            let frame = if seq % 2 == 0 {
+        if now.is_multiple_of(20) {
+            let frame = if seq.is_multiple_of(2) {
                 enc(Message::Heartbeat, seq)
             } else {
                 mixer(&table(&host, 0.3), seq)

@@ -173,7 +173,11 @@ fn a_ground_station_cannot_load_a_mixer_and_the_bridge_still_can() {
     // or not, it is answered nowhere.
     let own_from = gcs.now_ms();
     for seq in 0..3u8 {
-        gcs.send_as(1, AUTOPILOT, &tunnel::wrap(&forged_table(30 + seq), 1, AUTOPILOT).unwrap());
+        gcs.send_as(
+            1,
+            AUTOPILOT,
+            &tunnel::wrap(&forged_table(30 + seq), 1, AUTOPILOT).unwrap(),
+        );
     }
     gcs.fly_for(2.5);
     let after_own = refused_count(&gcs.truth()).unwrap();
@@ -257,12 +261,21 @@ fn a_ground_station_cannot_load_a_mixer_and_the_bridge_still_can() {
     );
     gcs.save(&v.sitl.dir);
     // The bridge's heartbeat frames go every 100 ms: about 40 in the window.
-    assert!(acked >= 25, "only {acked} applied acks while the GCS forged");
+    assert!(
+        acked >= 25,
+        "only {acked} applied acks while the GCS forged"
+    );
     assert!(reports.len() >= 3, "{reports:?}");
     assert!(
         reports.iter().all(|(_, h)| h.mixer_state == 0),
         "a mixer was loaded: {reports:?}"
     );
-    assert_eq!(rejected, 0, "the forged frames disturbed the bridge's sequence");
-    assert_eq!(mixer_acks, 0, "no mixer frame was sent by the bridge, none acked");
+    assert_eq!(
+        rejected, 0,
+        "the forged frames disturbed the bridge's sequence"
+    );
+    assert_eq!(
+        mixer_acks, 0,
+        "no mixer frame was sent by the bridge, none acked"
+    );
 }

@@ -211,10 +211,7 @@ impl ScriptHost {
         // Firmware parameters that exist on every vehicle and that a script may read before
         // anyone sets them: MAV_SYSID (SYSID_THISMAV before 4.7), default MAV_SYSTEM_ID = 1.
         // nfft_mixer.lua compares a TUNNEL sender with it. A .parm line or set_param overrides it.
-        state
-            .borrow_mut()
-            .params
-            .insert("MAV_SYSID".into(), 1.0);
+        state.borrow_mut().params.insert("MAV_SYSID".into(), 1.0);
         bindings::register(&lua, &state)?;
         Ok(ScriptHost {
             lua,
