@@ -345,7 +345,7 @@ fn tunnel_messages_with_random_and_mutated_frames_apply_nothing_that_was_not_sen
         let loads = st.motors.distinct_loads.as_ref().unwrap();
         assert!(
             loads.difference(&allowed).next().is_none(),
-            "a table was loaded that was never sent"
+            "a table was loaded that the companion never sent"
         );
         assert!(
             loads.len() > 200,
