@@ -198,6 +198,10 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         report.allocation_timeouts,
         report.uplink
     );
+    eprintln!(
+        "nfft run: {}",
+        crate::run::link_summary::describe(&report.link, &report.telemetry_total)
+    );
     Ok(())
 }
 

@@ -15,7 +15,9 @@ use tokio::time::{interval, timeout, Instant, MissedTickBehavior};
 use super::address::LinkAddress;
 use super::frame::{FrameCounters, FrameDecoder, FrameEncoder, Signing};
 use super::messages;
+use super::source::{SourceFilter, SourceRule, Verdict};
 use super::tlog_writer::{unix_time_us, TlogWriteError, TlogWriter};
+use super::transport::{Received, Transport};
 
 /// MAV_COMP_ID_ONBOARD_COMPUTER: the component id ArduPilot expects of a companion.
 pub const ONBOARD_COMPUTER_COMPONENT: u8 = 191;
@@ -109,6 +111,16 @@ pub struct LinkStatus {
     /// or while reconnecting).
     pub frames_unsent: u64,
     pub last_error: Option<String>,
+    /// Datagrams dropped unframed because they did not come from the vehicle (`source.rs`):
+    /// udpout, from anyone but the address we send to; udpin, from anyone but the locked peer,
+    /// and from everyone before a vehicle HEARTBEAT chose one.
+    pub foreign_source: u64,
+    /// tcpin: clients that connected while the vehicle was served, closed at once.
+    pub refused_connections: u64,
+    /// Where the vehicle talks from (udpin: the locked source; none before the lock).
+    pub peer: Option<std::net::SocketAddr>,
+    /// udpin: times the vehicle was found at a different source after a loss.
+    pub peer_switches: u32,
 }
 
 /// Cheap to clone; the link task stops when every handle is dropped.
@@ -192,6 +204,7 @@ pub fn prepare(config: LinkConfig) -> Result<(LinkHandle, PendingLink), LinkErro
         status: LinkStatus::default(),
         lost_since: None,
         restore_text: None,
+        last_peer: None,
     };
     Ok((handle, PendingLink(actor)))
 }
@@ -218,6 +231,8 @@ struct LinkActor {
     lost_since: Option<Instant>,
     /// A STATUSTEXT to send once the vehicle is back.
     restore_text: Option<String>,
+    /// The source the vehicle last talked from, to report a change after a loss.
+    last_peer: Option<std::net::SocketAddr>,
 }
 
 /// Why one connection ended.
@@ -285,11 +300,10 @@ impl LinkActor {
     /// queued meanwhile, so senders never wait on a link that is not there. `None`: shut down.
     async fn open_draining(
         &mut self,
-    ) -> Option<Result<std::io::Result<super::transport::Transport>, tokio::time::error::Elapsed>>
-    {
+    ) -> Option<Result<std::io::Result<Transport>, tokio::time::error::Elapsed>> {
         let open = timeout(
             self.config.open_timeout,
-            super::transport::Transport::open(&self.config.address),
+            Transport::open(&self.config.address),
         );
         tokio::pin!(open);
         loop {
@@ -319,12 +333,21 @@ impl LinkActor {
         }
     }
 
-    async fn serve(
-        &mut self,
-        mut transport: super::transport::Transport,
-        backoff: &mut Duration,
-    ) -> Ended {
+    async fn serve(&mut self, mut transport: Transport, backoff: &mut Duration) -> Ended {
         let mut read_buf = vec![0u8; 65536];
+        let mut sources = match &transport {
+            Transport::Udp { peer, .. } => Some(SourceFilter::new(
+                peer.map_or(SourceRule::FirstHeartbeat, SourceRule::Fixed),
+                self.config.target_system,
+                self.config
+                    .signing
+                    .as_ref()
+                    .is_some_and(Signing::refuses_unsigned),
+            )),
+            _ => None,
+        };
+        let foreign_before = self.status.foreign_source;
+        self.status.peer = transport.peer();
         let mut heartbeat = interval(self.config.heartbeat_period);
         heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let mut tick = interval(Duration::from_millis(100));
@@ -334,11 +357,43 @@ impl LinkActor {
         loop {
             tokio::select! {
                 r = transport.read(&mut read_buf) => match r {
-                    Ok(0) => return Ended::Lost("peer closed the stream".into()),
-                    Ok(n) => {
-                        if self.take_bytes(&read_buf[..n]) {
+                    Ok(Received::Stream(0)) => return Ended::Lost("peer closed the stream".into()),
+                    Ok(Received::RefusedConnection(from)) => {
+                        self.status.refused_connections += 1;
+                        eprintln!(
+                            "nfft: link: refused a second connection from {from} to {}: the vehicle at {} is served",
+                            self.config.address,
+                            transport.peer().map_or("?".into(), |p| p.to_string())
+                        );
+                    }
+                    Ok(received) => {
+                        let (n, verdict) = match (received, sources.as_mut()) {
+                            (Received::Datagram(n, from), Some(f)) => (n, f.admit(from, &read_buf[..n])),
+                            (Received::Datagram(n, _) | Received::Stream(n), _) => (n, Verdict::Accept),
+                            (Received::RefusedConnection(_), _) => unreachable!("matched above"),
+                        };
+                        if verdict == Verdict::Foreign {
+                            self.status.foreign_source =
+                                foreign_before + sources.as_ref().map_or(0, SourceFilter::foreign);
+                            continue;
+                        }
+                        if let Verdict::Locked { peer } = verdict {
+                            transport.set_peer(Some(peer));
+                        }
+                        let saw_heartbeat = self.take_bytes(&read_buf[..n]);
+                        if saw_heartbeat {
                             last_vehicle_heartbeat = Instant::now();
                             *backoff = self.config.backoff_initial;
+                        }
+                        if let Verdict::Locked { peer } = verdict {
+                            if saw_heartbeat {
+                                self.locked_on(peer);
+                            } else if let Some(f) = sources.as_mut() {
+                                // The probe passed a HEARTBEAT our decoder refused (its signature).
+                                f.unlock();
+                                transport.set_peer(None);
+                                self.status.foreign_source = foreign_before + f.foreign();
+                            }
                         }
                         if let Some(text) = self.restore_text.take() {
                             tracing::warn!("{text}");
@@ -437,9 +492,25 @@ impl LinkActor {
         saw_heartbeat
     }
 
+    /// udpin found its vehicle: say so when it is not where it was before the loss.
+    fn locked_on(&mut self, peer: std::net::SocketAddr) {
+        self.status.peer = Some(peer);
+        match self.last_peer.replace(peer) {
+            Some(old) if old != peer => {
+                self.status.peer_switches += 1;
+                // No tracing subscriber is installed: an operator must see this, so stderr.
+                eprintln!(
+                    "nfft: link: the vehicle now talks from {peer}, no longer from {old} (it went quiet and the link was lost first)"
+                );
+            }
+            _ => tracing::info!("link: vehicle at {peer}"),
+        }
+        self.publish();
+    }
+
     async fn write(
         &mut self,
-        transport: &mut super::transport::Transport,
+        transport: &mut Transport,
         message: &MavMessage,
     ) -> std::io::Result<()> {
         let bytes = self.encoder.encode(message);

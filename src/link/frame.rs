@@ -105,6 +105,11 @@ impl Signing {
         }
     }
 
+    /// Unsigned frames are refused (signing on without `--allow-unsigned`).
+    pub fn refuses_unsigned(&self) -> bool {
+        !self.allow_unsigned
+    }
+
     /// The key MAVProxy's `signing setup PASSPHRASE` and Mission Planner derive: SHA-256 of
     /// the passphrase.
     pub fn key_from_passphrase(passphrase: &str) -> [u8; 32] {
@@ -120,6 +125,8 @@ pub struct Frame {
     pub message: MavMessage,
     raw: [u8; MAX_FRAME_LEN],
     raw_len: usize,
+    /// It carried a signature (checked, unless it came from a [`FrameDecoder::probe`]).
+    pub signed: bool,
 }
 
 impl Frame {
@@ -140,6 +147,8 @@ pub struct FrameDecoder {
     counters: FrameCounters,
     scratch: Box<MAVLinkV2MessageRaw>,
     signing: Option<Signing>,
+    /// Accept signed frames without checking their signature (a probe only: see `source.rs`).
+    signatures_unchecked: bool,
 }
 
 impl Default for FrameDecoder {
@@ -159,6 +168,17 @@ impl FrameDecoder {
             counters: FrameCounters::default(),
             scratch: Box::new(MAVLinkV2MessageRaw::new()),
             signing: None,
+            signatures_unchecked: false,
+        }
+    }
+
+    /// A decoder that only asks whether bytes hold a well-formed frame: signed frames pass
+    /// unverified. Verifying here would spend the frame's signing timestamp, and the link's own
+    /// decoder, which does verify, would then refuse the same frame as a replay.
+    pub fn probe(accept_system: Option<u8>) -> Self {
+        Self {
+            signatures_unchecked: true,
+            ..Self::new(accept_system)
         }
     }
 
@@ -252,10 +272,21 @@ impl FrameDecoder {
             if MavMessage::extra_crc(msgid) == 0
                 && MavMessage::default_message_from_id(msgid).is_none()
             {
-                // Without CRC_EXTRA the frame cannot be checked; trust its length and step over
-                // it, as pymavlink does with messages outside its dialect.
-                self.counters.unknown_messages += 1;
-                self.start += total;
+                // Without CRC_EXTRA the frame cannot be checked. Its length is trusted, as
+                // pymavlink steps over messages outside its dialect, only where the next frame
+                // starts right after it (or the bytes end there): a start byte inside garbage
+                // or a corrupted frame is mostly followed by an unknown id, and trusting its
+                // length would swallow the good frames behind it unseen.
+                let boundary = avail
+                    .get(total)
+                    .is_none_or(|b| *b == STX_V2 || *b == STX_V1);
+                if boundary {
+                    self.counters.unknown_messages += 1;
+                    self.start += total;
+                } else {
+                    self.counters.garbage_bytes += 1;
+                    self.start += 1;
+                }
                 continue;
             }
             if !raw.has_valid_crc::<MavMessage>() {
@@ -265,6 +296,7 @@ impl FrameDecoder {
             }
             self.start += total;
             match &self.signing {
+                _ if self.signatures_unchecked => {}
                 None if signature_len != 0 => {
                     self.counters.signed_rejected += 1;
                     continue;
@@ -309,6 +341,7 @@ impl FrameDecoder {
                 message,
                 raw: [0; MAX_FRAME_LEN],
                 raw_len: total,
+                signed: signature_len != 0,
             };
             frame.raw[..total].copy_from_slice(&raw.as_slice()[..total]);
             return Some(frame);
@@ -423,6 +456,26 @@ mod tests {
         assert!(dec.next_frame().is_some());
         assert_eq!(dec.counters().unknown_messages, 1);
         assert_eq!(dec.counters().frames_ok, 1);
+    }
+
+    /// A start byte in junk, followed by an unknown message id and a long length, must not
+    /// swallow the good frames behind it.
+    #[test]
+    fn a_false_start_with_an_unknown_id_swallows_nothing() {
+        let mut enc = FrameEncoder::new(1, 1);
+        let mut bytes = vec![STX_V2, 200, 0, 0, 0, 1, 1, 0xCD, 0xAB, 0x7F];
+        let good = 20;
+        for _ in 0..good {
+            bytes.extend_from_slice(enc.encode(&heartbeat()));
+        }
+        let mut dec = FrameDecoder::new(Some(1));
+        dec.push(&bytes);
+        let mut n = 0;
+        while dec.next_frame().is_some() {
+            n += 1;
+        }
+        assert_eq!(n, good, "{:?}", dec.counters());
+        assert_eq!(dec.counters().unknown_messages, 0);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! MAVLink links: connection strings, transports, framing, the link task (heartbeat out,
-//! heartbeat watchdog, reconnect with backoff), the .tlog writer and the PARAM client.
+//! heartbeat watchdog, reconnect with backoff), which sources are the vehicle, the .tlog
+//! writer and the PARAM client.
 //!
 //! The mavlink crate is used for its dialect and frame layout only; everything the rest of the
 //! program sees is our own [`LinkHandle`], so the crate's coming async redesign stays here.
@@ -10,6 +11,7 @@ pub mod frame;
 pub mod messages;
 pub mod params;
 pub mod preflight;
+pub mod source;
 pub mod tlog;
 pub mod tlog_writer;
 pub mod transport;

@@ -1,5 +1,6 @@
 //! Byte transports under the link: one enum over UDP, TCP and serial, opened from a
-//! [`LinkAddress`]. They move bytes only; framing is `frame.rs`'s job.
+//! [`LinkAddress`]. They move bytes only; framing is `frame.rs`'s job, and which UDP sources
+//! are the vehicle is `source.rs`'s.
 
 use std::io;
 use std::net::SocketAddr;
@@ -13,12 +14,29 @@ use super::address::LinkAddress;
 pub enum Transport {
     Udp {
         socket: UdpSocket,
-        /// udpout: fixed. udpin: the sender of the latest datagram (MAVProxy's behaviour).
+        /// udpout: fixed. udpin: the source the link locked on (`source.rs`), none before.
         peer: Option<SocketAddr>,
-        follow_sender: bool,
     },
     Tcp(TcpStream),
+    /// tcpin keeps its listener so that a second client is accepted and closed at once, and
+    /// counted, rather than left queued in the backlog (or refused by the kernel unseen).
+    TcpIn {
+        stream: TcpStream,
+        listener: TcpListener,
+        peer: SocketAddr,
+    },
     Serial(tokio_serial::SerialStream),
+}
+
+/// What one read gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Received {
+    /// Bytes from a stream (TCP, serial): connection-bound, nobody else can put bytes in it.
+    Stream(usize),
+    /// One datagram and who sent it; the source filter decides whether it is the vehicle's.
+    Datagram(usize, SocketAddr),
+    /// tcpin: another client connected while the peer is served; closed at once.
+    RefusedConnection(SocketAddr),
 }
 
 impl Transport {
@@ -28,7 +46,6 @@ impl Transport {
             LinkAddress::UdpIn(addr) => Ok(Transport::Udp {
                 socket: UdpSocket::bind(addr).await?,
                 peer: None,
-                follow_sender: true,
             }),
             LinkAddress::UdpOut(host_port) => {
                 let peer = tokio::net::lookup_host(host_port.as_str())
@@ -43,7 +60,6 @@ impl Transport {
                 Ok(Transport::Udp {
                     socket: UdpSocket::bind(local).await?,
                     peer: Some(peer),
-                    follow_sender: false,
                 })
             }
             LinkAddress::TcpOut(host_port) => {
@@ -54,9 +70,13 @@ impl Transport {
             }
             LinkAddress::TcpIn(addr) => {
                 let listener = TcpListener::bind(addr).await?;
-                let (stream, _) = listener.accept().await?;
+                let (stream, peer) = listener.accept().await?;
                 stream.set_nodelay(true)?;
-                Ok(Transport::Tcp(stream))
+                Ok(Transport::TcpIn {
+                    stream,
+                    listener,
+                    peer,
+                })
             }
             LinkAddress::Serial { path, baud } => {
                 let port = tokio_serial::new(path, *baud)
@@ -71,26 +91,55 @@ impl Transport {
         }
     }
 
-    /// Reads some bytes. `Ok(0)` means the stream ended (TCP closed, serial unplugged).
+    /// Reads some bytes. `Stream(0)` means the stream ended (TCP closed, serial unplugged).
     /// Cancel-safe, so it can sit in a `select!`.
-    pub async fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+    pub async fn read(&mut self, buf: &mut [u8]) -> io::Result<Received> {
         match self {
-            Transport::Udp {
-                socket,
-                peer,
-                follow_sender,
-            } => loop {
+            Transport::Udp { socket, .. } => loop {
                 let (n, from) = socket.recv_from(buf).await?;
-                if *follow_sender {
-                    *peer = Some(from);
-                }
-                // A zero-length datagram is not end of stream.
+                // A zero-length datagram is not end of stream, and carries nothing to frame.
                 if n > 0 {
-                    return Ok(n);
+                    return Ok(Received::Datagram(n, from));
                 }
             },
-            Transport::Tcp(s) => s.read(buf).await,
-            Transport::Serial(s) => s.read(buf).await,
+            Transport::Tcp(s) => s.read(buf).await.map(Received::Stream),
+            Transport::TcpIn {
+                stream, listener, ..
+            } => loop {
+                tokio::select! {
+                    r = stream.read(buf) => return r.map(Received::Stream),
+                    a = listener.accept() => match a {
+                        // Dropping the stream closes it: one vehicle per link.
+                        Ok((_, from)) => return Ok(Received::RefusedConnection(from)),
+                        // A failed accept (the client gave up, no file descriptors left) is the
+                        // stranger's problem, not the served link's.
+                        // Paused a little, as a persistent error (EMFILE) comes back at once;
+                        // the peer's bytes wait in the socket meanwhile.
+                        Err(e) => {
+                            tracing::debug!("link: accept: {e}");
+                            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+                        }
+                    }
+                }
+            },
+            Transport::Serial(s) => s.read(buf).await.map(Received::Stream),
+        }
+    }
+
+    /// The address datagrams go to, or the connected client (none for serial and tcpout).
+    pub fn peer(&self) -> Option<SocketAddr> {
+        match self {
+            Transport::Udp { peer, .. } => *peer,
+            Transport::TcpIn { peer, .. } => Some(*peer),
+            Transport::Tcp(s) => s.peer_addr().ok(),
+            Transport::Serial(_) => None,
+        }
+    }
+
+    /// udpin: send to the source the link locked on from now on.
+    pub fn set_peer(&mut self, to: Option<SocketAddr>) {
+        if let Transport::Udp { peer, .. } = self {
+            *peer = to;
         }
     }
 
@@ -105,7 +154,9 @@ impl Transport {
                 }
                 None => Ok(false),
             },
-            Transport::Tcp(s) => s.write_all(bytes).await.map(|_| true),
+            Transport::Tcp(s) | Transport::TcpIn { stream: s, .. } => {
+                s.write_all(bytes).await.map(|_| true)
+            }
             Transport::Serial(s) => s.write_all(bytes).await.map(|_| true),
         }
     }

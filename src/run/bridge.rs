@@ -37,7 +37,9 @@ use crate::estimate::nfft::Estimate;
 use crate::link::messages::statustext;
 use crate::link::{self, LinkConfig, LinkHandle, LinkState, LinkStatus, VehicleRequirements};
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
-use crate::telemetry::{spawn_telemetry, Sample, SampleData, TelemetryConfig, TelemetryHealth};
+use crate::telemetry::{
+    spawn_telemetry, IngestCounters, Sample, SampleData, TelemetryConfig, TelemetryHealth,
+};
 
 pub struct BridgeConfig {
     pub link: LinkConfig,
@@ -114,7 +116,10 @@ pub struct BridgeReport {
     pub allocation_timeouts: u64,
     pub uplink: UplinkStats,
     pub link: LinkStatus,
+    /// The latest session's telemetry.
     pub telemetry: TelemetryHealth,
+    /// The telemetry counters of every session so far (each session's ingest starts at 0).
+    pub telemetry_total: IngestCounters,
     /// What the bridge said about its own state, in order (`run::announce`).
     pub notes: Vec<Note>,
     /// One per session that became ready.
@@ -139,6 +144,8 @@ struct Carried {
     ready: Vec<Ready>,
     link: LinkStatus,
     telemetry: TelemetryHealth,
+    /// The counters of the sessions that ended.
+    telemetry_ended: IngestCounters,
 }
 
 /// Why a session ended.
@@ -183,6 +190,7 @@ pub async fn run_bridge_logged(
         ready: Vec::new(),
         link: LinkStatus::default(),
         telemetry: TelemetryHealth::default(),
+        telemetry_ended: IngestCounters::default(),
     };
     let mut session = 0u32;
     let outcome: anyhow::Result<()> = loop {
@@ -250,6 +258,8 @@ pub async fn run_bridge_logged(
         }
         session += 1;
     };
+    // The link's latest counters, also when no session ever started.
+    carried.link = link.status().borrow().clone();
     let r = carried.report(&announcer);
     report_tx.send_replace(r.clone());
     drop(link);
@@ -259,14 +269,18 @@ pub async fn run_bridge_logged(
 
 impl Carried {
     fn report(&self, announcer: &Announcer) -> BridgeReport {
-        build_report(
+        let mut r = build_report(
             &self.estimator,
             &self.uplink.report,
             &self.link,
             &self.telemetry,
+            &IngestCounters::default(),
             announcer,
             &self.ready,
-        )
+        );
+        // Every session has ended by now, the latest included.
+        r.telemetry_total = self.telemetry_ended;
+        r
     }
 }
 
@@ -275,6 +289,7 @@ fn build_report(
     u: &UplinkReport,
     l: &LinkStatus,
     t: &TelemetryHealth,
+    t_ended: &IngestCounters,
     announcer: &Announcer,
     ready: &[Ready],
 ) -> BridgeReport {
@@ -289,6 +304,7 @@ fn build_report(
         uplink: u.stats,
         link: l.clone(),
         telemetry: t.clone(),
+        telemetry_total: t_ended.plus(&t.counters),
         notes: announcer.notes().to_vec(),
         ready: ready.to_vec(),
     }
@@ -323,6 +339,7 @@ async fn run_session(
     let telemetry = TelemetryConfig {
         target_system: target,
         target_component: set_up.vehicle_component,
+        limits: set_up.sample_limits(),
         ..cfg.telemetry.clone()
     };
     // A fresh telemetry task requests the streams again: a rebooted vehicle forgot them.
@@ -473,6 +490,7 @@ async fn run_session(
             &up_report_rx.borrow(),
             &status,
             &telemetry_health.borrow(),
+            &carried.telemetry_ended,
             announcer,
             &carried.ready,
         );
@@ -503,6 +521,7 @@ async fn run_session(
     };
     carried.link = link.status().borrow().clone();
     carried.telemetry = telemetry_health.borrow().clone();
+    carried.telemetry_ended = carried.telemetry_ended.plus(&carried.telemetry.counters);
     end
 }
 

@@ -7,6 +7,7 @@ pub mod bridge;
 pub mod estimate_log;
 pub mod estimate_plots;
 pub mod events;
+pub mod link_summary;
 pub mod pipeline;
 pub mod replay;
 pub mod startup;

@@ -18,7 +18,7 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use crate::estimate::config::EstimatorConfig;
 use crate::link::tlog::{Tlog, TlogError};
 use crate::model::{Vehicle, MAX_MOTORS};
-use crate::telemetry::{StreamMonitor, TelemetryIngest, ALL_STREAMS};
+use crate::telemetry::{MotorPwmRange, SampleLimits, StreamMonitor, TelemetryIngest, ALL_STREAMS};
 
 use super::estimate_log::{EstimateLogRow, RowRecorder};
 use super::events::IdentificationEvent;
@@ -178,7 +178,18 @@ pub fn replay_with(
             mismatches,
         });
     }
-    let fresh_ingest = || TelemetryIngest::new(StreamMonitor::new(&ALL_STREAMS, 0, 1_000_000));
+    // Motor outputs outside the vehicle file's MOT_PWM range are refused, as live.
+    let chain = vehicle.output_chain();
+    let servos: Vec<u8> = vehicle.rotors().iter().map(|r| r.motor).collect();
+    let limits = SampleLimits {
+        motor_pwm: Some(MotorPwmRange::new(
+            chain.pwm_min_us as f32,
+            chain.pwm_max_us as f32,
+            &servos,
+        )),
+    };
+    let fresh_ingest =
+        || TelemetryIngest::with_limits(StreamMonitor::new(&ALL_STREAMS, 0, 1_000_000), limits);
     let mut pipeline = Pipeline::new(vehicle, est.clone(), cfg)?;
     let mut ingest = fresh_ingest();
     let m = vehicle.motor_count();

@@ -21,7 +21,9 @@ use crate::link::{
     self, messages, preflight, LinkConfig, LinkError, LinkHandle, LinkState, LinkStatus,
     OutputParams, ParamReadout, ParamTarget, PreflightFailure, VehicleRequirements,
 };
-use crate::telemetry::{spawn_telemetry, Sample, TelemetryConfig, TelemetryHealth};
+use crate::telemetry::{
+    spawn_telemetry, MotorPwmRange, Sample, SampleLimits, TelemetryConfig, TelemetryHealth,
+};
 
 /// What the bridge waits for before it acts, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -119,6 +121,7 @@ pub async fn connect_and_check(config: StartupConfig) -> Result<ConnectedVehicle
     let telemetry = TelemetryConfig {
         target_system: config.link.target_system,
         target_component: set_up.vehicle_component,
+        limits: set_up.sample_limits(),
         ..config.telemetry
     };
     let (telemetry_health, telemetry_task) = spawn_telemetry(&link, telemetry, tx);
@@ -141,6 +144,19 @@ pub struct SetUp {
     pub params: ParamReadout,
     pub output: OutputParams,
     pub vehicle_component: u8,
+}
+
+impl SetUp {
+    /// What telemetry may carry on this vehicle: its motor outputs within its MOT_PWM_MIN/MAX.
+    pub fn sample_limits(&self) -> SampleLimits {
+        SampleLimits {
+            motor_pwm: Some(MotorPwmRange::new(
+                self.output.pwm_min_us,
+                self.output.pwm_max_us,
+                &self.output.motor_servos,
+            )),
+        }
+    }
 }
 
 /// Waits on a running link for the vehicle to be set up: its HEARTBEAT, its parameters, the

@@ -164,7 +164,8 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
                 m.rollspeed,
                 m.pitchspeed,
                 m.yawspeed,
-            ]) {
+            ]) || !euler_in_range(m.roll, m.pitch, m.yaw)
+            {
                 return None;
             }
             (
@@ -232,6 +233,18 @@ pub fn decode(message: &MavMessage) -> Option<RawSample> {
         _ => return None,
     };
     Some(RawSample { time, data })
+}
+
+/// ArduPilot reports roll and yaw in −π..π and pitch in −π/2..π/2 (AP_AHRS's Euler angles,
+/// GCS_MAVLINK::send_attitude); a yaw in 0..2π, as other autopilots send, is allowed too. An
+/// angle outside is no attitude at all (nalgebra would wrap it into a plausible one).
+fn euler_in_range(roll: f32, pitch: f32, yaw: f32) -> bool {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    // A few µrad of slack for the float rounding of ±π.
+    const SLACK: f32 = 1e-3;
+    roll.abs() <= PI + SLACK
+        && pitch.abs() <= FRAC_PI_2 + SLACK
+        && (-PI - SLACK..=2.0 * PI + SLACK).contains(&yaw)
 }
 
 fn milli_units(acc_mg: [i16; 3], gyro_mradps: [i16; 3], source: ImuSource) -> ImuSample {
@@ -362,5 +375,29 @@ mod tests {
             ..ATTITUDE_DATA::DEFAULT
         }))
         .is_none());
+        for (roll, pitch, yaw) in [
+            (4.0, 0.0, 0.0),
+            (0.0, 1.6, 0.0),
+            (0.0, 0.0, -3.2),
+            (0.0, 0.0, 6.4),
+        ] {
+            assert!(
+                decode(&MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    roll,
+                    pitch,
+                    yaw,
+                    ..ATTITUDE_DATA::DEFAULT
+                }))
+                .is_none(),
+                "{roll} {pitch} {yaw}"
+            );
+        }
+        assert!(decode(&MavMessage::ATTITUDE(ATTITUDE_DATA {
+            roll: -3.14159,
+            pitch: 1.5707,
+            yaw: 6.28,
+            ..ATTITUDE_DATA::DEFAULT
+        }))
+        .is_some());
     }
 }

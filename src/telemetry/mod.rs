@@ -4,6 +4,7 @@
 pub mod clock;
 pub mod decode;
 pub mod ingest;
+pub mod plausible;
 pub mod rate;
 pub mod request;
 pub mod streams;
@@ -15,6 +16,7 @@ pub use decode::{
     PositionSample, RawSample, SampleData, ServoSample,
 };
 pub use ingest::{IngestCounters, Sample, TelemetryIngest};
+pub use plausible::{MotorPwmRange, SampleLimits};
 pub use rate::{RateMonitor, SlowStream};
 pub use request::{request_streams, RequestError, RequestTarget, StreamGrant};
 pub use streams::{interval_us, Stream, StreamHealth, StreamMonitor, StreamProblem, ALL_STREAMS};

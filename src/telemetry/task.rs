@@ -9,6 +9,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 use super::ingest::{IngestCounters, Sample, TelemetryIngest};
+use super::plausible::SampleLimits;
 use super::rate::{RateMonitor, SlowStream};
 use super::request::{request_streams, RequestTarget, StreamGrant};
 use super::streams::{Stream, StreamMonitor, StreamProblem};
@@ -27,6 +28,9 @@ pub struct TelemetryConfig {
     pub ack_tries: u32,
     /// Send SET_MESSAGE_INTERVAL on each connect (off for a peer that streams by itself).
     pub request_streams: bool,
+    /// What a sample may carry; the bridge adds the vehicle's motor PWM range once its
+    /// parameters are read.
+    pub limits: SampleLimits,
 }
 
 impl Default for TelemetryConfig {
@@ -40,6 +44,7 @@ impl Default for TelemetryConfig {
             ack_timeout: Duration::from_millis(500),
             ack_tries: 3,
             request_streams: true,
+            limits: SampleLimits::default(),
         }
     }
 }
@@ -79,11 +84,14 @@ async fn run(
 ) {
     let mut inbound = link.subscribe();
     let mut status = link.status();
-    let mut ingest = TelemetryIngest::new(StreamMonitor::new(
-        &config.streams,
-        unix_time_us(),
-        config.stale_after.as_micros() as u64,
-    ));
+    let mut ingest = TelemetryIngest::with_limits(
+        StreamMonitor::new(
+            &config.streams,
+            unix_time_us(),
+            config.stale_after.as_micros() as u64,
+        ),
+        config.limits,
+    );
     let mut lagged = 0u64;
     let mut rates = RateMonitor::default();
     let mut tick = tokio::time::interval(Duration::from_millis(100));

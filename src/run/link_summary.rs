@@ -1,0 +1,81 @@
+//! The link's counters as the words `nfft run` ends with: what came in, what was refused and
+//! why, and what went out. Every rejection the link and the telemetry count is named, so a
+//! link that someone else also talks on shows in the summary.
+
+use crate::link::LinkStatus;
+use crate::telemetry::IngestCounters;
+
+/// One line, e.g. "link: 5210 frames ok, 0 garbage bytes, 3 bad CRC, ...".
+pub fn describe(link: &LinkStatus, telemetry: &IngestCounters) -> String {
+    let c = &link.counters;
+    let mut parts = vec![
+        format!("{} frames ok", c.frames_ok),
+        format!("{} garbage bytes", c.garbage_bytes),
+        format!("{} bad CRC", c.crc_errors),
+        format!("{} from other systems", c.foreign_system),
+        format!("{} datagrams from other sources", link.foreign_source),
+        format!(
+            "{} telemetry messages out of range or NaN dropped",
+            telemetry.rejected_values
+        ),
+        format!("{} unsigned refused", c.unsigned_rejected),
+        format!("{} bad signatures", c.bad_signatures),
+        format!("{} frames sent", link.frames_sent),
+        format!("{} unsent", link.frames_unsent),
+    ];
+    // Rare ones only when they happened, to keep the line short.
+    let rare = [
+        (c.unknown_messages, "unknown message ids"),
+        (c.parse_errors, "undecodable payloads"),
+        (c.mavlink1_frames, "MAVLink 1 frames"),
+        (c.unsupported_flags, "with unknown flags"),
+        (c.signed_rejected, "signed while signing is off"),
+        (link.refused_connections, "second connections refused"),
+        (u64::from(link.peer_switches), "peer changes"),
+    ];
+    parts.extend(
+        rare.iter()
+            .filter(|(n, _)| *n > 0)
+            .map(|(n, what)| format!("{n} {what}")),
+    );
+    let peer = link
+        .peer
+        .map(|p| format!(" (vehicle at {p})"))
+        .unwrap_or_default();
+    format!("link{peer}: {}", parts.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_every_counter_in_words() {
+        let mut link = LinkStatus::default();
+        link.counters.frames_ok = 10;
+        link.counters.crc_errors = 2;
+        link.counters.parse_errors = 4;
+        link.foreign_source = 7;
+        link.frames_sent = 3;
+        link.peer = Some("127.0.0.1:5760".parse().unwrap());
+        let t = IngestCounters {
+            rejected_values: 5,
+            ..Default::default()
+        };
+        let s = describe(&link, &t);
+        assert!(
+            s.starts_with("link (vehicle at 127.0.0.1:5760): 10 frames ok"),
+            "{s}"
+        );
+        for part in [
+            "2 bad CRC",
+            "7 datagrams from other sources",
+            "5 telemetry messages out of range or NaN dropped",
+            "3 frames sent",
+            "4 undecodable payloads",
+        ] {
+            assert!(s.contains(part), "{part} missing: {s}");
+        }
+        assert!(!s.contains("MAVLink 1") && !s.contains('{'), "{s}");
+    }
+}
