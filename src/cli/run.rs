@@ -200,7 +200,14 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
     );
     eprintln!(
         "nfft run: {}",
-        crate::run::link_summary::describe(&report.link, &report.telemetry_total)
+        crate::run::link_summary::describe(
+            &report.link,
+            &report.telemetry_total,
+            crate::run::link_summary::Unused {
+                lagged: report.telemetry_lagged_total,
+                stale: report.stale_samples,
+            }
+        )
     );
     Ok(())
 }

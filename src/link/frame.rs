@@ -274,13 +274,17 @@ impl FrameDecoder {
             {
                 // Without CRC_EXTRA the frame cannot be checked. Its length is trusted, as
                 // pymavlink steps over messages outside its dialect, only where the next frame
-                // starts right after it (or the bytes end there): a start byte inside garbage
-                // or a corrupted frame is mostly followed by an unknown id, and trusting its
-                // length would swallow the good frames behind it unseen.
+                // starts right after it (or the bytes end there) and it names the system we
+                // listen to: a start byte inside garbage or a corrupted frame is mostly
+                // followed by an unknown id, and trusting its length would swallow the good
+                // frames behind it unseen.
                 let boundary = avail
                     .get(total)
                     .is_none_or(|b| *b == STX_V2 || *b == STX_V1);
-                if boundary {
+                let ours = self
+                    .accept_system
+                    .is_none_or(|s| u32::from(s) == self.scratch.system_id());
+                if boundary && ours {
                     self.counters.unknown_messages += 1;
                     self.start += total;
                 } else {

@@ -27,6 +27,7 @@ use super::announce::{Announcer, Note};
 use super::estimate_log::{EstimateLogHandle, RowRecorder};
 use super::events::{EventKind, IdentificationEvent};
 use super::pipeline::{MixerCommand, Pipeline, PipelineConfig};
+use super::reboot_watch::{RebootWatch, Stamp};
 use super::startup::{bound_text, deadline, wait_set_up, ReadyStep, SetUp, StartupError};
 use super::uplink_clock::UplinkClock;
 use crate::channel::message::AckStatus;
@@ -71,10 +72,6 @@ const TELEMETRY_SILENCE: Duration = Duration::from_millis(2500);
 /// another before TELEMETRY_SILENCE.
 const HEARTBEAT_AFTER_QUIET: Duration = Duration::from_secs(1);
 
-/// A telemetry stamp this far behind the latest one means the vehicle's clock restarted: it
-/// rebooted. Streams interleave by a few ms, never by this much.
-const REBOOT_STEP_BACK_US: u64 = 1_000_000;
-
 /// A failed motor isolated: its shaped η̂ at 0 with every other at 1 (eq. 24).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Isolation {
@@ -114,12 +111,17 @@ pub struct BridgeReport {
     pub mixers_computed: u64,
     /// Allocation solves that ran out of the flight's budget; the last good table stayed.
     pub allocation_timeouts: u64,
+    /// Telemetry samples far behind the vehicle's clock (replayed or corrupted), dropped
+    /// before the estimator; a clock that stays back is a reboot instead.
+    pub stale_samples: u64,
     pub uplink: UplinkStats,
     pub link: LinkStatus,
     /// The latest session's telemetry.
     pub telemetry: TelemetryHealth,
     /// The telemetry counters of every session so far (each session's ingest starts at 0).
     pub telemetry_total: IngestCounters,
+    /// Frames the telemetry tasks of every session missed because they fell behind the link.
+    pub telemetry_lagged_total: u64,
     /// What the bridge said about its own state, in order (`run::announce`).
     pub notes: Vec<Note>,
     /// One per session that became ready.
@@ -146,6 +148,7 @@ struct Carried {
     telemetry: TelemetryHealth,
     /// The counters of the sessions that ended.
     telemetry_ended: IngestCounters,
+    lagged_ended: u64,
 }
 
 /// Why a session ended.
@@ -191,6 +194,7 @@ pub async fn run_bridge_logged(
         link: LinkStatus::default(),
         telemetry: TelemetryHealth::default(),
         telemetry_ended: IngestCounters::default(),
+        lagged_ended: 0,
     };
     let mut session = 0u32;
     let outcome: anyhow::Result<()> = loop {
@@ -274,12 +278,13 @@ impl Carried {
             &self.uplink.report,
             &self.link,
             &self.telemetry,
-            &IngestCounters::default(),
+            &(IngestCounters::default(), 0),
             announcer,
             &self.ready,
         );
         // Every session has ended by now, the latest included.
         r.telemetry_total = self.telemetry_ended;
+        r.telemetry_lagged_total = self.lagged_ended;
         r
     }
 }
@@ -289,7 +294,7 @@ fn build_report(
     u: &UplinkReport,
     l: &LinkStatus,
     t: &TelemetryHealth,
-    t_ended: &IngestCounters,
+    t_ended: &(IngestCounters, u64),
     announcer: &Announcer,
     ready: &[Ready],
 ) -> BridgeReport {
@@ -301,10 +306,12 @@ fn build_report(
         estimates: e.estimates,
         mixers_computed: e.mixers,
         allocation_timeouts: e.allocation_timeouts,
+        stale_samples: e.stale_samples,
         uplink: u.stats,
         link: l.clone(),
         telemetry: t.clone(),
-        telemetry_total: t_ended.plus(&t.counters),
+        telemetry_total: t_ended.0.plus(&t.counters),
+        telemetry_lagged_total: t_ended.1 + t.lagged_frames,
         notes: announcer.notes().to_vec(),
         ready: ready.to_vec(),
     }
@@ -490,7 +497,7 @@ async fn run_session(
             &up_report_rx.borrow(),
             &status,
             &telemetry_health.borrow(),
-            &carried.telemetry_ended,
+            &(carried.telemetry_ended, carried.lagged_ended),
             announcer,
             &carried.ready,
         );
@@ -522,6 +529,7 @@ async fn run_session(
     carried.link = link.status().borrow().clone();
     carried.telemetry = telemetry_health.borrow().clone();
     carried.telemetry_ended = carried.telemetry_ended.plus(&carried.telemetry.counters);
+    carried.lagged_ended += carried.telemetry.lagged_frames;
     end
 }
 
@@ -577,6 +585,8 @@ struct EstimatorReport {
     estimates: u64,
     mixers: u64,
     allocation_timeouts: u64,
+    /// Timed samples far behind the vehicle's clock, dropped (`run::reboot_watch`).
+    stale_samples: u64,
 }
 
 fn isolated_motor(e: &Estimate) -> Option<usize> {
@@ -601,7 +611,7 @@ async fn estimator_task(
 ) -> EstimatorReport {
     // The session's counts and events add to the bridge's so far.
     let mut report = report_tx.borrow().clone();
-    let mut latest_us: Option<u64> = None;
+    let mut clock = RebootWatch::default();
     let mut new_events = Vec::new();
     let mut isolated: Option<usize> = None;
     let mut last_publish = Instant::now();
@@ -612,13 +622,19 @@ async fn estimator_task(
         // run on by the host clock, so they say nothing of the vehicle's clock or streams.
         let timed = !matches!(s.data, SampleData::Heartbeat(_) | SampleData::Esc(_));
         if timed {
-            if let Some(last) = latest_us.filter(|l| s.time_boot_us + REBOOT_STEP_BACK_US < *l) {
-                // This estimator's state belongs to the vehicle before its reboot.
-                let _ = reboot_tx.send(Some((last / 1000, s.time_boot_us / 1000)));
-                break;
+            match clock.observe(s.time_boot_us) {
+                Stamp::Fresh => {}
+                Stamp::Stale => {
+                    report.stale_samples += 1;
+                    continue;
+                }
+                Stamp::Rebooted { from_us, to_us } => {
+                    // This estimator's state belongs to the vehicle before its reboot.
+                    let _ = reboot_tx.send(Some((from_us / 1000, to_us / 1000)));
+                    break;
+                }
             }
-            let latest = latest_us.map_or(s.time_boot_us, |l| l.max(s.time_boot_us));
-            latest_us = Some(latest);
+            let latest = clock.latest_us().unwrap_or(s.time_boot_us);
             seen_tx.send_if_modified(|ms| {
                 let changed = *ms != latest / 1000;
                 *ms = latest / 1000;

@@ -6,7 +6,17 @@ use crate::link::LinkStatus;
 use crate::telemetry::IngestCounters;
 
 /// One line, e.g. "link: 5210 frames ok, 0 garbage bytes, 3 bad CRC, ...".
-pub fn describe(link: &LinkStatus, telemetry: &IngestCounters) -> String {
+/// What telemetry did not pass on, beyond its own counters.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Unused {
+    /// Frames the telemetry missed because it fell behind the link (not checked, not used;
+    /// the estimator ran on fewer samples).
+    pub lagged: u64,
+    /// Samples far behind the vehicle's clock (replayed, or corrupted with a good CRC).
+    pub stale: u64,
+}
+
+pub fn describe(link: &LinkStatus, telemetry: &IngestCounters, unused: Unused) -> String {
     let c = &link.counters;
     let mut parts = vec![
         format!("{} frames ok", c.frames_ok),
@@ -30,6 +40,8 @@ pub fn describe(link: &LinkStatus, telemetry: &IngestCounters) -> String {
         (c.mavlink1_frames, "MAVLink 1 frames"),
         (c.unsupported_flags, "with unknown flags"),
         (c.signed_rejected, "signed while signing is off"),
+        (unused.lagged, "frames telemetry fell behind on"),
+        (unused.stale, "samples behind the vehicle's clock dropped"),
         (link.refused_connections, "second connections refused"),
         (u64::from(link.peer_switches), "peer changes"),
     ];
@@ -62,7 +74,7 @@ mod tests {
             rejected_values: 5,
             ..Default::default()
         };
-        let s = describe(&link, &t);
+        let s = describe(&link, &t, Unused::default());
         assert!(
             s.starts_with("link (vehicle at 127.0.0.1:5760): 10 frames ok"),
             "{s}"
@@ -77,5 +89,18 @@ mod tests {
             assert!(s.contains(part), "{part} missing: {s}");
         }
         assert!(!s.contains("MAVLink 1") && !s.contains('{'), "{s}");
+        let more = describe(
+            &link,
+            &t,
+            Unused {
+                lagged: 9,
+                stale: 4,
+            },
+        );
+        assert!(more.contains("9 frames telemetry fell behind on"), "{more}");
+        assert!(
+            more.contains("4 samples behind the vehicle's clock dropped"),
+            "{more}"
+        );
     }
 }

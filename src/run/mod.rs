@@ -9,6 +9,7 @@ pub mod estimate_plots;
 pub mod events;
 pub mod link_summary;
 pub mod pipeline;
+pub mod reboot_watch;
 pub mod replay;
 pub mod startup;
 pub mod uplink_clock;

@@ -62,6 +62,8 @@ pub struct Relay {
     pub captured: Arc<Mutex<Vec<Vec<u8>>>>,
     pub capture: Arc<AtomicBool>,
     tamper: Arc<Mutex<Option<Tamper>>>,
+    /// Vehicle → bridge datagrams are dropped (not counted as relayed) while this is on.
+    pub hold: Arc<AtomicBool>,
 }
 
 impl Relay {
@@ -84,6 +86,7 @@ impl Relay {
             captured: Arc::default(),
             capture: Arc::default(),
             tamper: Arc::default(),
+            hold: Arc::default(),
         };
         {
             let (front, back) = (front.try_clone().unwrap(), back.try_clone().unwrap());
@@ -110,6 +113,7 @@ impl Relay {
                 relay.to_bridge.clone(),
             );
             let frames = relay.frames_to_bridge.clone();
+            let hold = relay.hold.clone();
             let (servo, captured, capture, tamper) = (
                 relay.last_servo.clone(),
                 relay.captured.clone(),
@@ -123,6 +127,9 @@ impl Relay {
                         continue;
                     };
                     let d = &buf[..len];
+                    if hold.load(Ordering::Relaxed) {
+                        continue;
+                    }
                     let parsed = parse(d);
                     for (_, m) in &parsed {
                         if let MavMessage::SERVO_OUTPUT_RAW(s) = m {
@@ -179,15 +186,15 @@ pub fn summary_count(output: &str, what: &str) -> Option<u64> {
         .lines()
         .rev()
         .find(|l| l.contains("nfft run: link"))?;
-    line.split(": ")
-        .skip(1)
-        .collect::<Vec<_>>()
-        .join(": ")
-        .split(", ")
-        .find_map(|part| {
-            let (n, rest) = part.split_once(' ')?;
-            (rest == what).then(|| n.parse().ok()).flatten()
-        })
+    // "nfft run: link (vehicle at 127.0.0.1:5760): 5 frames ok, 0 garbage bytes, ..."
+    let counts = line
+        .split_once("): ")
+        .or_else(|| line.split_once("link: "))?
+        .1;
+    counts.split(", ").find_map(|part| {
+        let (n, rest) = part.split_once(' ')?;
+        (rest == what).then(|| n.parse().ok()).flatten()
+    })
 }
 
 /// Message id of a frame's bytes (MAVLink 2), for tallies.
