@@ -221,7 +221,7 @@ fn a_hundred_thousand_broken_frames_change_nothing_and_are_all_counted() {
                 seeds.push(Seed {
                     raw: f.raw_bytes().to_vec(),
                     message: f.message,
-                    component: f.header.component_id as u8,
+                    component: f.header.component_id,
                 });
             }
         }

@@ -85,7 +85,7 @@ impl UdpClient {
         }
     }
 
-    fn from_bridge(&self) -> u64 {
+    fn heard_from_bridge(&self) -> u64 {
         self.from_bridge.load(Ordering::Relaxed)
     }
 }
@@ -98,9 +98,9 @@ impl Drop for UdpClient {
 
 /// Datagrams the bridge sends to `client` per second over `window`.
 fn bridge_rate(client: &UdpClient, window: Duration) -> f64 {
-    let before = client.from_bridge();
+    let before = client.heard_from_bridge();
     std::thread::sleep(window);
-    (client.from_bridge() - before) as f64 / window.as_secs_f64()
+    (client.heard_from_bridge() - before) as f64 / window.as_secs_f64()
 }
 
 #[test]

@@ -393,9 +393,10 @@ mod tests {
             );
         }
         assert!(decode(&MavMessage::ATTITUDE(ATTITUDE_DATA {
-            roll: -3.14159,
-            pitch: 1.5707,
-            yaw: 6.28,
+            // ±π, π/2 and 2π as f32 rounds them: on the edge, inside.
+            roll: -std::f32::consts::PI,
+            pitch: std::f32::consts::FRAC_PI_2,
+            yaw: std::f32::consts::TAU,
             ..ATTITUDE_DATA::DEFAULT
         }))
         .is_some());
