@@ -378,7 +378,9 @@ impl LinkActor {
                             continue;
                         }
                         if let Verdict::Locked { peer } = verdict {
+                            // Before the frames go out: whoever sees Connected sees the peer.
                             transport.set_peer(Some(peer));
+                            self.status.peer = Some(peer);
                         }
                         let saw_heartbeat = self.take_bytes(&read_buf[..n]);
                         if saw_heartbeat {
@@ -392,6 +394,7 @@ impl LinkActor {
                                 // The probe passed a HEARTBEAT our decoder refused (its signature).
                                 f.unlock();
                                 transport.set_peer(None);
+                                self.status.peer = None;
                                 self.status.foreign_source = foreign_before + f.foreign();
                             }
                         }

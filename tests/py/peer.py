@@ -247,10 +247,11 @@ def main():
 
 def telemetry(msgid, time_us, k):
     """A telemetry message stamped time_us. In a blast, time_us = 1000·k, so k rides in every
-    message's timestamp (and in the first ESC rpm and the IMU's xacc)."""
+    message's timestamp (and in the first ESC rpm, and modulo 100 in the IMU's xacc: the bridge
+    refuses a specific force beyond any accelerometer's ±40 g)."""
     ms = time_us // 1000
     if msgid == mav.MAVLINK_MSG_ID_HIGHRES_IMU:
-        return mav.MAVLink_highres_imu_message(time_us, float(k), 0.5, -9.8, 0.01, -0.02, 0.03,
+        return mav.MAVLink_highres_imu_message(time_us, float(k % 100), 0.5, -9.8, 0.01, -0.02, 0.03,
                                                0.2, 0.0, 0.4, 1013.0, 0.0, 10.0, 25.0, 0x1FF, 0)
     if msgid == mav.MAVLINK_MSG_ID_RAW_IMU:
         return mav.MAVLink_raw_imu_message(time_us, 0, 0, -1000, 10, -20, 30, 0, 0, 0, 0, 0)
