@@ -25,13 +25,14 @@ pub enum AddressError {
 pub enum LinkAddress {
     /// A serial port, 8N1, no flow control (what ArduPilot's SERIALn ports speak).
     Serial { path: String, baud: u32 },
-    /// Listen for datagrams; replies go to whoever sent the last one.
+    /// Listen for datagrams; replies go to the source locked on by its vehicle HEARTBEAT
+    /// (`source.rs`).
     UdpIn(SocketAddr),
     /// Send datagrams to a fixed peer, and read its replies.
     UdpOut(String),
     /// TCP client.
     TcpOut(String),
-    /// TCP server accepting one peer at a time.
+    /// TCP server serving one peer; a second client is closed at once.
     TcpIn(SocketAddr),
 }
 
