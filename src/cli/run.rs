@@ -206,6 +206,17 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         report.allocation_timeouts,
         report.uplink
     );
+    eprintln!(
+        "nfft run: {}",
+        crate::run::link_summary::describe(
+            &report.link,
+            &report.telemetry_total,
+            crate::run::link_summary::Unused {
+                lagged: report.telemetry_lagged_total,
+                stale: report.stale_samples,
+            }
+        )
+    );
     Ok(())
 }
 
