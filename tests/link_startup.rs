@@ -53,7 +53,7 @@ async fn refuses_a_vehicle_without_the_scripting_frame_and_says_what_to_fix() {
         "FRAME_CLASS is 3: expected 17",
         // The peer never had the other two; with a wrong FRAME_CLASS beside them, their
         // absence is listed, not waited for.
-        "scripts are not running: their parameters [\"NFFT_ENABLE\", \"NFFT_TRANSPORT\", \"NFFT_FRAME\"] are absent",
+        "scripts are not running: their parameters [\"NFFT_ENABLE\", \"NFFT_TRANSPORT\", \"NFFT_FRAME\", \"NFFT_CSYS\", \"NFFT_CCMP\"] are absent",
         "motor 2: the vehicle file puts it on SERVO2, but the vehicle drives it from no servo output",
     ] {
         assert!(text.contains(needle), "`{needle}` not in:\n{text}");
@@ -156,7 +156,7 @@ async fn scripts_not_started_are_waited_for_within_the_bound_and_the_step_is_nam
         "{text}"
     );
     assert!(
-        text.starts_with("the vehicle was not ready within 3 s: still waiting for the scripts' parameters (NFFT_ENABLE, NFFT_TRANSPORT, NFFT_FRAME absent"),
+        text.starts_with("the vehicle was not ready within 3 s: still waiting for the scripts' parameters (NFFT_ENABLE, NFFT_TRANSPORT, NFFT_FRAME, NFFT_CSYS, NFFT_CCMP absent"),
         "{text}"
     );
     // It waited the bound for that step (the HEARTBEAT and the first read come before it).

@@ -200,11 +200,14 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         );
     }
     eprintln!(
-        "nfft run: stopped; {} estimates, {} failure events, {} allocation timeouts, uplink {:?}",
+        "nfft run: stopped; {} estimates, {} failure events, {} allocation timeouts",
         report.estimates,
         report.events.len(),
         report.allocation_timeouts,
-        report.uplink
+    );
+    eprintln!(
+        "nfft run: {}",
+        crate::run::link_summary::describe_uplink(&report.uplink)
     );
     eprintln!(
         "nfft run: {}",

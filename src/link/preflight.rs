@@ -148,6 +148,8 @@ pub enum PreflightError {
     ScriptingOff { got: f32 },
     #[error("the bridge's Lua scripts are not running: their parameters {missing:?} are absent (are the scripts in APM/scripts/ and did they start?)")]
     ScriptsNotRunning { missing: Vec<String> },
+    #[error("the vehicle's nfft_mixer.lua is older than this bridge: it runs but lacks {missing:?}; copy this release's lua/nfft_mixer.lua to APM/scripts/ and reboot the flight controller")]
+    ScriptOutdated { missing: Vec<String> },
     #[error("NFFT_ENABLE is {got}: nfft_mixer.lua refuses every frame; set NFFT_ENABLE 1 (takes effect at once)")]
     ScriptDisabled { got: f32 },
     #[error("NFFT_TRANSPORT is {got} (scripting serial port only), but the bridge sends its frames in MAVLink TUNNEL: set NFFT_TRANSPORT 2 and reboot the flight controller (the script reads it at start)")]
@@ -313,7 +315,12 @@ pub fn check(
             .filter(|n| readout.get(n).is_none())
             .cloned()
             .collect();
-        if !missing.is_empty() {
+        // The script creates all of its parameters in one go, so some present and some absent
+        // means a mixer script older than this bridge, which no wait will change.
+        let present = req.script_params.len() - missing.len();
+        if !missing.is_empty() && present > 0 {
+            problems.push(PreflightError::ScriptOutdated { missing });
+        } else if !missing.is_empty() {
             problems.push(PreflightError::ScriptsNotRunning { missing });
         }
         check_script_settings(readout, req, &mut problems);
@@ -686,6 +693,13 @@ mod tests {
         let mut no_scripting = booting.clone();
         no_scripting.values.remove("SCR_ENABLE");
         assert!(!check(&no_scripting, &req).unwrap_err().is_not_yet());
+        // A mixer script from before NFFT_CSYS/NFFT_CCMP: it runs, and will never grow them.
+        let mut old_script = octa_scripting();
+        old_script.values.remove("NFFT_CSYS");
+        old_script.values.remove("NFFT_CCMP");
+        let e = check(&old_script, &req).unwrap_err();
+        assert!(!e.is_not_yet(), "{e}");
+        assert!(e.to_string().contains("older than this bridge"), "{e}");
         // Each of these is set wrong on a vehicle whose scripts run: refused, not waited for.
         for (name, value) in [
             ("NFFT_ENABLE", 0.0),

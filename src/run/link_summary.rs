@@ -2,10 +2,11 @@
 //! why, and what went out. Every rejection the link and the telemetry count is named, so a
 //! link that someone else also talks on shows in the summary.
 
+use crate::channel::message::{kind, AckStatus};
+use crate::channel::uplink::UplinkStats;
 use crate::link::LinkStatus;
 use crate::telemetry::IngestCounters;
 
-/// One line, e.g. "link: 5210 frames ok, 0 garbage bytes, 3 bad CRC, ...".
 /// What telemetry did not pass on, beyond its own counters.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Unused {
@@ -16,6 +17,7 @@ pub struct Unused {
     pub stale: u64,
 }
 
+/// One line, e.g. "link: 5210 frames ok, 0 garbage bytes, 3 bad CRC, ...".
 pub fn describe(link: &LinkStatus, telemetry: &IngestCounters, unused: Unused) -> String {
     let c = &link.counters;
     let mut parts = vec![
@@ -57,9 +59,61 @@ pub fn describe(link: &LinkStatus, telemetry: &IngestCounters, unused: Unused) -
     format!("link{peer}: {}", parts.join(", "))
 }
 
+fn frame_name(t: u8) -> String {
+    match t {
+        kind::MIXER => "mixer".into(),
+        kind::FEEDFORWARD => "feed-forward".into(),
+        kind::INJECT => "inject".into(),
+        kind::HEARTBEAT => "heartbeat".into(),
+        kind::REVERT => "revert".into(),
+        other => format!("type 0x{other:02x}"),
+    }
+}
+
+/// The channel's side of the summary, e.g. "uplink: 1752 frames sent, 1740 applied, ...".
+pub fn describe_uplink(u: &UplinkStats) -> String {
+    let mut parts = vec![
+        format!("{} frames sent", u.frames_sent),
+        format!("{} applied", u.acks_applied),
+        format!("{} rejected", u.acks_rejected),
+        format!("{} ack time-outs", u.ack_timeouts),
+    ];
+    if u.unmatched_acks > 0 {
+        parts.push(format!("{} acks for no frame in flight", u.unmatched_acks));
+    }
+    if u.commands_failed > 0 {
+        parts.push(format!("{} commands failed", u.commands_failed));
+    }
+    let outcome = |(t, st): (u8, AckStatus)| format!("{} {}", frame_name(t), st.as_str());
+    if let Some(r) = u.last_reject {
+        parts.push(format!("last rejection: {}", outcome(r)));
+    }
+    if let Some(r) = u.last_command_result {
+        parts.push(format!("last command: {}", outcome(r)));
+    }
+    format!("uplink: {}", parts.join(", "))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_uplink_reads_as_words() {
+        let u = UplinkStats {
+            frames_sent: 12,
+            acks_applied: 9,
+            acks_rejected: 1,
+            ack_timeouts: 2,
+            last_reject: Some((kind::MIXER, AckStatus::OutOfBounds)),
+            ..UplinkStats::default()
+        };
+        let s = describe_uplink(&u);
+        assert_eq!(
+            s,
+            "uplink: 12 frames sent, 9 applied, 1 rejected, 2 ack time-outs, last rejection: mixer value out of bounds"
+        );
+    }
 
     #[test]
     fn names_every_counter_in_words() {
