@@ -16,4 +16,4 @@ pub use error::ModelError;
 pub use factors::{FactorTable, MotorFactors, MAX_MOTORS};
 pub use normalise::normalise_rpy_factors;
 pub use output_chain::OutputChain;
-pub use vehicle::{Aero, FcTune, Rotor, Spin, Vehicle, YawTorqueModel};
+pub use vehicle::{Aero, EscRpm, FcTune, Rotor, RpmLaw, Spin, Vehicle, YawTorqueModel};

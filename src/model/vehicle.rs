@@ -103,6 +103,30 @@ impl Default for Aero {
     }
 }
 
+/// What an ESC's rpm telemetry says about its rotor's thrust (the `[esc_rpm]` table).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RpmLaw {
+    /// A real propeller: thrust ∝ rpm², so rpm/rpm_at_full = √(thrust fraction).
+    #[default]
+    ThrustSquared,
+    /// ArduPilot SITL (SIM_Frame.cpp): rpm = command × SIM_VIB_MOT_MAX × 60, linear in the
+    /// motor's throttle ratio c, whose thrust is the rotor's (1 − e)·c + e·c² (`prop_expo`).
+    LinearInCommand,
+}
+
+/// The `[esc_rpm]` table: how to read ESC telemetry as a thrust measurement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EscRpm {
+    #[serde(default)]
+    pub law: RpmLaw,
+    /// rpm at full command (throttle ratio 1, which is full thrust too). 0: calibrated online
+    /// from healthy flight.
+    #[serde(default)]
+    pub rpm_at_full: f64,
+}
+
 /// A vehicle read from a file in params/.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Vehicle {
@@ -115,6 +139,8 @@ pub struct Vehicle {
     pub yaw_torque_model: YawTorqueModel,
     /// How the simulated flight controller is tuned for this airframe (`[fc]`).
     pub fc_tune: FcTune,
+    /// How its ESC telemetry relates rpm to thrust (`[esc_rpm]`).
+    pub esc_rpm: EscRpm,
 }
 
 /// The `[fc]` table: the tune of the simulated flight controller.
@@ -154,6 +180,8 @@ struct RawVehicle {
     rotor: Vec<Spanned<RawRotor>>,
     #[serde(default)]
     fc: Option<Spanned<FcTune>>,
+    #[serde(default)]
+    esc_rpm: Option<Spanned<EscRpm>>,
 }
 
 #[derive(Deserialize)]
@@ -314,6 +342,23 @@ impl Vehicle {
                 v
             }
         };
+        let esc_rpm = match &raw.esc_rpm {
+            None => EscRpm::default(),
+            Some(t) => {
+                let v = *t.get_ref();
+                if !(v.rpm_at_full.is_finite() && v.rpm_at_full >= 0.0) {
+                    return Err(blame.in_table(
+                        t.span(),
+                        "rpm_at_full",
+                        format!(
+                            "expected a finite number >= 0 (0: calibrate online), got {}",
+                            v.rpm_at_full
+                        ),
+                    ));
+                }
+                v
+            }
+        };
         if raw.rotor.is_empty() || raw.rotor.len() > MAX_MOTORS {
             return Err(ModelError::Vehicle {
                 path: path.to_path_buf(),
@@ -345,6 +390,7 @@ impl Vehicle {
             aero,
             yaw_torque_model: raw.yaw_torque_model,
             fc_tune,
+            esc_rpm,
         };
         if v.total_lift_n() <= mass_kg * GRAVITY_MSS {
             return Err(ModelError::Vehicle {
