@@ -39,6 +39,7 @@ fn octo() -> VehicleParams {
         inertia_kgm2: Matrix3::from_diagonal(&Vector3::new(0.75, 0.75, 1.35)),
         motor_time_constant_s: 0.04,
         thrust_curve: Box::new(MotThrustCurve::default()),
+        esc_rpm: Default::default(),
     }
 }
 

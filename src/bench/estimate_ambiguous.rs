@@ -2,8 +2,8 @@
 //! suspected, the only case that runs the ambiguity test's extra solves (docs/estimator.md,
 //! "Ambiguous failures"). The telemetry is the embedded vehicle's (params/octocopter.toml) in
 //! hover with motors 3 and 6 failing together on the nominal mixer, at ArduPilot-like stream
-//! rates; the timed updates are the ones after the failure. `estimator_ambiguity_tested_share`
-//! says how many of them ran the test.
+//! rates, without rpm; the timed updates are the ones after the failure.
+//! `estimator_ambiguity_tested_share` says how many of them ran the test.
 
 use super::{time_us, Report};
 use crate::estimate::{Estimator, EstimatorConfig, Sample, VehicleParams};
@@ -20,10 +20,10 @@ pub fn run(report: &mut Report) {
     let Some((vehicle, before, after)) = telemetry() else {
         return;
     };
-    let Ok(mut est) = Estimator::new(
-        VehicleParams::from_vehicle(&vehicle),
-        EstimatorConfig::default(),
-    ) else {
+    // Without rpm: a dead motor's rpm proves it, and proven motors are never ambiguous.
+    let mut cfg = EstimatorConfig::default();
+    cfg.rpm.enabled = false;
+    let Ok(mut est) = Estimator::new(VehicleParams::from_vehicle(&vehicle), cfg) else {
         return;
     };
     for s in &before {

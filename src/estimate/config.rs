@@ -107,6 +107,10 @@ pub struct EffectivenessConfig {
     pub established_after_s: f64,
     /// ... and its ℓ1 weight is multiplied by this (reweighted ℓ1; 1 turns it off).
     pub established_l1_factor: f64,
+    /// A motor whose ℓ1 η̂ stays below this for `debias_after_s` is re-estimated without the
+    /// ℓ1 term (debiasing), as a motor below ζ is at once.
+    pub debias_candidate: f64,
+    pub debias_after_s: f64,
 }
 
 impl Default for EffectivenessConfig {
@@ -125,35 +129,39 @@ impl Default for EffectivenessConfig {
             ambiguity_separation: 0.25,
             established_after_s: 0.3,
             established_l1_factor: 0.3,
+            debias_candidate: 0.9,
+            debias_after_s: 0.2,
         }
     }
 }
 
+/// ESC rpm as a thrust measurement (estimate/rpm.rs). The law that links rpm to thrust, and the
+/// rpm at full command, are the vehicle file's (`[esc_rpm]`): they describe the hardware.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RpmConfig {
+    /// Use ESC telemetry when it comes (`nfft run --no-rpm`, `nfft replay --no-rpm` turn it off).
     pub enabled: bool,
-    /// ESC rpm at full thrust (u = 1). 0 means calibrate online from healthy flight.
-    pub rpm_at_full_thrust: f64,
-    /// Weight of the rpm evidence relative to the diagonal of the eq. 23 sums.
-    pub relative_weight: f64,
+    /// η̂_i ≤ (the thrust fraction rpm_i allows) + this: rpm noise, telemetry a period old, and
+    /// a law that is only approximately the rotor's.
+    pub margin: f64,
     /// Below this thrust command a motor's rpm says nothing.
     pub min_thrust_fraction: f64,
-    /// Time constant of the online rpm calibration, s.
+    /// Time constant of the online rpm calibration when the vehicle file gives no rpm scale, s.
     pub calibration_time_s: f64,
-    /// A motor below this fraction of its expected rpm is failing.
-    pub fail_ratio: f64,
+    /// The expected rpm follows a rising command with this lag, s (ESC telemetry comes at
+    /// ~50 Hz; a falling command is followed at once).
+    pub command_rise_s: f64,
 }
 
 impl Default for RpmConfig {
     fn default() -> Self {
         RpmConfig {
             enabled: true,
-            rpm_at_full_thrust: 0.0,
-            relative_weight: 50.0,
+            margin: 0.1,
             min_thrust_fraction: 0.05,
             calibration_time_s: 5.0,
-            fail_ratio: 0.5,
+            command_rise_s: 0.03,
         }
     }
 }
@@ -339,6 +347,16 @@ impl EstimatorConfig {
         positive("effectiveness.p0", e.p0)?;
         non_negative("effectiveness.ambiguity_separation", e.ambiguity_separation)?;
         non_negative("effectiveness.established_after_s", e.established_after_s)?;
+        if !(e.debias_candidate >= e.zeta && e.debias_candidate <= 1.0) {
+            return Err((
+                "effectiveness.debias_candidate",
+                format!(
+                    "expected zeta ({}) <= debias_candidate <= 1, got {}",
+                    e.zeta, e.debias_candidate
+                ),
+            ));
+        }
+        non_negative("effectiveness.debias_after_s", e.debias_after_s)?;
         if !(e.established_l1_factor > 0.0 && e.established_l1_factor <= 1.0) {
             return Err((
                 "effectiveness.established_l1_factor",
@@ -349,16 +367,15 @@ impl EstimatorConfig {
             ));
         }
         let p = &self.rpm;
-        non_negative("rpm.rpm_at_full_thrust", p.rpm_at_full_thrust)?;
-        positive("rpm.relative_weight", p.relative_weight)?;
-        non_negative("rpm.min_thrust_fraction", p.min_thrust_fraction)?;
-        positive("rpm.calibration_time_s", p.calibration_time_s)?;
-        if !(p.fail_ratio > 0.0 && p.fail_ratio < 1.0) {
+        if !(p.margin.is_finite() && (0.0..1.0).contains(&p.margin)) {
             return Err((
-                "rpm.fail_ratio",
-                format!("expected a number in (0, 1), got {}", p.fail_ratio),
+                "rpm.margin",
+                format!("expected a number in [0, 1), got {}", p.margin),
             ));
         }
+        non_negative("rpm.min_thrust_fraction", p.min_thrust_fraction)?;
+        positive("rpm.calibration_time_s", p.calibration_time_s)?;
+        positive("rpm.command_rise_s", p.command_rise_s)?;
         let n = &self.neural_fly;
         positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
         positive("neural_fly.r", n.r)?;
@@ -430,6 +447,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.starts_with("estimator.toml:2:"), "{err}");
+
+        let err = EstimatorConfig::parse("[rpm]\nenabled = true\nmargin = 1.5\n", file)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("estimator.toml:3: field `rpm.margin`"),
+            "{err}"
+        );
 
         let err = EstimatorConfig::parse("[rpm]\nenabeld = true\n", file)
             .unwrap_err()

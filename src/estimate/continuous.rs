@@ -13,7 +13,6 @@ use nalgebra::Vector4;
 
 use super::box_qp::Hessian;
 use super::config::EffectivenessConfig;
-use super::effectiveness::RpmEvidence;
 use crate::model::MAX_MOTORS;
 
 const MAX_SUBSTEPS: usize = 64;
@@ -66,26 +65,14 @@ impl ContinuousLaw {
         u: &[f64; MAX_MOTORS],
         wb0: &[[f64; 4]; MAX_MOTORS],
         g0: &Hessian,
-        rpm: Option<&RpmEvidence>,
+        hi: &[f64; MAX_MOTORS],
         eta_bar: &mut [f64; MAX_MOTORS],
     ) {
         let m = self.m;
-        // Information rate U B0ᵀ W B0 U (plus rpm evidence), fixed over the step.
-        let mut rpm_w = [0.0; MAX_MOTORS];
-        let mut rpm_r = [0.0; MAX_MOTORS];
-        let mut mean_diag = 0.0;
+        // Information rate U B0ᵀ W B0 U, fixed over the step.
         for i in 0..m {
             for j in 0..m {
                 self.info[i][j] = u[i] * u[j] * g0[i][j];
-            }
-            mean_diag += self.info[i][i] / m as f64;
-        }
-        if let Some(ev) = rpm {
-            for i in 0..m {
-                if ev.eta[i].is_finite() {
-                    rpm_w[i] = ev.relative_weight * (mean_diag + 1e-6);
-                    rpm_r[i] = ev.eta[i] - 1.0;
-                }
             }
         }
         let mut uby = [0.0; MAX_MOTORS];
@@ -97,7 +84,7 @@ impl ContinuousLaw {
             .map(|i| (0..m).map(|j| self.p[i][j].abs()).sum::<f64>())
             .fold(0.0, f64::max);
         let info_norm = (0..m)
-            .map(|i| (0..m).map(|j| self.info[i][j].abs()).sum::<f64>() + rpm_w[i])
+            .map(|i| (0..m).map(|j| self.info[i][j].abs()).sum::<f64>())
             .fold(0.0, f64::max);
         let g_max = self.gamma * self.omega_f / self.epsilon.sqrt();
         let rate = self.omega_f + p_norm * (info_norm + g_max);
@@ -109,13 +96,10 @@ impl ContinuousLaw {
             for i in 0..m {
                 g[i] = self.g_diag(eta_bar[i]);
             }
-            // η̄ direction: U B0ᵀ W (y − B0 U η̄) − γ G η̄ − w (η̄ − r), then times P.
+            // η̄ direction: U B0ᵀ W (y − B0 U η̄) − γ G η̄, then times P.
             for i in 0..m {
                 let model: f64 = (0..m).map(|j| self.info[i][j] * eta_bar[j]).sum();
-                grad[i] = uby[i]
-                    - model
-                    - self.gamma * g[i] * eta_bar[i]
-                    - rpm_w[i] * (eta_bar[i] - rpm_r[i]);
+                grad[i] = uby[i] - model - self.gamma * g[i] * eta_bar[i];
             }
             let mut next = [0.0; MAX_MOTORS];
             for i in 0..m {
@@ -128,7 +112,7 @@ impl ContinuousLaw {
                     for k in 0..m {
                         let mut a = self.info[i][k];
                         if i == k {
-                            a += self.gamma * g[i] + rpm_w[i];
+                            a += self.gamma * g[i];
                         }
                         s += a * self.p[k][j];
                     }
@@ -143,8 +127,9 @@ impl ContinuousLaw {
                     self.p[j][i] = v;
                 }
             }
+            // The rpm ceiling bounds the law's state as it bounds eq. 23's box.
             for i in 0..m {
-                eta_bar[i] = next[i].clamp(-1.0, 0.0);
+                eta_bar[i] = next[i].clamp(-1.0, hi[i].clamp(-1.0, 0.0));
             }
         }
         if self.p.iter().flatten().any(|v| !v.is_finite()) {

@@ -7,16 +7,17 @@
 //! On the box η̄ ∈ [−1, 0] the ℓ1 norm is −1ᵀη̄, so J is a smooth convex QP, solved exactly by
 //! `box_qp` on every update. The solution is then shaped by eq. 24.
 //!
-//! rpm-aided mode adds, per motor with fresh ESC telemetry, the penalty w_i (η̄_i − r_i)²
-//! where r_i = (rpm_i / rpm_expected_i)² − 1: rpm² is proportional to thrust, so a motor that
-//! spins at a fraction of its expected speed is direct evidence of lost effectiveness.
+//! With ESC telemetry, rpm is a measurement of the most thrust a rotor can be making
+//! (estimate/rpm.rs): it lowers the box's upper bound, η̄_i ≤ κ_i + margin − 1, and proves
+//! nothing when it is normal.
 
 use nalgebra::Vector4;
 use thiserror::Error;
 
 use super::box_qp::{self, BoxQpError, Hessian};
-use super::config::{EffectivenessConfig, EffectivenessMethod, RpmConfig};
+use super::config::{EffectivenessConfig, EffectivenessMethod};
 use super::continuous::ContinuousLaw;
+use super::rpm::RpmCeiling;
 use crate::model::MAX_MOTORS;
 
 #[derive(Debug, Error, Clone, Copy, PartialEq)]
@@ -44,6 +45,9 @@ pub struct EtaEstimate {
     /// fell below half of `EffectivenessConfig::ambiguity_separation` and has not yet risen
     /// above it.
     pub ambiguous: bool,
+    /// The motors an ambiguous estimate cannot tell apart: the suspects and those of the other
+    /// explanation that fits about as well (bit i = motor i+1); 0 when not ambiguous.
+    pub candidates: u16,
 }
 
 /// Eq. 24.
@@ -54,81 +58,6 @@ pub fn shape(eta: f64, zeta: f64, xi: f64) -> f64 {
         0.0
     } else {
         (eta - xi) / (zeta - xi)
-    }
-}
-
-/// Per-motor rpm evidence at one instant.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RpmEvidence {
-    /// (rpm / expected)² clamped to [0,1] for a motor spinning far below its command, or NaN
-    /// where rpm says nothing.
-    pub eta: [f64; MAX_MOTORS],
-    /// Weight of each piece of evidence relative to the mean diagonal of the eq. 23 sums.
-    pub relative_weight: f64,
-}
-
-/// Compares ESC rpm with the rpm expected of the lagged thrust command. Owns the calibration.
-///
-/// rpm is evidence of failure only, never of health: a damaged propeller spins at its commanded
-/// speed while its thrust is gone (SITL and the embedded simulator both model it so), so a
-/// normal rpm must not hold η̂ up. A motor spinning below `fail_ratio` of its expected speed is
-/// taken at (rpm/expected)², rpm² being proportional to thrust.
-pub struct RpmModel {
-    cfg: RpmConfig,
-    m: usize,
-    /// rpm at u = 1 per motor (rpm ∝ √u); 0 while not calibrated.
-    k_rpm: [f64; MAX_MOTORS],
-}
-
-impl RpmModel {
-    pub fn new(cfg: RpmConfig, m: usize) -> Self {
-        let k = cfg.rpm_at_full_thrust;
-        RpmModel {
-            cfg,
-            m,
-            k_rpm: [k; MAX_MOTORS],
-        }
-    }
-
-    /// Evidence from `rpm` given the rotor's lagged thrust fraction; learns the rpm scale from
-    /// motors that the current estimate holds healthy.
-    pub fn evidence(
-        &mut self,
-        dt_s: f64,
-        rpm: &[f64; MAX_MOTORS],
-        u_lagged: &[f64; MAX_MOTORS],
-        healthy: &[f64; MAX_MOTORS],
-    ) -> RpmEvidence {
-        let mut out = RpmEvidence {
-            eta: [f64::NAN; MAX_MOTORS],
-            relative_weight: self.cfg.relative_weight,
-        };
-        if !self.cfg.enabled {
-            return out;
-        }
-        let k_cal = 1.0 - (-dt_s / self.cfg.calibration_time_s).exp();
-        for i in 0..self.m {
-            let u = u_lagged[i];
-            if !rpm[i].is_finite() || u < self.cfg.min_thrust_fraction {
-                continue;
-            }
-            let scale = rpm[i] / u.sqrt();
-            if self.k_rpm[i] <= 0.0 {
-                // Uncalibrated: the first healthy-looking sample sets the scale.
-                if healthy[i] >= 1.0 && rpm[i] > 0.0 {
-                    self.k_rpm[i] = scale;
-                }
-                continue;
-            }
-            let ratio = scale / self.k_rpm[i];
-            if ratio < self.cfg.fail_ratio {
-                out.eta[i] = (ratio * ratio).clamp(0.0, 1.0);
-            } else if healthy[i] >= 1.0 && ratio < 1.0 / self.cfg.fail_ratio {
-                // Calibrate slowly, only from motors that look healthy by both measures.
-                self.k_rpm[i] += k_cal * (scale - self.k_rpm[i]);
-            }
-        }
-        out
     }
 }
 
@@ -157,8 +86,16 @@ pub struct EffectivenessEstimator {
     lin: [f64; MAX_MOTORS],
     /// η̄ after debiasing the motors below ζ (equal to eta_bar for the continuous law).
     debiased: [f64; MAX_MOTORS],
-    /// Motors the rpm evidence flagged on the previous update (bit i = motor i+1).
+    /// Motors whose rpm ceiling proves them below ζ (bit i = motor i+1), with hysteresis.
     rpm_flagged: u16,
+    /// Upper bounds of η̄ this update: 0, or lower where rpm caps the motor's thrust.
+    hi: [f64; MAX_MOTORS],
+    /// How long each motor's ℓ1 η̂ has been below `debias_candidate` without a break, s.
+    candidate_s: [f64; MAX_MOTORS],
+    last_dt_s: f64,
+    /// The suspects and the motors the ambiguity test's other explanation puts below ζ
+    /// (bit i = motor i+1): what an ambiguous estimate cannot tell apart.
+    candidates: u16,
     /// What `l1_weight` is relative to: the mean diagonal of M in steady hover.
     gamma_scale: f64,
 }
@@ -209,6 +146,10 @@ impl EffectivenessEstimator {
             lin: [0.0; MAX_MOTORS],
             debiased: [0.0; MAX_MOTORS],
             rpm_flagged: 0,
+            hi: [0.0; MAX_MOTORS],
+            candidate_s: [0.0; MAX_MOTORS],
+            last_dt_s: 0.0,
+            candidates: 0,
         }
     }
 
@@ -228,32 +169,47 @@ impl EffectivenessEstimator {
         self.failed_s = [0.0; MAX_MOTORS];
         self.debiased = [0.0; MAX_MOTORS];
         self.rpm_flagged = 0;
+        self.hi = [0.0; MAX_MOTORS];
+        self.candidate_s = [0.0; MAX_MOTORS];
+        self.candidates = 0;
         self.continuous.reset();
     }
 
     /// One update with residual `y` (already net of the aerodynamic model), regressor thrust
-    /// fractions `u` and optional rpm evidence.
+    /// fractions `u` and the ceilings ESC rpm puts on η̂, if any.
     pub fn update(
         &mut self,
         dt_s: f64,
         y: &Vector4<f64>,
         u: &[f64; MAX_MOTORS],
-        rpm: Option<&RpmEvidence>,
+        rpm: Option<&RpmCeiling>,
     ) -> Result<EtaEstimate, EffectivenessError> {
         let m = self.m;
         let mut decay = (-self.cfg.forgetting_rate_per_s * dt_s).exp();
-        // A motor whose rpm starts (or stops) saying "failed" marks a change point: the data
+        let zeta = self.cfg.zeta;
+        let mut flagged = 0u16;
+        for i in 0..m {
+            let eta_max = rpm.map_or(f64::INFINITY, |c| c.eta_max[i]);
+            self.hi[i] = if eta_max.is_nan() {
+                0.0
+            } else {
+                (eta_max - 1.0).clamp(-1.0, 0.0)
+            };
+            // Proven below ζ: the ceiling is under it; it stays proven until the ceiling is
+            // well above it, so that a ceiling hovering about ζ does not restart the sums.
+            let was = self.rpm_flagged & (1 << i) != 0;
+            if eta_max < zeta || (was && eta_max < 0.5 * (1.0 + zeta)) {
+                flagged |= 1 << i;
+            }
+        }
+        // A motor whose rpm starts (or stops) proving it failed marks a change point: the data
         // from before it describes another vehicle and would drag the fit (a dead rotor cannot
         // be reconciled with the healthy history by the others, whose η̂ ≤ 1), so it is dropped.
-        let flagged = rpm.map_or(0u16, |ev| {
-            (0..m)
-                .filter(|&i| ev.eta[i].is_finite())
-                .fold(0, |f, i| f | (1 << i))
-        });
         if flagged != self.rpm_flagged {
             decay = 0.0;
             self.rpm_flagged = flagged;
         }
+        self.last_dt_s = dt_s;
         let w = self.cfg.row_weights;
         let yy: f64 = (0..4).map(|r| w[r] * y[r] * y[r]).sum();
         self.sum_yy = decay * self.sum_yy + dt_s * yy;
@@ -265,10 +221,10 @@ impl EffectivenessEstimator {
             }
         }
         let iterations = match self.cfg.method {
-            EffectivenessMethod::L1Exact => self.solve_exact(rpm)?,
+            EffectivenessMethod::L1Exact => self.solve_exact()?,
             EffectivenessMethod::Continuous => {
                 self.continuous
-                    .step(dt_s, y, u, &self.wb0, &self.g0, rpm, &mut self.eta_bar);
+                    .step(dt_s, y, u, &self.wb0, &self.g0, &self.hi, &mut self.eta_bar);
                 self.debiased = self.eta_bar;
                 self.separation = f64::INFINITY;
                 self.ambiguous = false;
@@ -281,6 +237,7 @@ impl EffectivenessEstimator {
             iterations,
             separation: self.separation,
             ambiguous: self.ambiguous,
+            candidates: if self.ambiguous { self.candidates } else { 0 },
         };
         for i in 0..m {
             let eta = 1.0 + self.debiased[i];
@@ -298,9 +255,9 @@ impl EffectivenessEstimator {
         Ok(out)
     }
 
-    /// The QP of eq. 23: minimise ½ η̄ᵀ H η̄ + gᵀ η̄ on [−1, 0]^m with H = 2(M + ρI + diag w),
-    /// g = −2b − γ1 − 2 w∘r.
-    fn solve_exact(&mut self, rpm: Option<&RpmEvidence>) -> Result<usize, EffectivenessError> {
+    /// The QP of eq. 23: minimise ½ η̄ᵀ H η̄ + gᵀ η̄ on [−1, hi] with H = 2(M + ρI),
+    /// g = −2b − γ, hi_i = 0 or the rpm ceiling's κ_i + margin − 1.
+    fn solve_exact(&mut self) -> Result<usize, EffectivenessError> {
         let m = self.m;
         let mut g = [0.0; MAX_MOTORS];
         let trace: f64 = (0..m).map(|i| self.sum_m[i][i]).sum();
@@ -336,19 +293,8 @@ impl EffectivenessEstimator {
             self.hess[i][i] += 2.0 * ridge;
             g[i] = -2.0 * self.sum_b[i] - gamma[i];
         }
-        if let Some(ev) = rpm {
-            let w_scale = trace / m as f64 + 1e-6;
-            let rel = ev.relative_weight;
-            for i in 0..m {
-                if ev.eta[i].is_finite() {
-                    let w = rel * w_scale;
-                    self.hess[i][i] += 2.0 * w;
-                    g[i] -= 2.0 * w * (ev.eta[i] - 1.0);
-                }
-            }
-        }
         let lo = [-1.0; MAX_MOTORS];
-        let hi = [0.0; MAX_MOTORS];
+        let hi = self.hi;
         self.lin = g;
         let report = box_qp::solve(
             m,
@@ -358,28 +304,37 @@ impl EffectivenessEstimator {
             &hi[..m],
             &mut self.eta_bar[..m],
         )?;
-        let mut iterations = report.iterations + self.test_ambiguity();
+        // A motor held below `debias_candidate` for `debias_after_s` counts as suspected too:
+        // a partial failure that leaves 64 % of the thrust reads about 0.84 through the ℓ1
+        // shrinkage, above ζ for ever (SITL hover-m8-80), while a manoeuvre's dip is gone
+        // within 0.2 s. It is tested for ambiguity and debiased like a motor below ζ.
+        let mut selected = [false; MAX_MOTORS];
+        for i in 0..m {
+            let eta = 1.0 + self.eta_bar[i];
+            self.candidate_s[i] = if eta < self.cfg.debias_candidate {
+                self.candidate_s[i] + self.last_dt_s
+            } else {
+                0.0
+            };
+            selected[i] = eta < self.cfg.zeta
+                || (self.candidate_s[i] > 0.0 && self.candidate_s[i] >= self.cfg.debias_after_s);
+        }
+        let mut iterations = report.iterations + self.test_ambiguity(&selected);
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
-        // their estimate towards 1 by about γ/(2M_ii). Motors the ℓ1 solution already puts
-        // below ζ are re-estimated by the same least squares without the ℓ1 term, the others
-        // held at their ℓ1 value; selection stays the ℓ1 one, the level becomes unbiased.
+        // their estimate towards 1 by about γ/(2M_ii). The selected motors are re-estimated by
+        // the same least squares without the ℓ1 term, the others held at their ℓ1 value;
+        // selection stays the ℓ1 one, the level becomes unbiased.
         let mut debias = [0.0; MAX_MOTORS];
         let mut any = false;
         let mut lo_d = [0.0; MAX_MOTORS];
         let mut hi_d = [0.0; MAX_MOTORS];
         for i in 0..m {
-            let selected = 1.0 + self.eta_bar[i] < self.cfg.zeta;
+            let selected = selected[i];
             any |= selected;
             debias[i] = self.eta_bar[i];
             lo_d[i] = if selected { -1.0 } else { self.eta_bar[i] };
-            hi_d[i] = if selected { 0.0 } else { self.eta_bar[i] };
+            hi_d[i] = if selected { hi[i] } else { self.eta_bar[i] };
             g[i] = -2.0 * self.sum_b[i] - if selected { 0.0 } else { gamma[i] };
-            if let Some(ev) = rpm {
-                if ev.eta[i].is_finite() {
-                    g[i] -=
-                        2.0 * ev.relative_weight * (trace / m as f64 + 1e-6) * (ev.eta[i] - 1.0);
-                }
-            }
         }
         if any {
             iterations += box_qp::solve(
@@ -406,21 +361,26 @@ impl EffectivenessEstimator {
     /// rotors produce the same wrench at a steady command (on the octocopter, the opposite
     /// same-spin pairs 3+6 and 4+5, and 1+2 and 7+8), so in steady hover that evidence is nil
     /// however long the data: only a varied command separates them.
-    fn test_ambiguity(&mut self) -> usize {
+    fn test_ambiguity(&mut self, suspected: &[bool; MAX_MOTORS]) -> usize {
         let m = self.m;
-        let suspected: [bool; MAX_MOTORS] =
-            std::array::from_fn(|i| i < m && 1.0 + self.eta_bar[i] < self.cfg.zeta);
+        self.candidates = (0..m)
+            .filter(|&i| suspected[i])
+            .fold(0, |c, i| c | (1 << i));
         // A lone suspect is never ambiguous: with every thrust entry of B0 positive, the losses
         // of other motors reproduce one rotor's column only if that rotor's position and yaw
         // sign are a convex mix of theirs, which no rotor of the shipped layouts is.
         // Tested on one alone, the ratio reads the noise: in 7.5 m/s of turbulent flight a
         // dead motor 6, never in doubt, scored 0.1–0.3.
-        if suspected.iter().filter(|&&s| s).count() < 2 {
+        // A suspect whose rpm proves it below ζ cannot be cleared: no alternative frees it.
+        let proven = |i: usize| self.rpm_flagged & (1 << i) != 0;
+        let unproven = (0..m).filter(|&i| suspected[i] && !proven(i)).count();
+        if suspected.iter().filter(|&&s| s).count() < 2 || unproven == 0 {
+            self.candidates = 0;
             self.separation = f64::INFINITY;
             self.settle_ambiguity(false, true);
             return 0;
         }
-        let hi = [0.0; MAX_MOTORS];
+        let hi = self.hi;
         let objective = |x: &[f64; MAX_MOTORS]| -> f64 {
             (0..m)
                 .map(|i| {
@@ -430,13 +390,24 @@ impl EffectivenessEstimator {
                 .sum()
         };
         let optimum = objective(&self.eta_bar);
+        // The data's own misfit Σ (y − B0Uη̄)ᵀW(y − B0Uη̄) of an η̄, without ℓ1 and ridge.
+        let misfit = |x: &[f64; MAX_MOTORS]| -> f64 {
+            let quad: f64 = (0..m)
+                .map(|i| x[i] * (0..m).map(|j| self.sum_m[i][j] * x[j]).sum::<f64>())
+                .sum();
+            let lin: f64 = (0..m).map(|i| self.sum_b[i] * x[i]).sum();
+            self.sum_yy - 2.0 * lin + quad
+        };
+        let best_misfit = misfit(&self.eta_bar);
         // Alternative 0 clears every suspect; alternative k clears suspect k−1 alone, if it
         // is below ξ: a wrong set that shares a motor with the right one (1, 4, 7 read for
         // 4+5) is only caught that way.
         let mut gap = f64::INFINITY;
         let mut iterations = 0;
         for k in 0..=m {
-            if k > 0 && !(suspected[k - 1] && 1.0 + self.eta_bar[k - 1] < self.cfg.xi) {
+            if k > 0
+                && !(suspected[k - 1] && !proven(k - 1) && 1.0 + self.eta_bar[k - 1] < self.cfg.xi)
+            {
                 continue;
             }
             let mut lo = [-1.0; MAX_MOTORS];
@@ -446,10 +417,12 @@ impl EffectivenessEstimator {
                 self.eta_bar
             };
             for i in 0..m {
-                if (k == 0 && suspected[i]) || k == i + 1 {
-                    lo[i] = 0.0;
-                    x[i] = 0.0;
+                // Cleared: as healthy as its rpm allows.
+                if (k == 0 && suspected[i] && !proven(i)) || k == i + 1 {
+                    lo[i] = hi[i];
+                    x[i] = hi[i];
                 }
+                x[i] = x[i].clamp(lo[i], hi[i]);
             }
             // H restricted to fewer free variables stays positive definite, so this cannot
             // fail where the main solve did not; if it does, that alternative is not counted
@@ -465,19 +438,28 @@ impl EffectivenessEstimator {
                 Ok(r) => iterations += r.iterations,
                 Err(_) => continue,
             }
-            gap = gap.min((objective(&x) - optimum).max(0.0));
+            // Alternative 0 is another set of motors altogether: whether the data tells the two
+            // apart is the data's misfit alone. The ℓ1 prior must not vote there: it prefers
+            // the set that explains the moments with less lost thrust, and in hover two far
+            // rotors at 0.68 cost less than the near ones at 0.23 that really failed (SITL
+            // hover-m4m7-half). Alternative k asks whether suspect k is needed at all, where
+            // the prior's preference for fewer failed motors is the tie-break.
+            let worse = if k == 0 {
+                misfit(&x) - best_misfit
+            } else {
+                objective(&x) - optimum
+            };
+            gap = gap.min(worse.max(0.0));
             if k == 0 {
                 self.alternative = x;
+                for i in 0..m {
+                    if 1.0 + x[i] < self.cfg.zeta {
+                        self.candidates |= 1 << i;
+                    }
+                }
             }
         }
-        let residual = {
-            let x = &self.eta_bar;
-            let quad: f64 = (0..m)
-                .map(|i| x[i] * (0..m).map(|j| self.sum_m[i][j] * x[j]).sum::<f64>())
-                .sum();
-            let lin: f64 = (0..m).map(|i| self.sum_b[i] * x[i]).sum();
-            self.sum_yy - 2.0 * lin + quad
-        };
+        let residual = best_misfit;
         // Noise keeps the residual away from 0 in flight; the floor keeps a noiseless
         // replay from dividing by it.
         let floor = 1e-6 * self.sum_yy + 1e-12;
@@ -500,10 +482,15 @@ impl EffectivenessEstimator {
         }
     }
 
-    /// The QP as last posed (m, H, g) on the box [−1, 0]^m, for checking against a
+    /// The QP as last posed (m, H, g) on the box [−1, `last_upper()`], for checking against a
     /// reference solver, and its solution η̄.
     pub fn last_problem(&self) -> (usize, &Hessian, &[f64; MAX_MOTORS], &[f64; MAX_MOTORS]) {
         (self.m, &self.hess, &self.lin, &self.eta_bar)
+    }
+
+    /// The upper bounds of the last solve's box: 0, or the rpm ceiling minus 1.
+    pub fn last_upper(&self) -> &[f64; MAX_MOTORS] {
+        &self.hi
     }
 
     pub fn sums(&self) -> (&Hessian, &[f64; MAX_MOTORS]) {

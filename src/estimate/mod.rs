@@ -18,6 +18,7 @@ pub mod excitation;
 pub mod neural_fly;
 pub mod nfft;
 pub mod residual;
+pub mod rpm;
 pub mod safetensors;
 pub mod sample;
 pub mod thrust_curve;

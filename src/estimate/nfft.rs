@@ -12,9 +12,10 @@ use thiserror::Error;
 
 use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasis};
 use super::config::EstimatorConfig;
-use super::effectiveness::{EffectivenessError, EffectivenessEstimator, RpmModel};
+use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
 use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
+use super::rpm::{RpmCeiling, RpmModel};
 use super::sample::Sample;
 use crate::model::MAX_MOTORS;
 
@@ -79,6 +80,8 @@ pub struct Estimate {
     pub ambiguous: bool,
     /// The ambiguity test's separation (+∞ when no motor is suspected).
     pub separation: f64,
+    /// While ambiguous: the motors it cannot tell apart (bit i = motor i+1), else 0.
+    pub candidates: u16,
     pub status: Status,
 }
 
@@ -95,6 +98,7 @@ impl Estimate {
             moment_disturbance_nm: Vector3::zeros(),
             ambiguous: false,
             separation: f64::INFINITY,
+            candidates: 0,
             status: Status::Held,
         }
     }
@@ -135,6 +139,8 @@ pub struct Estimator {
     last_measurement: Option<ResidualMeasurement>,
     counters: Counters,
     moment_filter_s: f64,
+    /// The last update's rpm ceilings (none without fresh ESC telemetry or with rpm off).
+    last_rpm: RpmCeiling,
 }
 
 impl Estimator {
@@ -165,6 +171,7 @@ impl Estimator {
         if h == 0 || h > MAX_H {
             return Err(EstimatorError::BasisSize(h));
         }
+        let esc_rpm = vehicle.esc_rpm;
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
@@ -178,7 +185,8 @@ impl Estimator {
         Ok(Estimator {
             moment_filter_s,
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
-            rpm: RpmModel::new(cfg.rpm.clone(), m),
+            rpm: RpmModel::new(cfg.rpm.clone(), esc_rpm, m),
+            last_rpm: RpmCeiling::none(),
             adaptation,
             basis,
             phi: [0.0; MAX_H],
@@ -204,6 +212,12 @@ impl Estimator {
 
     pub fn effectiveness(&self) -> &EffectivenessEstimator {
         &self.effectiveness
+    }
+
+    /// What ESC rpm said at the last update: each motor's thrust fraction kept and the ceiling
+    /// on its η̂ (NaN / +∞ where it said nothing).
+    pub fn last_rpm(&self) -> &RpmCeiling {
+        &self.last_rpm
     }
 
     pub fn adaptation(&self) -> &CompositeAdaptation {
@@ -250,9 +264,13 @@ impl Estimator {
 
         // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
         let y_eta = z.wrench - Vector4::new(-aero_body.z, 0.0, 0.0, 0.0);
+        // The rpm calibration holds still while any motor is in doubt (estimate/rpm.rs).
+        let zeta = self.effectiveness.config().zeta;
+        let suspected = self.last.eta_raw[..m].iter().any(|&e| e < zeta);
         let rpm = z
             .rpm
-            .map(|r| self.rpm.evidence(z.dt_s, &r, &z.u_lagged, &self.last.eta));
+            .and_then(|r| self.rpm.ceiling(z.dt_s, &r, &z.u_lagged, suspected));
+        self.last_rpm = rpm.unwrap_or_else(RpmCeiling::none);
         match self
             .effectiveness
             .update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref())
@@ -262,6 +280,7 @@ impl Estimator {
                 est.eta_raw = eta.raw;
                 est.ambiguous = eta.ambiguous;
                 est.separation = eta.separation;
+                est.candidates = eta.candidates;
             }
             Err(e) => {
                 self.effectiveness.reset();
@@ -272,6 +291,7 @@ impl Estimator {
                 est.moment_disturbance_nm = Vector3::zeros();
                 est.ambiguous = false;
                 est.separation = f64::INFINITY;
+                est.candidates = 0;
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }
         }
@@ -285,7 +305,18 @@ impl Estimator {
                 fault[r] += c[r] * k;
             }
         }
-        let fault_thrust = fault[0];
+        // The thrust â is adapted against is the physical deficit, the raw η̂ of the motors in
+        // doubt: eq. 24's shaping reads a motor at 0.48 as 0.1, and the deficit it overstates
+        // would be learnt by â as lift, which then reads as more lost thrust in y_η (a feedback
+        // that settled two motors at 48 % near 0.2 on SITL).
+        let zeta = self.effectiveness.config().zeta;
+        let fault_thrust: f64 = (0..m)
+            .map(|i| {
+                let raw = est.eta_raw[i];
+                let eta = if raw < zeta { raw } else { 1.0 };
+                self.residual.b0_column(i)[0] * (eta - 1.0) * z.u_filtered[i]
+            })
+            .sum();
         // The same fault model's moments; what it leaves over, low-passed (exact first order).
         let unexplained = Vector3::new(
             z.wrench[1] - fault[1],
@@ -302,7 +333,14 @@ impl Estimator {
             ForceFrame::Body => (y_a_body, z.body_to_ned.inverse_transform_vector(&s_ned)),
             ForceFrame::Ned => (z.body_to_ned.transform_vector(&y_a_body), s_ned),
         };
-        let predicted = self.adaptation.update(z.dt_s, &self.phi[..h], &y_a, &s);
+        // While the identification is ambiguous, â holds: the thrust row is then the evidence
+        // that separates the explanations, and â adapting on it would learn whichever one the
+        // estimate leans to as aerodynamic lift (SITL hover-m4m7-half: 2+6 named after 2 s).
+        let predicted = if est.ambiguous {
+            self.adaptation.predict(&self.phi[..h])
+        } else {
+            self.adaptation.update(z.dt_s, &self.phi[..h], &y_a, &s)
+        };
         if self.adaptation.is_finite() && predicted.iter().all(|v| v.is_finite()) {
             let body = to_body(predicted, frame);
             est.residual_force_body_n = body;

@@ -75,6 +75,8 @@ pub struct VehicleParams {
     pub motor_time_constant_s: f64,
     /// Turns PWM outputs into thrust fractions.
     pub thrust_curve: Box<dyn PwmToThrust + Send + Sync>,
+    /// How ESC rpm relates to thrust (the vehicle file's `[esc_rpm]`).
+    pub esc_rpm: super::rpm::EscRpmParams,
 }
 
 impl VehicleParams {
@@ -91,6 +93,7 @@ impl VehicleParams {
             // A rotor without lag (0 in the file) still takes one IMU sample to show.
             motor_time_constant_s: tau.max(1e-3),
             thrust_curve: Box::new(*vehicle.output_chain()),
+            esc_rpm: super::rpm::EscRpmParams::from_vehicle(vehicle),
         }
     }
 

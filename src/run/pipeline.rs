@@ -639,6 +639,7 @@ mod tests {
             moment_disturbance_nm: Vector3::zeros(),
             ambiguous: false,
             separation: f64::INFINITY,
+            candidates: 0,
             status: Status::Updated,
         }
     }

@@ -91,6 +91,7 @@ pub fn vehicle() -> VehicleParams {
         inertia_kgm2: inertia(),
         motor_time_constant_s: TAU_MOTOR_S,
         thrust_curve: Box::new(MotThrustCurve::default()),
+        esc_rpm: Default::default(),
     }
 }
 
