@@ -27,9 +27,15 @@ pub struct ReplayArgs {
     /// PNG plots (eta.png, allocation.png, residual_force.png) into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print one JSON object: {"events": [{motor, kind, time_boot_ms, effectiveness}], ...}.
+    /// Print one JSON object: {"events": [{motor, kind, time_boot_ms, effectiveness}],
+    /// "failures": [{motor, onset_ms, identified_ms, cleared_ms, settled_eta,
+    /// cleared_while_failing}], "ambiguities": [{from_ms, to_ms, candidates}], ...}.
     #[arg(long)]
     pub json: bool,
+    /// Ignore the log's ESC rpm telemetry: the paper's minimally-sensed estimator, from the
+    /// vehicle's motion alone.
+    #[arg(long)]
+    pub no_rpm: bool,
     /// Replay even when the log's own parameters (FRAME_CLASS, motors, MOT_*) contradict
     /// --vehicle.
     #[arg(long)]
@@ -38,10 +44,13 @@ pub struct ReplayArgs {
 
 pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
-    let est = match &args.estimator {
+    let mut est = match &args.estimator {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => EstimatorConfig::default(),
     };
+    if args.no_rpm {
+        est.rpm.enabled = false;
+    }
     let opts = ReplayOptions {
         force: args.force,
         vehicle_path: args.vehicle.display().to_string(),
@@ -70,6 +79,8 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             "gaps": out.gaps,
             "vehicle_mismatches": out.vehicle_mismatches,
             "mixer_updates": out.mixer_updates,
+            "failures": out.failures,
+            "ambiguities": out.ambiguities,
         });
         println!("{v}");
     } else {
@@ -87,6 +98,35 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
         }
         if out.events.is_empty() {
             println!("no failure identified");
+        }
+        for f in &out.failures {
+            let settled = f
+                .settled_eta
+                .map_or("no settled estimate".to_string(), |e| {
+                    format!("settled η̂ {e:.3}")
+                });
+            let cleared = f.cleared_ms.map_or("not cleared".to_string(), |c| {
+                format!("cleared {:.3} s", c as f64 / 1000.0)
+            });
+            let again = if f.cleared_while_failing {
+                ", reported healthy while still failing"
+            } else {
+                ""
+            };
+            println!(
+                "motor {}: failure from {:.3} s, identified {:.3} s, {cleared}, {settled}{again}",
+                f.motor,
+                f.onset_ms as f64 / 1000.0,
+                f.identified_ms as f64 / 1000.0
+            );
+        }
+        for a in &out.ambiguities {
+            println!(
+                "{:>10.3} s to {:.3} s: ambiguous between motors {:?}",
+                a.from_ms as f64 / 1000.0,
+                a.to_ms as f64 / 1000.0,
+                a.candidates
+            );
         }
         println!(
             "read {} records: {} undecodable, {} bytes skipped between records",

@@ -29,6 +29,10 @@ pub struct RunArgs {
     /// Estimator tuning (TOML); the built-in defaults (params/estimator.toml) when absent.
     #[arg(long)]
     pub estimator: Option<PathBuf>,
+    /// Ignore ESC rpm telemetry (ESCs whose telemetry is untrustworthy): identify from the
+    /// vehicle's motion alone, the paper's minimally-sensed estimator.
+    #[arg(long)]
+    pub no_rpm: bool,
     /// Estimate, allocate and report, but send nothing that changes the vehicle. Allowed on
     /// any frame class: the way to fly the bridge first.
     #[arg(long)]
@@ -63,10 +67,13 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
 async fn run(args: RunArgs) -> anyhow::Result<()> {
     let vehicle_path = resolve(&args.vehicle);
     let vehicle = Vehicle::load(&vehicle_path)?;
-    let estimator = match &args.estimator {
+    let mut estimator = match &args.estimator {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => EstimatorConfig::default(),
     };
+    if args.no_rpm {
+        estimator.rpm.enabled = false;
+    }
     let requirements = VehicleRequirements::for_vehicle(
         &vehicle,
         &vehicle_path.display().to_string(),

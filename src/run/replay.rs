@@ -8,6 +8,7 @@
 //! jump of the host's or the vehicle's clock is reported and replayed past, a file that is not
 //! a tlog is refused, and so is a log whose own parameters contradict the vehicle file.
 
+pub mod summary;
 pub mod vehicle_check;
 
 use std::collections::BTreeMap;
@@ -87,6 +88,10 @@ pub struct EstimateRow {
     pub residual_force_ned_n: [f64; 3],
     /// Armed and airborne: the rows the bridge would act on.
     pub armed: bool,
+    /// The estimate could not tell the suspected motors from another set.
+    pub ambiguous: bool,
+    /// While ambiguous, the motors it could not tell apart (bit i = motor i+1).
+    pub candidates: u16,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -106,6 +111,10 @@ pub struct ReplayOutcome {
     pub mixer_updates: u64,
     /// Every estimate as `nfft run`'s estimate log holds it (allocation and timings included).
     pub log: Vec<EstimateLogRow>,
+    /// One entry per failure found: onset, clear and settled η̂ (summary.rs).
+    pub failures: Vec<summary::FailureSummary>,
+    /// The stretches in which the estimate was ambiguous, with their candidate motors.
+    pub ambiguities: Vec<summary::AmbiguitySummary>,
 }
 
 /// Replays `tlog` through the pipeline for `vehicle`, refusing a log whose parameters
@@ -238,6 +247,8 @@ pub fn replay_with(
                 e.residual_force_ned_n.z,
             ],
             armed,
+            ambiguous: e.ambiguous,
+            candidates: e.candidates,
         });
         pipeline.take_events(&mut out.events);
         let alloc_started = std::time::Instant::now();
@@ -254,6 +265,8 @@ pub fn replay_with(
         ));
     }
     out.skipped_bytes = raw.resync_bytes();
+    out.failures = summary::failures(&out.events, &out.history);
+    out.ambiguities = summary::ambiguities(&out.history, m);
     Ok(out)
 }
 
