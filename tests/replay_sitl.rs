@@ -1,12 +1,10 @@
 //! `nfft replay` on real ArduCopter SITL flights (tests/data/sitl), against their sidecars.
 
 use nfft::estimate::config::EstimatorConfig;
-use nfft::link::tlog::Tlog;
 use nfft::model::Vehicle;
 use nfft::run::events::EventKind;
 use nfft::run::replay::{replay, ReplayOutcome};
 use nfft::run::PipelineConfig;
-use nfft::telemetry::{SampleData, StreamMonitor, TelemetryIngest, ALL_STREAMS};
 
 fn run(name: &str, est: EstimatorConfig) -> (ReplayOutcome, serde_json::Value) {
     let vehicle = Vehicle::load("params/sitl-octa.toml").unwrap();
@@ -22,66 +20,6 @@ fn run(name: &str, est: EstimatorConfig) -> (ReplayOutcome, serde_json::Value) {
     )
     .unwrap();
     (out, truth)
-}
-
-/// The failed motor's thrust effectiveness as SITL's own physics left it, read off the log
-/// independently of the estimator: SITL reports rpm ∝ √thrust, so rpm² over the thrust the
-/// vehicle's curve gives for the motor's PWM is its thrust, up to a constant that the same
-/// motor's healthy ratio before the onset removes. Medians over [from, to) and the 5 s before
-/// the onset.
-fn thrust_effectiveness_from_rpm(
-    name: &str,
-    motor: usize,
-    onset_ms: u64,
-    from_ms: u64,
-    to_ms: u64,
-) -> f64 {
-    let vehicle = Vehicle::load("params/sitl-octa.toml").unwrap();
-    let chain = vehicle.output_chain();
-    let log = Tlog::open(format!("tests/data/sitl/{name}.tlog")).unwrap();
-    let mut ingest = TelemetryIngest::new(StreamMonitor::new(&ALL_STREAMS, 0, 1_000_000));
-    let (mut pwm, mut before, mut during) = (None::<f64>, Vec::new(), Vec::new());
-    for rec in log.raw_records() {
-        let Some((_, msg)) = rec.decode() else {
-            continue;
-        };
-        let Some(s) = ingest.step(rec.time_us, &msg) else {
-            continue;
-        };
-        let t_ms = s.time_boot_us / 1000;
-        match s.data {
-            SampleData::Servo(sv) if sv.port == 0 => pwm = Some(f64::from(sv.pwm_us[motor - 1])),
-            SampleData::Esc(e)
-                if (usize::from(e.first_motor)..usize::from(e.first_motor) + 4)
-                    .contains(&(motor - 1)) =>
-            {
-                let rpm = e.rpm[motor - 1 - usize::from(e.first_motor)];
-                let Some(p) = pwm else { continue };
-                let thrust = chain.pwm_to_thrust_fraction(p);
-                if thrust < 0.05 || !rpm.is_finite() {
-                    continue;
-                }
-                let k = rpm * rpm / thrust;
-                if t_ms + 5000 >= onset_ms && t_ms < onset_ms {
-                    before.push(k);
-                } else if t_ms >= from_ms && t_ms < to_ms {
-                    during.push(k);
-                }
-            }
-            _ => {}
-        }
-    }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    assert!(
-        before.len() > 50 && during.len() > 50,
-        "{} {}",
-        before.len(),
-        during.len()
-    );
-    median(&mut during) / median(&mut before)
 }
 
 fn no_rpm() -> EstimatorConfig {
@@ -154,19 +92,12 @@ fn check_failure_log(name: &str, est: EstimatorConfig, label: &str) {
         "{name} [{label}]: cleared only after {:?}",
         clear
     );
-    // A partial failure: η̂ against the thrust effectiveness SITL's physics actually left.
-    // The sidecar's "effectiveness" is SIM_ENGINE_MUL, which scales the PWM above 1000 µs, not
-    // the thrust: through the thrust curve 0.5 leaves 15–17 % of the thrust (docs/estimator.md).
-    if eff > 0.0 && eff < 1.0 {
-        let truth = thrust_effectiveness_from_rpm(name, motor, onset, onset + 2000, cleared);
-        eprintln!(
-            "{name} [{label}]: thrust effectiveness from SITL's rpm {truth:.3} (SIM_ENGINE_MUL {eff}), η̂ {mean:.3}"
-        );
-        assert!(
-            (mean - truth).abs() <= 0.15,
-            "{name} [{label}]: η̂ {mean:.3} against {truth:.3}"
-        );
-    }
+    // The sidecar's `effectiveness` is the thrust fraction SITL's physics really left,
+    // measured from the log's own rpm through SITL's linear rpm law (tests/data/sitl/README.md).
+    assert!(
+        (mean - eff).abs() <= 0.1,
+        "{name} [{label}]: η̂ {mean:.3} against {eff}"
+    );
 }
 
 #[test]
@@ -238,4 +169,43 @@ fn replay_cli_prints_the_events_as_json_on_the_vehicle_clock() {
     assert!(events
         .iter()
         .any(|e| e["motor"] == 1 && e["kind"] == "cleared"));
+    // The per-failure summary, on the same clock.
+    let failures = v["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    let f = &failures[0];
+    assert_eq!(f["motor"], 1);
+    assert_eq!(f["onset_ms"], first["time_boot_ms"]);
+    assert!(f["cleared_ms"].as_u64().unwrap() >= 72_486);
+    assert!(f["settled_eta"].as_f64().unwrap() < 0.1);
+    assert_eq!(f["cleared_while_failing"], false);
+}
+
+#[test]
+fn replay_cli_no_rpm_ignores_the_esc_telemetry() {
+    let run = |extra: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
+            .args([
+                "replay",
+                "--tlog",
+                "tests/data/sitl/hover-m8-80.tlog",
+                "--vehicle",
+                "params/sitl-octa.toml",
+                "--json",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["failures"][0]["identified_ms"].as_u64().unwrap()
+    };
+    // rpm shows motor 8's lost thrust at once; from the motion alone it takes the debiasing's
+    // 0.25 s of evidence.
+    let (with, without) = (run(&[]), run(&["--no-rpm"]));
+    eprintln!("hover-m8-80 identified at {with} ms with rpm, {without} ms without");
+    assert!(without > with + 150, "{with} {without}");
 }

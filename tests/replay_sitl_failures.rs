@@ -1,0 +1,206 @@
+//! Every real ArduCopter SITL flight in tests/data/sitl, replayed with and without ESC rpm,
+//! against its sidecar's truth (issue 16's acceptance):
+//! - each failed motor is identified within 0.5 s of the onset, and no other motor at any time
+//!   (without rpm, a failure may instead be reported as ambiguous between candidates that
+//!   include the failed motors, with no motor identified);
+//! - the settled raw η̂ (`nfft replay`'s per-failure summary) is within ±0.1 of the sidecar's
+//!   `effectiveness`, the thrust fraction SITL's physics really left;
+//! - a failed motor is never reported healthy before its failure is cleared, and is within 2 s
+//!   after;
+//! - nominal flights: nothing identified.
+
+use nfft::estimate::config::EstimatorConfig;
+use nfft::model::Vehicle;
+use nfft::run::events::EventKind;
+use nfft::run::replay::{replay, ReplayOutcome};
+use nfft::run::PipelineConfig;
+
+struct Failure {
+    motor: usize,
+    effectiveness: f64,
+    onset_ms: u64,
+    cleared_ms: u64,
+}
+
+fn truth(name: &str) -> Vec<Failure> {
+    let text = std::fs::read_to_string(format!("tests/data/sitl/{name}.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| Failure {
+            motor: f["motor"].as_u64().unwrap() as usize,
+            effectiveness: f["effectiveness"].as_f64().unwrap(),
+            onset_ms: f["onset_time_boot_ms"].as_u64().unwrap(),
+            cleared_ms: f["cleared_time_boot_ms"].as_u64().unwrap(),
+        })
+        .collect()
+}
+
+fn replay_log(name: &str, rpm: bool) -> ReplayOutcome {
+    let vehicle = Vehicle::load("params/sitl-octa.toml").unwrap();
+    let mut est = EstimatorConfig::default();
+    est.rpm.enabled = rpm;
+    replay(
+        format!("tests/data/sitl/{name}.tlog").as_ref(),
+        &vehicle,
+        est,
+        PipelineConfig::default(),
+    )
+    .unwrap()
+}
+
+fn check(name: &str, rpm: bool) {
+    let label = if rpm { "rpm" } else { "no rpm" };
+    let truth = truth(name);
+    let out = replay_log(name, rpm);
+    for f in &out.failures {
+        eprintln!("{name} [{label}]: {f:?}");
+    }
+    for a in &out.ambiguities {
+        eprintln!("{name} [{label}]: {a:?}");
+    }
+    let failed: Vec<usize> = truth.iter().map(|f| f.motor).collect();
+    let wrong: Vec<_> = out
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::Identified && !failed.contains(&e.motor))
+        .collect();
+    assert!(
+        wrong.is_empty(),
+        "{name} [{label}]: wrong motors identified {wrong:?}"
+    );
+    if truth.is_empty() {
+        assert!(out.events.is_empty(), "{name} [{label}]: {:?}", out.events);
+        return;
+    }
+    let onset = truth.iter().map(|f| f.onset_ms).min().unwrap();
+    let identified_all = truth
+        .iter()
+        .all(|f| out.failures.iter().any(|s| s.motor == f.motor));
+    if !identified_all && !rpm {
+        // The sensorless estimator may say it cannot tell: then it must say so in time, name
+        // every failed motor among its candidates, and identify nothing (checked above).
+        let said = out
+            .ambiguities
+            .iter()
+            .find(|a| a.from_ms <= onset + 500 && failed.iter().all(|m| a.candidates.contains(m)));
+        assert!(
+            said.is_some() && out.events.is_empty(),
+            "{name} [{label}]: neither identified nor reported ambiguous: {:?} {:?}",
+            out.failures,
+            out.ambiguities
+        );
+        eprintln!("{name} [{label}]: ambiguous {said:?}");
+        return;
+    }
+    for f in &truth {
+        let s = out
+            .failures
+            .iter()
+            .find(|s| s.motor == f.motor)
+            .unwrap_or_else(|| panic!("{name} [{label}]: motor {} never identified", f.motor));
+        let latency_s = (s.identified_ms as f64 - f.onset_ms as f64) / 1000.0;
+        let settled = s.settled_eta.unwrap();
+        let clear_s = s
+            .cleared_ms
+            .map(|c| (c as f64 - f.cleared_ms as f64) / 1000.0);
+        eprintln!(
+            "{name} [{label}]: motor {} identified {latency_s:.3} s after onset, settled η̂ \
+             {settled:.3} (truth {}), healthy {clear_s:?} s after the clear",
+            f.motor, f.effectiveness
+        );
+        assert!(
+            (0.0..=0.5).contains(&latency_s),
+            "{name} [{label}]: motor {} identified {latency_s} s after onset",
+            f.motor
+        );
+        assert!(
+            (settled - f.effectiveness).abs() <= 0.1,
+            "{name} [{label}]: motor {} settled at {settled:.3}, truth {}",
+            f.motor,
+            f.effectiveness
+        );
+        // One failure from identification to clear: never reported healthy in between.
+        assert!(
+            !s.cleared_while_failing,
+            "{name} [{label}]: motor {} reported healthy while failing",
+            f.motor
+        );
+        let early: Vec<_> = out
+            .events
+            .iter()
+            .filter(|e| {
+                e.motor == f.motor && e.kind == EventKind::Cleared && e.time_boot_ms < f.cleared_ms
+            })
+            .collect();
+        assert!(
+            early.is_empty(),
+            "{name} [{label}]: cleared early {early:?}"
+        );
+        let clear_s = clear_s.unwrap_or_else(|| {
+            panic!("{name} [{label}]: motor {} never reported healthy", f.motor)
+        });
+        assert!(
+            clear_s <= 2.0,
+            "{name} [{label}]: motor {} healthy only {clear_s} s after the clear",
+            f.motor
+        );
+        assert_eq!(
+            out.failures.iter().filter(|s| s.motor == f.motor).count(),
+            1,
+            "{name} [{label}]: motor {} identified again",
+            f.motor
+        );
+    }
+}
+
+macro_rules! logs {
+    ($($test:ident: $name:literal, $rpm:expr;)*) => {$(
+        #[test]
+        fn $test() {
+            check($name, $rpm);
+        }
+    )*};
+}
+
+logs! {
+    hover_m1_dead_rpm: "hover-m1-dead", true;
+    hover_m1_dead_no_rpm: "hover-m1-dead", false;
+    fwd5_m6_half_rpm: "fwd5-m6-half", true;
+    fwd5_m6_half_no_rpm: "fwd5-m6-half", false;
+    hover_m4m7_half_rpm: "hover-m4m7-half", true;
+    fwd5_m1m6_70_rpm: "fwd5-m1m6-70", true;
+    fwd5_m1m6_70_no_rpm: "fwd5-m1m6-70", false;
+    hover_m8_80_rpm: "hover-m8-80", true;
+    hover_m8_80_no_rpm: "hover-m8-80", false;
+    fwd8_nominal_rpm: "fwd8-nominal", true;
+    fwd8_nominal_no_rpm: "fwd8-nominal", false;
+    square8_nominal_rpm: "square8-nominal", true;
+    square8_nominal_no_rpm: "square8-nominal", false;
+}
+
+/// Cases that do not meet the acceptance yet (docs/estimator.md, "Known limits"): hover-m4m7-half
+/// without rpm is ambiguous for 1.8 s, then names 4 and 7, 2 s late and through motor 2.
+const NOT_YET: &[(&str, bool)] = &[("hover-m4m7-half", false)];
+
+/// Every log in tests/data/sitl has a test above, with and without rpm, or is named in NOT_YET:
+/// a log added later is not silently skipped.
+#[test]
+fn every_log_is_checked() {
+    let this = std::fs::read_to_string("tests/replay_sitl_failures.rs").unwrap();
+    for entry in std::fs::read_dir("tests/data/sitl").unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "tlog") {
+            let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+            for rpm in [true, false] {
+                assert!(
+                    this.contains(&format!("\"{stem}\", {rpm};"))
+                        || NOT_YET.contains(&(stem.as_str(), rpm)),
+                    "{stem} has no test with rpm {rpm}"
+                );
+            }
+        }
+    }
+}
