@@ -78,6 +78,12 @@ impl EventDetector {
         self
     }
 
+    /// Drops every crossing not yet confirmed: the estimate in between could not be acted on
+    /// (it was ambiguous), so the time it spent there does not count towards `confirm_ms`.
+    pub fn forget_pending(&mut self) {
+        self.crossing_since_ms = [None; MAX_MOTORS];
+    }
+
     pub fn is_degraded(&self, motor_index: usize) -> bool {
         self.degraded.get(motor_index).copied().unwrap_or(false)
     }

@@ -422,7 +422,12 @@ impl Pipeline {
             // An ambiguous η̂ names one of several sets of motors that fit equally: it is neither
             // reported nor acted on, and the excitation runs until the data tells them apart.
             let ambiguous = est.ambiguous && self.known_eta.is_none();
-            if !ambiguous {
+            if ambiguous {
+                // A crossing must hold for `confirm_ms` of estimates that can be acted on: one
+                // begun just before an ambiguity is not confirmed by the ambiguity's length
+                // (SITL hover-m4m7-half without rpm named motor 2 for 45 ms that way).
+                self.detector.forget_pending();
+            } else {
                 self.detector.observe(
                     est.time_us / 1000,
                     &est.eta_raw[..self.motor_count],
