@@ -25,7 +25,9 @@ struct Log {
     onset_ms: u32,
     cleared_ms: u32,
     motor: u8,
-    effectiveness: f64,
+    /// SIM_ENGINE_MUL as set (the sidecar's `engine_mul`; its `effectiveness` is the thrust
+    /// fraction that left, measured from rpm).
+    engine_mul: f64,
 }
 
 fn read_log(name: &str) -> Log {
@@ -43,7 +45,7 @@ fn read_log(name: &str) -> Log {
         onset_ms: f["onset_time_boot_ms"].as_u64().unwrap() as u32,
         cleared_ms: f["cleared_time_boot_ms"].as_u64().unwrap() as u32,
         motor: f["motor"].as_u64().unwrap() as u8,
-        effectiveness: f["effectiveness"].as_f64().unwrap(),
+        engine_mul: f["engine_mul"].as_f64().unwrap(),
     };
     let mut now_ms = 0;
     for r in records {
@@ -187,7 +189,7 @@ fn sim_figures(log: &Log, speed_mps: f64) -> (Figures, bool) {
         start_s: onset,
         end_s: Some(onset + window),
         kind: FailureKind::PwmMultiplier {
-            multiplier: log.effectiveness,
+            multiplier: log.engine_mul,
         },
     });
     let mut boost = false;
@@ -209,7 +211,7 @@ fn compare(name: &str, speed_mps: f64) -> (Figures, Figures) {
     let (sim, boost) = sim_figures(&log, speed_mps);
     println!(
         "{name}: motor {} at SIM_ENGINE_MUL {}",
-        log.motor, log.effectiveness
+        log.motor, log.engine_mul
     );
     println!(
         "  {:<28} {:>10} {:>10} {:>8}",
