@@ -3,8 +3,8 @@
 //! Signatures: libraries/AP_Scripting/docs/docs.lua; ranges: generator/description/bindings.desc.
 
 use super::state::{
-    GcsText, OffsetState, ServoOverride, AP_MAX_MOTORS, MAVLINK_CAP, MAVLINK_COMM_NUM_BUFFERS,
-    MAVLINK_FRAME_OVERHEAD,
+    GcsText, LogRecord, LogValue, NamedFloat, OffsetState, ServoOverride, AP_MAX_MOTORS,
+    MAVLINK_CAP, MAVLINK_COMM_NUM_BUFFERS, MAVLINK_FRAME_OVERHEAD,
 };
 use super::userdata::{MotorFactorTable, ParameterHandle, SerialHandle, Shared, Vector3f, U32};
 use mlua::{AnyUserData, Lua, MultiValue, Table, Value};
@@ -26,6 +26,154 @@ fn singleton(lua: &Lua, name: &str) -> mlua::Result<Table> {
     let t = lua.create_table()?;
     lua.globals().set(name, t.clone())?;
     Ok(t)
+}
+
+/// MAVLINK_MSG_NAMED_VALUE_FLOAT_FIELD_NAME_LEN.
+const NAMED_FLOAT_NAME_LEN: usize = 10;
+/// AP_Logger's LS_NAME_SIZE, LS_LABELS_SIZE, LS_FORMAT_SIZE (LogStructure.h, each with its
+/// terminator): names of up to 4, labels of up to 57 and formats of up to 15 characters (the
+/// binding's message says "less than 15"; its check allows 15).
+const LS_NAME_SIZE: usize = 5;
+const LS_LABELS_SIZE: usize = 65;
+const LS_FORMAT_SIZE: usize = 17;
+
+/// luaL_checkstring: a string, or a number (which Lua converts).
+fn check_string(fname: &str, arg: usize, v: &Value) -> mlua::Result<String> {
+    match v {
+        Value::String(s) => Ok(s.to_str()?.to_string()),
+        Value::Integer(i) => Ok(i.to_string()),
+        Value::Number(n) => Ok(n.to_string()),
+        other => Err(rt(format!(
+            "bad argument #{arg} to '{fname}' (string expected, got {})",
+            other.type_name()
+        ))),
+    }
+}
+
+/// luaL_checknumber: a number, or a string that reads as one.
+fn check_number(fname: &str, arg: usize, v: &Value) -> mlua::Result<f64> {
+    match v {
+        Value::Integer(i) => Ok(*i as f64),
+        Value::Number(n) => Ok(*n),
+        Value::String(s) => s.to_str()?.trim().parse::<f64>().map_err(|_| {
+            rt(format!(
+                "bad argument #{arg} to '{fname}' (number expected, got string)"
+            ))
+        }),
+        other => Err(rt(format!(
+            "bad argument #{arg} to '{fname}' (number expected, got {})",
+            other.type_name()
+        ))),
+    }
+}
+
+/// luaL_checkinteger: an integer, or a float with an exact integer value.
+fn check_integer(fname: &str, arg: usize, v: &Value) -> mlua::Result<i64> {
+    let n = match v {
+        Value::Integer(i) => return Ok(*i),
+        other => check_number(fname, arg, other)?,
+    };
+    if n.fract() == 0.0 && n >= i64::MIN as f64 && n < i64::MAX as f64 {
+        Ok(n as i64)
+    } else {
+        Err(rt(format!(
+            "bad argument #{arg} to '{fname}' (number has no integer representation)"
+        )))
+    }
+}
+
+/// AP_Logger_Write (AP_Scripting/lua_bindings.cpp), with its checks in its order: the name,
+/// labels and format lengths, one label per format character, and one value per format
+/// character after the optional units and multipliers, each of the type its character packs.
+fn logger_write(args: &MultiValue, now_ms: u64) -> mlua::Result<LogRecord> {
+    const F: &str = "write";
+    let n = args.len();
+    if n < 5 {
+        return Err(rt(format!(
+            "bad argument #{n} to '{F}' (too few arguments)"
+        )));
+    }
+    let name = check_string(F, 1, &args[1])?;
+    let labels = check_string(F, 2, &args[2])?;
+    let fmt = check_string(F, 3, &args[3])?;
+    if name.len() >= LS_NAME_SIZE {
+        return Err(rt("Name must be 4 or less chars long".into()));
+    }
+    if labels.len() >= LS_LABELS_SIZE - 7 {
+        return Err(rt("labels must be less than 58 chars long".into()));
+    }
+    let commas = 1 + labels.bytes().filter(|&b| b == b',').count();
+    if fmt.len() >= LS_FORMAT_SIZE - 1 {
+        return Err(rt("format must be less than 15 chars long".into()));
+    }
+    if fmt.len() != commas {
+        return Err(rt(format!(
+            "bad argument #{n} to '{F}' (label does not match format)"
+        )));
+    }
+    let first = if n >= 6 && n - 6 == fmt.len() {
+        let units = check_string(F, 4, &args[4])?;
+        let mults = check_string(F, 5, &args[5])?;
+        if units.len() != fmt.len() {
+            return Err(rt("units must be same length as format".into()));
+        }
+        if mults.len() != fmt.len() {
+            return Err(rt("multipliers must be same length as format".into()));
+        }
+        6
+    } else if n - 4 == fmt.len() {
+        4
+    } else {
+        return Err(rt(format!(
+            "bad argument #{n} to '{F}' (format does not match No. of arguments)"
+        )));
+    };
+    let mut values = Vec::with_capacity(fmt.len());
+    for (k, c) in fmt.chars().enumerate() {
+        let arg = first + k;
+        let v = &args[arg];
+        let int_in = |lo: i64, hi: i64| -> mlua::Result<LogValue> {
+            let i = check_integer(F, arg, v)?;
+            range(F, arg, i, lo, hi).map(LogValue::Int)
+        };
+        let text_in = |len: usize| -> mlua::Result<LogValue> {
+            let t = check_string(F, arg, v)?;
+            if t.len() > len {
+                return Err(rt(format!("arg {} too long for {c} format", arg + 1)));
+            }
+            Ok(LogValue::Text(t))
+        };
+        values.push(match c {
+            'b' => int_in(i8::MIN.into(), i8::MAX.into())?,
+            'h' | 'c' => int_in(i16::MIN.into(), i16::MAX.into())?,
+            'H' | 'C' => int_in(0, u16::MAX.into())?,
+            'i' | 'L' | 'e' => LogValue::Int(i64::from(check_integer(F, arg, v)? as i32)),
+            'f' => LogValue::Float(check_number(F, arg, v)? as f32),
+            'M' | 'B' => match v {
+                Value::Boolean(b) => LogValue::Int(i64::from(*b)),
+                _ => int_in(0, u8::MAX.into())?,
+            },
+            'I' | 'E' => match v {
+                Value::UserData(u) => LogValue::Int(i64::from(u.borrow::<U32>()?.0)),
+                _ => int_in(0, u32::MAX.into())?,
+            },
+            'Q' => match v {
+                Value::UserData(u) => LogValue::Int(i64::from(u.borrow::<U32>()?.0)),
+                _ => LogValue::Int(check_integer(F, arg, v)?.max(0)),
+            },
+            'n' => text_in(4)?,
+            'N' => text_in(16)?,
+            'Z' => text_in(64)?,
+            other => return Err(rt(format!("{other} unsupported format"))),
+        });
+    }
+    Ok(LogRecord {
+        time_ms: now_ms,
+        name,
+        labels,
+        format: fmt,
+        values,
+    })
 }
 
 pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
@@ -79,6 +227,44 @@ pub fn register(lua: &Lua, state: &Shared) -> mlua::Result<()> {
                 severity: sev as u8,
                 text,
             });
+            Ok(())
+        })?,
+    )?;
+
+    let s = state.clone();
+    gcs.set(
+        "send_named_float",
+        lua.create_function(move |_, args: MultiValue| {
+            // binding_argcheck(L, 3): the singleton, the name, the value.
+            if args.len() != 3 {
+                return Err(rt(format!(
+                    "send_named_float: expected 3 arguments got {}",
+                    args.len()
+                )));
+            }
+            let name = check_string("send_named_float", 1, &args[1])?;
+            let value = check_number("send_named_float", 2, &args[2])? as f32;
+            let mut st = s.borrow_mut();
+            let time_ms = st.now_ms;
+            // GCS::send_named_float copies at most MAVLink's 10 characters.
+            let name: String = name.chars().take(NAMED_FLOAT_NAME_LEN).collect();
+            st.named_floats.push(NamedFloat {
+                time_ms,
+                name,
+                value,
+            });
+            Ok(())
+        })?,
+    )?;
+
+    // logger
+    let logger = singleton(lua, "logger")?;
+    let s = state.clone();
+    logger.set(
+        "write",
+        lua.create_function(move |_, args: MultiValue| {
+            let rec = logger_write(&args, s.borrow().now_ms)?;
+            s.borrow_mut().log.push(rec);
             Ok(())
         })?,
     )?;

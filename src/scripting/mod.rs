@@ -20,7 +20,8 @@ pub mod userdata;
 
 pub use parm::parse_parm;
 pub use state::{
-    GcsText, HostState, MavlinkSent, MotorsState, OffsetState, SerialPort, ServoOverride,
+    GcsText, HostState, LogRecord, LogValue, MavlinkSent, MotorsState, NamedFloat, OffsetState,
+    SerialPort, ServoOverride,
 };
 
 use mavlink::dialects::ardupilotmega::MavMessage;

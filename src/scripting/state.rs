@@ -24,6 +24,52 @@ pub struct GcsText {
     pub text: String,
 }
 
+/// One `gcs:send_named_float`: a NAMED_VALUE_FLOAT to every GCS link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedFloat {
+    pub time_ms: u64,
+    /// As the GCS receives it: MAVLink's 10 characters, the rest cut off.
+    pub name: String,
+    pub value: f32,
+}
+
+/// A value in a dataflash record, as `logger:write` packed it for its format character.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LogValue {
+    Int(i64),
+    Float(f32),
+    Text(String),
+}
+
+/// One `logger:write` record. `labels` and `format` are the script's, without the `TimeUS`/`Q`
+/// ArduPilot puts in front; the timestamp is `time_ms`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogRecord {
+    pub time_ms: u64,
+    pub name: String,
+    pub labels: String,
+    pub format: String,
+    pub values: Vec<LogValue>,
+}
+
+impl LogRecord {
+    /// The value under `label`.
+    pub fn get(&self, label: &str) -> Option<&LogValue> {
+        self.labels
+            .split(',')
+            .position(|l| l == label)
+            .and_then(|i| self.values.get(i))
+    }
+
+    pub fn float(&self, label: &str) -> Option<f64> {
+        match self.get(label)? {
+            LogValue::Int(i) => Some(*i as f64),
+            LogValue::Float(f) => Some(f64::from(*f)),
+            LogValue::Text(_) => None,
+        }
+    }
+}
+
 /// `Motors_dynamic` as ArduPilot's AP_MotorsMatrix_Scripting_Dynamic keeps it.
 #[derive(Clone, Debug, Default)]
 pub struct MotorsState {
@@ -191,6 +237,9 @@ pub struct HostState {
     /// Defaults-file lines dropped because they name a script parameter: name → value.
     pub ignored_defaults: BTreeMap<String, f32>,
     pub gcs: Vec<GcsText>,
+    pub named_floats: Vec<NamedFloat>,
+    /// The dataflash log.
+    pub log: Vec<LogRecord>,
     pub armed: bool,
     pub motors: MotorsState,
     pub offset: Option<OffsetState>,
@@ -262,6 +311,20 @@ impl HostState {
             .iter()
             .filter(|(_, o)| o.until_ms > self.now_ms)
             .map(|(c, o)| (*c, o.pwm))
+    }
+
+    /// Records of log message `name`.
+    pub fn log_of<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a LogRecord> + 'a {
+        self.log.iter().filter(move |r| r.name == name)
+    }
+
+    /// (time, value) of every NAMED_VALUE_FLOAT called `name`.
+    pub fn named_float_series(&self, name: &str) -> Vec<(u64, f32)> {
+        self.named_floats
+            .iter()
+            .filter(|n| n.name == name)
+            .map(|n| (n.time_ms, n.value))
+            .collect()
     }
 
     /// Texts containing `needle`.

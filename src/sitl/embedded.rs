@@ -48,6 +48,7 @@ pub struct EmbeddedVehicle {
     /// The script's last `set_posvelaccel_offset` call already handed to the controller.
     last_offset: Option<crate::scripting::state::OffsetState>,
     texts_forwarded: usize,
+    floats_forwarded: usize,
     outgoing: Vec<MavMessage>,
     texts: Vec<(MavSeverity, String)>,
     landing: bool,
@@ -93,6 +94,7 @@ impl EmbeddedVehicle {
             last_table: None,
             last_offset: None,
             texts_forwarded: 0,
+            floats_forwarded: 0,
             outgoing: Vec::new(),
             texts: Vec::new(),
             landing: false,
@@ -171,6 +173,17 @@ impl EmbeddedVehicle {
             self.texts.push((severity(t.severity), t.text.clone()));
         }
         self.texts_forwarded = st.gcs.len();
+        // NAMED_VALUE_FLOAT goes out as the firmware sends it, to every link.
+        for n in st.named_floats.iter().skip(self.floats_forwarded) {
+            self.outgoing.push(MavMessage::NAMED_VALUE_FLOAT(
+                mavlink::dialects::ardupilotmega::NAMED_VALUE_FLOAT_DATA {
+                    time_boot_ms: n.time_ms as u32,
+                    value: n.value,
+                    name: n.name.as_str().into(),
+                },
+            ));
+        }
+        self.floats_forwarded = st.named_floats.len();
         drop(st);
         for sent in self.host.mavlink_take() {
             match crate::scripting::mavlink_struct::decode_sent(sent.msgid, &sent.payload) {
