@@ -6,6 +6,6 @@ max_line_length = 130
 read_globals = {
     "Motors_dynamic", "motor_factor_table", "poscontrol", "Vector3f", "Parameter",
     "param", "gcs", "serial", "mavlink", "SRV_Channels", "rc", "arming",
-    "millis", "micros",
+    "millis", "micros", "logger",
 }
 files["tests/data/channel_vectors.lua"] = { max_line_length = false }

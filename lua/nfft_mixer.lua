@@ -29,11 +29,11 @@ local byte, sub, find, pack, unpack = string.byte, string.sub, string.find, stri
 -- The handles are the only names the parameter set-up leaves behind (ArduPilot's Lua allows
 -- 100 local variables in a chunk, and this one is close).
 local NFFT_ENABLE, NFFT_TIMEOUT, NFFT_PORT, NFFT_TRANSPORT, NFFT_FRAME, NFFT_BAUD, NFFT_FF_MAX, NFFT_DEBUG
-local NFFT_CSYS, NFFT_CCMP
+local NFFT_CSYS, NFFT_CCMP, NFFT_GCS_HZ
 do
     local PARAM_TABLE_KEY = 78
     local PARAM_TABLE_PREFIX = "NFFT_"
-    assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 10), "NFFT: could not add param table")
+    assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 11), "NFFT: could not add param table")
 
     local function bind_add_param(name, idx, default_value)
         assert(param:add_param(PARAM_TABLE_KEY, idx, name, default_value), string.format("NFFT: could not add param %s", name))
@@ -127,6 +127,17 @@ do
       // @User: Advanced
     --]]
     NFFT_CCMP = bind_add_param("CCMP", 10, 191)
+    -- Each publication is one NAMED_VALUE_FLOAT per motor and one for the state, 30 bytes
+    -- each on every GCS link: 2 Hz on an octa is 540 bytes/s, a tenth of a 57600-baud radio.
+    --[[
+      // @Param: NFFT_GCS_HZ
+      // @DisplayName: NFFT ground-station rate
+      // @Description: NAMED_VALUE_FLOAT rate of motor effectiveness NFE1..NFEn and mixer state NFST; 0: none
+      // @Units: Hz
+      // @Range: 0 10
+      // @User: Standard
+    --]]
+    NFFT_GCS_HZ = bind_add_param("GCS_HZ", 11, 2)
 end
 
 -- Protocol constants (docs/channel.md).
@@ -136,11 +147,14 @@ local HEADER_LEN = 5
 local CRC_LEN = 4
 local MAX_PAYLOAD = 119
 -- Kinds and flags sit in one table: ArduPilot's Lua allows only 100 locals in a chunk.
-local K = {MIXER=0x01, FF=0x02, INJECT=0x03, HEARTBEAT=0x04, REVERT=0x05, ACK=0x81, HEALTH=0x82,
+local K = {MIXER=0x01, FF=0x02, INJECT=0x03, HEARTBEAT=0x04, REVERT=0x05, ETA=0x06, ACK=0x81, HEALTH=0x82,
            FULL=0x01, WITH_FF=0x02}
 local MAX_FACTOR = 4.0
 local S = {APPLIED=0, BAD_VERSION=1, UNKNOWN_TYPE=2, BAD_LENGTH=3, STALE_SEQ=4, NOT_FINITE=5,
            OUT_OF_BOUNDS=6, MOTOR_COUNT=7, BASE_MISMATCH=8, DISABLED=9, APPLY_FAILED=10, BUSY=11}
+-- Why a mixer was refused, as the pilot reads it (docs/channel.md, status table).
+local REFUSAL = {[1] = "bad version", [3] = "bad length", [5] = "not finite", [6] = "out of bounds",
+                 [7] = "motor count", [9] = "disabled", [10] = "apply failed"}
 local TUNNEL_MSGID = 385
 local TUNNEL_PAYLOAD_TYPE = 0
 local TUNNEL_PAD = string.rep("\0", 128)
@@ -333,8 +347,21 @@ local tunnel_held = nil     -- {frame, chan, sysid, compid}: popped, waiting for
 local tx_queue = {}         -- {chan, message, first_try_ms}: TUNNEL replies send_chan refused
 -- serial_heard: a valid frame came in on the serial port, so someone reads its replies.
 -- refusal_warned, refused_reported: what the GCS has been told of counts.refused.
+-- What the pilot is told (announce, publish, log_state below):
+--   mode: 0 nominal mixer, 1 the companion's mixer, 2 nominal after the watchdog or an error.
+--   eta: η̂ per motor as the companion last sent it (-1 until it does; always 8 or more
+--   entries, for the log's fixed layout); eta_mask: motors below 1 in it, dead_mask: at 0.
+--   told: eta_mask << 16 | dead_mask last announced, -1 for none since the mixer changed;
+--   due: when to announce a mixer whose η̂ has not arrived. nfe: NAMED_VALUE_FLOAT names.
+--   refused_status, refused_ms: the last mixer refusal announced.
 local tx = {deferred = 0, lost = 0, reported = 0, warned = false, serial_heard = false,
-            refusal_warned = false, refused_reported = 0}
+            refusal_warned = false, refused_reported = 0,
+            mode = 0, eta = {-1, -1, -1, -1, -1, -1, -1, -1}, eta_mask = 0, dead_mask = 0,
+            told = -1, due = nil, nfe = {}, published_ms = nil, refused_status = nil, refused_ms = 0}
+for i = 1, n_motors do
+    tx.nfe[i] = "NFE" .. i
+    tx.eta[i] = -1
+end
 local pending_inject = nil  -- {seq, id, sent_ms}
 local serial_first = true
 local frames_left, crc_left, steps_left = 0, 0, 0
@@ -372,7 +399,46 @@ end
 load_rows(nominal)
 assert(Motors_dynamic:init(n_motors), "NFFT: Motors_dynamic:init failed")
 
-local function revert_nominal(reason)
+-- One NFFT record in the dataflash log per mixer change and per new η̂: the state, the seq of
+-- the mixer frame flown (0 for nominal) and η̂ of motors 1..8 as received (-1: none yet).
+-- A fixed layout, as a log message's format may not change within a boot.
+local function log_state()
+    local e = tx.eta
+    logger:write("NFFT", "St,Seq,E1,E2,E3,E4,E5,E6,E7,E8", "BBffffffff", tx.mode, current_seq or 0,
+        e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8])
+end
+
+-- Tells the GCS which motors the companion's mixer is for, at CRITICAL (ArduPilot's severity
+-- for a motor failure). The companion sends η̂ just after the mixer, so the mixer alone waits
+-- for it (tx.due) and is announced without it only if it does not come.
+local function announce()
+    tx.due = nil
+    tx.told = (tx.eta_mask << 16) | tx.dead_mask
+    if tx.eta_mask == 0 then
+        if tx.eta[1] < 0 then
+            gcs:send_text(MAV_SEVERITY.CRITICAL, "NFFT: failure mixer on, no estimate")
+        else
+            gcs:send_text(MAV_SEVERITY.INFO, "NFFT: companion mixer on, all motors 1.00")
+        end
+        return
+    end
+    local text = "NFFT: failure mixer,"
+    for i = 1, n_motors do
+        if (tx.eta_mask >> (i - 1)) & 1 == 1 then
+            if #text > 41 then
+                -- STATUSTEXT holds 50: the rest are in NFEn and the log.
+                text = text .. " +"
+                break
+            end
+            text = text .. string.format(" M%d %.2f", i, tx.eta[i])
+        end
+    end
+    gcs:send_text(MAV_SEVERITY.CRITICAL, text)
+end
+
+-- `reason` nil: said elsewhere, or nothing to say. A revert the companion asked for is
+-- INFO; the watchdog's and the error guard's are WARNING (`warn`), and leave state 2.
+local function revert_nominal(reason, warn)
     local was_custom = current_seq ~= nil or ff ~= nil
     load_rows(nominal)
     current = nominal
@@ -381,9 +447,55 @@ local function revert_nominal(reason)
         clear_offset()
     end
     ff = nil
-    if was_custom and reason then
-        gcs:send_text(MAV_SEVERITY.WARNING, "NFFT: nominal mixer restored: " .. reason)
+    tx.due = nil
+    tx.told = -1
+    if was_custom or tx.mode == 1 then
+        tx.mode = warn and 2 or 0
+        log_state()
     end
+    if was_custom and reason then
+        gcs:send_text(warn and MAV_SEVERITY.WARNING or MAV_SEVERITY.INFO, "NFFT: nominal mixer restored: " .. reason)
+    end
+end
+
+-- η̂ of every motor, one byte each in 1/200 (docs/channel.md, "Estimate"). Flies nothing:
+-- only what the pilot is told, and when, depends on it.
+local function handle_estimate(p)
+    if #p == 0 or #p > 12 then return S.BAD_LENGTH end
+    if #p ~= n_motors then return S.MOTOR_COUNT end
+    local e = {}
+    local m, d = 0, 0
+    for i = 1, n_motors do
+        local r = byte(p, i)
+        if r > 200 then return S.OUT_OF_BOUNDS end
+        e[i] = r / 200
+        if r < 200 then m = m | (1 << (i - 1)) end
+        if r == 0 then d = d | (1 << (i - 1)) end
+    end
+    local changed = false
+    for i = 1, n_motors do
+        if e[i] ~= tx.eta[i] then
+            changed = true
+            tx.eta[i] = e[i]
+        end
+    end
+    tx.eta_mask, tx.dead_mask = m, d
+    if changed then log_state() end
+    if tx.mode == 1 and tx.told ~= ((m << 16) | d) then announce() end
+    return S.APPLIED
+end
+
+-- NAMED_VALUE_FLOAT for graphs: NFEn is the η̂ the mixer in use was built for (1 on the
+-- nominal one), NFST the state (tx.mode).
+local function publish(now)
+    local hz = NFFT_GCS_HZ:get()
+    if hz <= 0 or (tx.published_ms and now - tx.published_ms < 1000 / hz) then return end
+    tx.published_ms = now
+    local custom = tx.mode == 1 and tx.eta[1] >= 0
+    for i = 1, n_motors do
+        gcs:send_named_float(tx.nfe[i], custom and tx.eta[i] or 1)
+    end
+    gcs:send_named_float("NFST", tx.mode)
 end
 
 local function lose_reply()
@@ -456,6 +568,13 @@ local function ack(seq, kind, status, now)
         counts.last_reject = status
         if NFFT_DEBUG:get() > 0 then
             gcs:send_text(MAV_SEVERITY.DEBUG, string.format("NFFT: frame %d type %d rejected (%d)", seq, kind, status))
+        elseif kind == K.MIXER and status ~= S.BASE_MISMATCH and status ~= S.STALE_SEQ
+            and (status ~= tx.refused_status or now - tx.refused_ms >= 5000) then
+            -- A mixer the vehicle will not fly, once per reason and 5 s. A stale or
+            -- mismatched patch is the sender's to resend whole, not the pilot's concern.
+            tx.refused_status, tx.refused_ms = status, now
+            gcs:send_text(MAV_SEVERITY.WARNING, string.format("NFFT: mixer %d refused: %s", seq,
+                REFUSAL[status] or tostring(status)))
         end
     end
     send_frame(K.ACK, 0, pack("<BBB", seq, kind, status), now)
@@ -553,6 +672,16 @@ local function handle_mixer(seq, p, now)
     current = rows
     current_seq = seq
     if v then apply_ff(v, now) end
+    if tx.mode ~= 1 then
+        tx.mode = 1
+        tx.told = -1
+        if tx.eta_mask ~= 0 then
+            announce()
+        else
+            tx.due = now + 100
+        end
+    end
+    log_state()
     return S.APPLIED
 end
 
@@ -610,11 +739,13 @@ local function handle_frame(ver, kind, seq, p, now)
         if #p ~= 0 then
             status = S.BAD_LENGTH
         else
-            revert_nominal("companion request")
+            revert_nominal("companion request", false)
             status = S.APPLIED
         end
     elseif kind == K.INJECT then
         status = handle_inject(seq, p, now)
+    elseif kind == K.ETA then
+        status = handle_estimate(p)
     else
         status = S.UNKNOWN_TYPE
     end
@@ -842,11 +973,13 @@ local function update()
         last_seq = nil -- resynchronise on whatever the companion sends next
         if current_seq ~= nil or ff ~= nil then
             counts.trips = counts.trips + 1
-            revert_nominal(string.format("no valid frame %.2fs", timeout_ms / 1000))
+            revert_nominal(string.format("no valid frame %.2fs", timeout_ms / 1000), true)
         else
             gcs:send_text(MAV_SEVERITY.WARNING, "NFFT: companion link silent")
         end
     end
+    if tx.due and now >= tx.due then announce() end
+    publish(now)
     if now - last_health_ms >= HEALTH_MS then
         last_health_ms = now
         send_health(now)
@@ -860,7 +993,7 @@ local function protected_wrapper()
     if not ok then
         -- STATUSTEXT carries 50 characters; ArduPilot would cut the rest anyway.
         gcs:send_text(MAV_SEVERITY.ERROR, sub("NFFT: internal error: " .. tostring(err), 1, 50))
-        pcall(revert_nominal, "internal error")
+        pcall(revert_nominal, "internal error", true)
         return protected_wrapper, 1000
     end
     return protected_wrapper, LOOP_MS

@@ -5,7 +5,7 @@
 
 use nfft::channel::frame::{encode_frame, encode_frame_versioned, MAX_FRAME};
 use nfft::channel::message::kind;
-use nfft::channel::{decode, AckStatus, Message, MixerUpdate};
+use nfft::channel::{decode, AckStatus, EtaReport, Message, MixerUpdate};
 use nfft::model::{FactorTable, MotorFactors};
 use std::fmt::Write;
 
@@ -286,6 +286,35 @@ fn vectors() -> Vec<Vector> {
         seq: 14,
         kind: kind::INJECT,
         status: AckStatus::Disabled,
+        table: Some(nominal),
+        ff: None,
+    });
+    // η̂ changes nothing the vehicle flies, only what the script tells the pilot.
+    let eta = EtaReport::new(&[1.0, 1.0, 0.0, 1.0, 0.6, 1.0, 1.0, 1.0]).unwrap();
+    v.push(Vector {
+        name: "eta_motor_3_dead_motor_5_at_0_6",
+        bytes: frame(&Message::Eta(eta), 15),
+        seq: 15,
+        kind: kind::ETA,
+        status: AckStatus::Applied,
+        table: Some(nominal),
+        ff: None,
+    });
+    v.push(Vector {
+        name: "eta_above_one",
+        bytes: raw(kind::ETA, 16, &[201, 200, 200, 200, 200, 200, 200, 200]),
+        seq: 16,
+        kind: kind::ETA,
+        status: AckStatus::OutOfBounds,
+        table: Some(nominal),
+        ff: None,
+    });
+    v.push(Vector {
+        name: "eta_of_a_quad_on_an_octa",
+        bytes: frame(&Message::Eta(EtaReport::new(&[1.0; 4]).unwrap()), 17),
+        seq: 17,
+        kind: kind::ETA,
+        status: AckStatus::MotorCount,
         table: Some(nominal),
         ff: None,
     });

@@ -9,7 +9,7 @@ use mavlink::MavHeader;
 use nfft::channel::frame::{encode_frame, MAX_FRAME};
 use nfft::channel::message::kind;
 use nfft::channel::{
-    decode, tunnel, AckStatus, Health, Message, MixerUpdate, Uplink, UplinkConfig,
+    decode, tunnel, AckStatus, EtaReport, Health, Message, MixerUpdate, Uplink, UplinkConfig,
 };
 use nfft::model::{FactorTable, MotorFactors};
 use nfft::scripting::mavlink_struct::decode_sent;
@@ -633,8 +633,17 @@ fn heavy_session(host: &mut ScriptHost) -> Vec<u8> {
     for seq in 2..6 {
         host.serial_push(0, &heavy(host, seq)).unwrap();
     }
+    // Between the tables, η̂ naming different motors each time: each is logged and announced.
     for seq in 6..10 {
-        assert!(deliver(host, &heavy(host, seq)));
+        let frame = if seq % 2 == 1 {
+            let mut eta = [1.0; 8];
+            eta[usize::from(seq) % 8] = 0.0;
+            eta[(usize::from(seq) + 3) % 8] = 0.55;
+            enc(Message::Eta(EtaReport::new(&eta).unwrap()), seq)
+        } else {
+            heavy(host, seq)
+        };
+        assert!(deliver(host, &frame));
     }
     for now in (20..=100).step_by(10) {
         host.tick(now);
@@ -687,8 +696,17 @@ fn heavy_session(host: &mut ScriptHost) -> Vec<u8> {
 #[test]
 fn load_and_every_loop_stay_well_inside_the_default_instruction_budget() {
     const AIM: u32 = 6000;
-    let mut host = octa_host_with(true, |h| h.set_param("NFFT_TRANSPORT", 2.0));
+    // Named floats at NFFT_GCS_HZ's top rate, so a publication falls in the heaviest loops.
+    let mut host = octa_host_with(true, |h| {
+        h.set_param("NFFT_TRANSPORT", 2.0);
+        h.set_param("NFFT_GCS_HZ", 10.0);
+    });
     let answered = heavy_session(&mut host);
+    assert!(
+        host.state().texts_with("NFFT: failure mixer, M").len() >= 2,
+        "the η̂ frames were announced"
+    );
+    assert!(host.state().log_of("NFFT").count() >= 10);
     assert!(host.errors().is_empty(), "{:?}", host.errors());
     for seq in 1..=15u8 {
         assert!(
@@ -721,6 +739,7 @@ fn load_and_every_loop_stay_well_inside_the_default_instruction_budget() {
 fn the_heaviest_session_survives_half_the_default_budget() {
     let mut host = octa_host(|h| {
         h.set_param("NFFT_TRANSPORT", 2.0);
+        h.set_param("NFFT_GCS_HZ", 10.0);
         h.set_param("SCR_VM_I_COUNT", 5000.0);
     });
     let answered = heavy_session(&mut host);

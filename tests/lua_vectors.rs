@@ -72,6 +72,6 @@ fn lua_mixer_matches_the_rust_vectors_byte_for_byte() {
         }
         checked += 1;
     }
-    assert_eq!(checked, 16);
+    assert_eq!(checked, 19);
     assert!(host.errors().is_empty(), "{:?}", host.errors());
 }

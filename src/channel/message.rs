@@ -18,6 +18,8 @@ pub mod kind {
     pub const INJECT: u8 = 0x03;
     pub const HEARTBEAT: u8 = 0x04;
     pub const REVERT: u8 = 0x05;
+    /// The effectiveness estimate η̂ behind the mixer, for the pilot's eyes only (never flown).
+    pub const ETA: u8 = 0x06;
     /// Flight controller → companion.
     pub const ACK: u8 = 0x81;
     pub const HEALTH: u8 = 0x82;
@@ -385,12 +387,66 @@ pub enum Message {
     Heartbeat,
     /// Go back to the nominal mixer and clear feed-forward now.
     Revert,
+    Eta(EtaReport),
     Ack {
         seq: u8,
         kind: u8,
         status: u8,
     },
     Health(Health),
+}
+
+/// Steps of η̂ on the wire: one byte per motor, `raw / ETA_STEPS`.
+pub const ETA_STEPS: u8 = 200;
+
+/// The shaped effectiveness estimate η̂ (0 = dead, 1 = nominal) the companion built its mixer
+/// for: the script announces, publishes and logs it, and flies nothing from it. Its own type,
+/// so a script that predates it acks `unknown type` and the mixer is untouched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EtaReport {
+    motors: u8,
+    raw: [u8; MAX_MOTORS],
+}
+
+impl EtaReport {
+    /// η̂ of `eta.len()` motors (1..=12), each clamped to 0..1 and rounded to 1/200.
+    pub fn new(eta: &[f64]) -> Result<EtaReport, ChannelError> {
+        if eta.is_empty() || eta.len() > MAX_MOTORS {
+            return Err(ChannelError::BadLength {
+                kind: kind::ETA,
+                got: eta.len(),
+            });
+        }
+        if eta.iter().any(|e| !e.is_finite()) {
+            return Err(ChannelError::NotFinite { what: "eta" });
+        }
+        let mut raw = [0u8; MAX_MOTORS];
+        for (r, e) in raw.iter_mut().zip(eta) {
+            *r = (e.clamp(0.0, 1.0) * f64::from(ETA_STEPS)).round() as u8;
+        }
+        Ok(EtaReport {
+            motors: eta.len() as u8,
+            raw,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        usize::from(self.motors)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.motors == 0
+    }
+
+    /// The bytes on the wire, one per motor.
+    pub fn raw(&self) -> &[u8] {
+        &self.raw[..self.len()]
+    }
+
+    /// η̂ of motor `i` (0-based) as the flight controller reads it.
+    pub fn eta(&self, i: usize) -> f32 {
+        f32::from(self.raw[i]) / f32::from(ETA_STEPS)
+    }
 }
 
 /// The flight controller's view of the channel, sent about once a second.
@@ -417,6 +473,7 @@ impl Message {
             Message::Inject { .. } => kind::INJECT,
             Message::Heartbeat => kind::HEARTBEAT,
             Message::Revert => kind::REVERT,
+            Message::Eta(_) => kind::ETA,
             Message::Ack { .. } => kind::ACK,
             Message::Health(_) => kind::HEALTH,
         }
@@ -446,6 +503,10 @@ impl Message {
                 7
             }
             Message::Heartbeat | Message::Revert => 0,
+            Message::Eta(e) => {
+                out[..e.len()].copy_from_slice(e.raw());
+                e.len()
+            }
             Message::Ack { seq, kind, status } => {
                 out[..3].copy_from_slice(&[seq, kind, status]);
                 3
@@ -502,6 +563,20 @@ impl Message {
             kind::REVERT => {
                 want(0)?;
                 Message::Revert
+            }
+            kind::ETA => {
+                if p.is_empty() || p.len() > MAX_MOTORS {
+                    return Err(ChannelError::BadLength { kind, got: p.len() });
+                }
+                if let Some(&raw) = p.iter().find(|&&r| r > ETA_STEPS) {
+                    return Err(ChannelError::EtaOutOfRange { raw });
+                }
+                let mut raw = [0u8; MAX_MOTORS];
+                raw[..p.len()].copy_from_slice(p);
+                Message::Eta(EtaReport {
+                    motors: p.len() as u8,
+                    raw,
+                })
             }
             kind::ACK => {
                 want(3)?;

@@ -15,7 +15,7 @@ pub mod tunnel;
 pub mod uplink;
 
 pub use frame::{encode_frame, parse_frame, Deframer, RawFrame, MAX_FRAME, MAX_PAYLOAD, VERSION};
-pub use message::{AckStatus, Health, Message, MixerUpdate};
+pub use message::{AckStatus, EtaReport, Health, Message, MixerUpdate};
 pub use uplink::{Uplink, UplinkConfig, UplinkStats};
 
 /// Everything that can go wrong encoding or decoding a frame.
@@ -49,6 +49,8 @@ pub enum ChannelError {
     FactorOutOfRange { motor: usize, value: f32 },
     #[error("feed-forward {value} m/s² is beyond the script's limit of {max} m/s² (NFFT_FF_MAX)")]
     AccelOutOfRange { value: f32, max: f32 },
+    #[error("η̂ byte {raw} is above 200 (1.0)")]
+    EtaOutOfRange { raw: u8 },
     #[error("TUNNEL payload_length {got} exceeds 128")]
     BadTunnelLength { got: u8 },
 }

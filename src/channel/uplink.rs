@@ -10,7 +10,7 @@
 //! drive the same code. Nothing is allocated per call.
 
 use super::frame::MAX_FRAME;
-use super::message::{kind, AckStatus, Health, Message, MixerUpdate};
+use super::message::{kind, AckStatus, EtaReport, Health, Message, MixerUpdate};
 use super::ChannelError;
 use crate::model::FactorTable;
 
@@ -77,6 +77,7 @@ enum Sent {
         wanted: FactorTable,
     },
     FeedForward,
+    Estimate,
     Command,
     Heartbeat,
 }
@@ -104,6 +105,11 @@ pub struct Uplink {
     wanted_ff: Option<[f32; 3]>,
     ff_dirty: bool,
     last_ff_ms: Option<u64>,
+    /// η̂ for the pilot's eyes, sent once per change after the mixer it belongs to.
+    wanted_estimate: Option<EtaReport>,
+    estimate_dirty: bool,
+    /// The script acked an estimate `unknown type` (it predates them): none are sent again.
+    estimate_unsupported: bool,
     /// (seq of the applied mixer frame, table as applied, table as wanted when sent).
     applied: Option<(u8, FactorTable, FactorTable)>,
     /// The script said it flies its nominal mixer (revert acked, or health state 0).
@@ -145,6 +151,9 @@ impl Uplink {
             wanted_ff: None,
             ff_dirty: false,
             last_ff_ms: None,
+            wanted_estimate: None,
+            estimate_dirty: false,
+            estimate_unsupported: false,
             applied: None,
             remote_nominal: false,
             in_flight: [None; WINDOW],
@@ -208,6 +217,15 @@ impl Uplink {
         }
         self.wanted_ff = Some(accel_ned_mss);
         Ok(())
+    }
+
+    /// The η̂ the wanted table was built for, for the script to announce, publish and log. It
+    /// goes out after any mixer frame that is due, so it never delays one.
+    pub fn set_estimate(&mut self, estimate: EtaReport) {
+        if self.wanted_estimate != Some(estimate) {
+            self.estimate_dirty = true;
+        }
+        self.wanted_estimate = Some(estimate);
     }
 
     /// Back to the nominal mixer, no feed-forward: sent as a command and retried until acked.
@@ -280,6 +298,11 @@ impl Uplink {
                         _ => self.applied = None,
                     },
                     Sent::FeedForward if status != AckStatus::Applied => self.ff_dirty = true,
+                    Sent::Estimate => match status {
+                        AckStatus::Applied => {}
+                        AckStatus::UnknownType => self.estimate_unsupported = true,
+                        _ => self.estimate_dirty = true,
+                    },
                     Sent::Command => {
                         if let Some(c) = self.command {
                             if c.msg == Message::Revert && status == AckStatus::Applied {
@@ -313,6 +336,7 @@ impl Uplink {
                     self.stats.ack_timeouts += 1;
                     match f.what {
                         Sent::FeedForward => self.ff_dirty = true,
+                        Sent::Estimate => self.estimate_dirty = true,
                         Sent::Command => {
                             if let Some(c) = self.command.as_mut() {
                                 c.in_flight = false;
@@ -412,6 +436,21 @@ impl Uplink {
                 ));
             }
         }
+        if let Some(e) = self.wanted_estimate {
+            let in_flight = self.in_flight.iter().any(|s| {
+                matches!(
+                    s,
+                    Some(InFlight {
+                        what: Sent::Estimate,
+                        ..
+                    })
+                )
+            });
+            if self.estimate_dirty && !self.estimate_unsupported && !in_flight {
+                self.estimate_dirty = false;
+                return Some((Message::Eta(e), Sent::Estimate));
+            }
+        }
         if let Some(ff) = self.wanted_ff {
             let due = self
                 .last_ff_ms
@@ -460,6 +499,7 @@ pub fn kind_name(k: u8) -> &'static str {
         kind::INJECT => "inject",
         kind::HEARTBEAT => "heartbeat",
         kind::REVERT => "revert",
+        kind::ETA => "eta",
         kind::ACK => "ack",
         kind::HEALTH => "health",
         _ => "unknown",

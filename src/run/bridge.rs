@@ -31,7 +31,7 @@ use super::startup::{bound_text, deadline, wait_set_up, ReadyStep, SetUp, Startu
 use super::uplink_clock::UplinkClock;
 use crate::channel::message::AckStatus;
 use crate::channel::uplink::{kind_name, Uplink, UplinkConfig, UplinkStats};
-use crate::channel::{decode, tunnel};
+use crate::channel::{decode, tunnel, EtaReport};
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::Estimate;
 use crate::link::messages::statustext;
@@ -764,6 +764,10 @@ async fn uplink_task(
                 if let Some(cmd) = cmd {
                     if cmd.nominal { uplink.revert(); } else if let Err(e) = uplink.set_table(&cmd.table) {
                         let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_ERROR, &format!("NFFT: mixer refused before sending: {e}")));
+                    }
+                    // What the script tells the pilot; a bad estimate only costs the announcement.
+                    if let Ok(e) = EtaReport::new(&cmd.eta[..cmd.table.len()]) {
+                        uplink.set_estimate(e);
                     }
                 }
             }

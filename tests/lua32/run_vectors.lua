@@ -43,7 +43,10 @@ env.param = {
     set = function(_, name, v) if params[name] == nil then return false end; params[name] = v; return true end,
 }
 env.Parameter = function(name) return methods({get = function() return params[name] end}) end
-env.gcs = {send_text = function(_, _, text) texts[#texts + 1] = text end}
+env.gcs = {send_text = function(_, _, text) texts[#texts + 1] = text end, send_named_float = function() end}
+env.logger = {write = function(_, name, labels, fmt, ...)
+    assert(#name <= 4 and #labels < 58 and #fmt < 16 and select("#", ...) == #fmt)
+end}
 env.Vector3f = function()
     local v = {0.0, 0.0, 0.0}
     local function acc(i) return function(_, a) if a then v[i] = a end; return v[i] end end
@@ -135,7 +138,7 @@ for _, v in ipairs(vectors) do
     end
     local ok = table.concat(tx):find(ack, 1, true) ~= nil
     -- The nominal table is computed with cosf here and with cos in the Rust generator: allow one ulp.
-    local tol = (v.name == "revert" or v.name == "inject_while_disabled") and 1e-7 or 0
+    local tol = (v.name == "revert" or v.name == "inject_while_disabled" or v.name:find("^eta_")) and 1e-7 or 0
     for i, row in ipairs(v.table or {}) do
         for k = 1, 4 do
             if not same(loaded[i][k], row[k], tol) then
