@@ -351,7 +351,8 @@ local tx_queue = {}         -- {chan, message, first_try_ms}: TUNNEL replies sen
 --   mode: 0 nominal mixer, 1 the companion's mixer, 2 nominal after the watchdog or an error.
 --   eta: η̂ per motor as the companion last sent it (-1 until it does; always 8 or more
 --   entries, for the log's fixed layout); eta_mask: motors below 1 in it, dead_mask: at 0.
---   told: eta_mask << 16 | dead_mask last announced, -1 for none since the mixer changed;
+--   told: eta_mask << 16 | dead_mask last announced (dead bits dropped as motors come back),
+--   -1 for none since the mixer changed;
 --   due: when to announce a mixer whose η̂ has not arrived. nfe: NAMED_VALUE_FLOAT names.
 --   refused_status, refused_ms: the last mixer refusal announced.
 local tx = {deferred = 0, lost = 0, reported = 0, warned = false, serial_heard = false,
@@ -481,7 +482,14 @@ local function handle_estimate(p)
     end
     tx.eta_mask, tx.dead_mask = m, d
     if changed then log_state() end
-    if tx.mode == 1 and tx.told ~= ((m << 16) | d) then announce() end
+    -- Again when the motors below 1 change or one more is dead; a dead motor coming back
+    -- above 0 (a recovery, η̂ 0.03 on its way up) is not a new failure.
+    local t = tx.told
+    if tx.mode == 1 and (t < 0 or m ~= t >> 16 or d & ~t & 0xFFFF ~= 0) then
+        announce()
+    elseif t >= 0 then
+        tx.told = (m << 16) | (d & t)
+    end
     return S.APPLIED
 end
 

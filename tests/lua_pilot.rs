@@ -135,7 +135,7 @@ fn a_failure_mixer_without_eta_is_announced_after_100_ms() {
 
 /// η̂ that arrives first (a mixer re-sent after a revert: the bridge does not repeat an
 /// unchanged η̂) is announced with the mixer; a second motor failing later is announced again,
-/// and an unchanged η̂ is not.
+/// and an unchanged η̂ or a dead motor recovering is not.
 #[test]
 fn eta_known_before_the_mixer_and_a_second_failure_are_each_announced_once() {
     let mut host = octa_host(|_| {});
@@ -155,6 +155,14 @@ fn eta_known_before_the_mixer_and_a_second_failure_are_each_announced_once() {
     worse[6] = 0.0;
     host.serial_push(0, &eta_frame(&worse, 4)).unwrap();
     host.tick(40);
+    // Motor 7 coming back (0 → 0.03, as on SITL after SIM_ENGINE_FAIL clears) is no news;
+    // dying again is.
+    worse[6] = 0.03;
+    host.serial_push(0, &eta_frame(&worse, 5)).unwrap();
+    host.tick(50);
+    worse[6] = 0.0;
+    host.serial_push(0, &eta_frame(&worse, 6)).unwrap();
+    host.tick(60);
     let said: Vec<_> = nfft_texts(&host)
         .into_iter()
         .map(|t| (t.time_ms, t.severity, t.text))
@@ -165,6 +173,11 @@ fn eta_known_before_the_mixer_and_a_second_failure_are_each_announced_once() {
             (20, 2, "NFFT: failure mixer, M3 0.00 M5 0.60".to_string()),
             (
                 40,
+                2,
+                "NFFT: failure mixer, M3 0.00 M5 0.60 M7 0.00".to_string()
+            ),
+            (
+                60,
                 2,
                 "NFFT: failure mixer, M3 0.00 M5 0.60 M7 0.00".to_string()
             ),

@@ -34,13 +34,18 @@ pub fn no_rpm_estimator(dir: &Path) -> PathBuf {
 
 impl Bridge {
     pub fn start(sitl: &Sitl, name: &str) -> Bridge {
+        Bridge::start_on(sitl, name, &sitl.companion_connect())
+    }
+
+    /// As [`Bridge::start`], connected to `connect` (e.g. a MAVProxy output) instead of SERIAL1.
+    pub fn start_on(sitl: &Sitl, name: &str, connect: &str) -> Bridge {
         let tlog = sitl.dir.join(format!("{name}.tlog"));
         let estimates = sitl.dir.join(format!("{name}-estimates.csv"));
         let mut child = Command::new(env!("CARGO_BIN_EXE_nfft"))
             .current_dir(repo())
             .arg("run")
             .arg("--connect")
-            .arg(sitl.companion_connect())
+            .arg(connect)
             .arg("--vehicle")
             .arg(repo().join("params/sitl-octa.toml"))
             .arg("--estimator")
