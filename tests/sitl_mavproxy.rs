@@ -91,6 +91,10 @@ fn a_ground_station_behind_mavproxy_sees_the_failure_announced_and_eta_drop() {
             .arg(format!("udp:127.0.0.1:{bridge_port}"))
             .arg("--out")
             .arg(format!("udp:127.0.0.1:{gcs_port}"))
+            // Routing only, as a companion setup needs it: no modules beyond the link and the
+            // outputs (the rest want matplotlib, wx and friends), and no stream-rate requests
+            // of MAVProxy's own on the master, which would override the bridge's.
+            .args(["--default-modules", "link,output", "--streamrate", "-1"])
             .args(["--daemon", "--non-interactive", "--state-basedir"])
             .arg(&dir)
             .stdin(Stdio::null())
@@ -224,14 +228,15 @@ fn a_ground_station_behind_mavproxy_sees_the_failure_announced_and_eta_drop() {
         announced.before_ms - applied_ms
     );
     // The script's part: the text follows the mixer within one η̂ frame behind the mixer
-    // frames the uplink has queued (20 ms slots). Issue #19 asks for 0.3 s from the onset;
-    // behind MAVProxy the mixer itself lands later than that (docs/sitl.md, "Behind
-    // MAVProxy"), so the bound here is what holds today and the gap stays open in the issue.
+    // frames the uplink has queued (20 ms slots). The whole of it within issue #19's 0.3 s
+    // needs MAVProxy's `--streamrate -1`: with its default (4) it re-requests the vehicle's
+    // streams on the link the bridge shares, and the text came 0.37–0.42 s after the onset
+    // (docs/sitl.md, "Behind MAVProxy").
     assert!(
         announced.before_ms - applied_ms <= 100,
         "text {} ms after the mixer",
         announced.before_ms - applied_ms
     );
-    assert!(latency <= 500, "announced {latency} ms after the onset");
+    assert!(latency <= 300, "announced {latency} ms after the onset");
     bridge.kill();
 }
