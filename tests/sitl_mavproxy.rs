@@ -91,10 +91,10 @@ fn a_ground_station_behind_mavproxy_sees_the_failure_announced_and_eta_drop() {
             .arg(format!("udp:127.0.0.1:{bridge_port}"))
             .arg("--out")
             .arg(format!("udp:127.0.0.1:{gcs_port}"))
-            // Routing only, as a companion setup needs it: no modules beyond the link and the
-            // outputs (the rest want matplotlib, wx and friends), and no stream-rate requests
-            // of MAVProxy's own on the master, which would override the bridge's.
-            .args(["--default-modules", "link,output", "--streamrate", "-1"])
+            // No modules beyond the link and the outputs (the rest want matplotlib, wx and
+            // friends). MAVProxy's own stream-rate requests (--streamrate 4) stay on: they
+            // thin the bridge's streams on the shared link, and the bridge must ask again.
+            .args(["--default-modules", "link,output"])
             .args(["--daemon", "--non-interactive", "--state-basedir"])
             .arg(&dir)
             .stdin(Stdio::null())
@@ -228,10 +228,10 @@ fn a_ground_station_behind_mavproxy_sees_the_failure_announced_and_eta_drop() {
         announced.before_ms - applied_ms
     );
     // The script's part: the text follows the mixer within one η̂ frame behind the mixer
-    // frames the uplink has queued (20 ms slots). The whole of it within issue #19's 0.3 s
-    // needs MAVProxy's `--streamrate -1`: with its default (4) it re-requests the vehicle's
-    // streams on the link the bridge shares, and the text came 0.37–0.42 s after the onset
-    // (docs/sitl.md, "Behind MAVProxy").
+    // frames the uplink has queued (20 ms slots). Within issue #19's 0.3 s only because the
+    // bridge asks for its streams again when they arrive slow: MAVProxy's own requests had
+    // cut them to 4 Hz bursts, and the text came 0.37–0.42 s after the onset (docs/sitl.md,
+    // "Behind MAVProxy").
     assert!(
         announced.before_ms - applied_ms <= 100,
         "text {} ms after the mixer",

@@ -76,6 +76,9 @@ pub fn spawn_telemetry(
     (health_rx, handle)
 }
 
+/// Slow streams are asked for again at most this often.
+const RE_REQUEST_EVERY: Duration = Duration::from_secs(2);
+
 async fn run(
     link: LinkHandle,
     config: TelemetryConfig,
@@ -97,6 +100,7 @@ async fn run(
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     let mut last_problems: Vec<StreamProblem> = Vec::new();
     let mut requested_for_open = 0u32;
+    let mut last_rerequest: Option<std::time::Instant> = None;
     let (grant_tx, mut grant_rx) = mpsc::channel::<Result<Vec<StreamGrant>, String>>(2);
     loop {
         tokio::select! {
@@ -116,6 +120,27 @@ async fn run(
                             }
                             if changed && slow.is_empty() {
                                 tracing::info!("telemetry: every stream at its granted rate");
+                            }
+                            // A ground station or router on the same link may ask for its own
+                            // rates (MAVProxy's REQUEST_DATA_STREAM at --streamrate 4 thinned
+                            // the bridge's streams to 4 Hz bursts on SITL): ask again, at most
+                            // every RE_REQUEST_EVERY.
+                            let due = last_rerequest.is_none_or(|t| t.elapsed() >= RE_REQUEST_EVERY);
+                            if changed && !slow.is_empty() && config.request_streams && due {
+                                last_rerequest = Some(std::time::Instant::now());
+                                let s = status.borrow().clone();
+                                let target = RequestTarget {
+                                    system: config.target_system,
+                                    component: s.vehicle_component.unwrap_or(config.target_component),
+                                    ack_timeout: config.ack_timeout,
+                                    tries: config.ack_tries,
+                                };
+                                let (link, streams, rate, tx) =
+                                    (link.clone(), config.streams.clone(), config.rate_hz, grant_tx.clone());
+                                tokio::spawn(async move {
+                                    let r = request_streams(&link, target, &streams, rate).await;
+                                    let _ = tx.send(r.map_err(|e| e.to_string())).await;
+                                });
                             }
                             health_tx.send_modify(|h| h.slow_streams = slow);
                         }
