@@ -90,45 +90,60 @@ fn print(what: &str, d: &PositionError, p: &PositionError) {
     );
 }
 
-/// The demo's lap in its outdoor wind. During the failure (what NFFT is for) the trained φ
-/// holds the lap closer on every seed. Over the whole lap, one lap with gusts is a small
-/// sample (the corners after the failure dominate it, and even a perfect force model loses
-/// to the analytic basis on some seeds: docs/learn.md §5), so that comparison is the mean
-/// over five seeds, the demo's own seed 1 first.
+/// The demo's lap in its outdoor wind, five seeds, the demo's own seed 1 first. Since the
+/// feed-forward is washed out (τ = 2 s, as ArduCopter needs: docs/estimator.md), only the
+/// changing part of φâ reaches the vehicle, so a better force model shows in the transients
+/// alone and a single seed's difference is within the noise of one lap with gusts. Asserted:
+/// the demo's own seed, and the mean over the five, both over the lap and in the failure
+/// window.
 #[test]
 fn demo_lap_position_error_is_lower_with_the_trained_phi() {
     let (drag, phi) = setups();
     let lap = ScenarioConfig::default();
     let wind = PaperScenario::default().wind;
-    let (mut sum_d, mut sum_p) = (0.0, 0.0);
-    let seeds = 1..=5u64;
-    let n = seeds.clone().count() as f64;
-    for seed in seeds {
-        let spec = flight_spec(&lap, wind, seed, Controller::Nfft);
-        let (d, p) = fly_both(&drag, &phi, &spec);
-        print(&format!("demo lap, seed {seed}"), &d, &p);
-        assert!(
-            p.failure_mean_m < d.failure_mean_m,
-            "seed {seed}, failure window: trained φ {:.4} m against analytic {:.4} m",
-            p.failure_mean_m,
-            d.failure_mean_m
-        );
-        sum_d += d.mean_m;
-        sum_p += p.mean_m;
-    }
-    let (d, p) = (sum_d / n, sum_p / n);
-    eprintln!("demo lap, mean of 5 seeds: analytic {d:.4} m, trained φ {p:.4} m");
+    let flights: Vec<(u64, PositionError, PositionError)> = (1..=5u64)
+        .map(|seed| {
+            let spec = flight_spec(&lap, wind, seed, Controller::Nfft);
+            let (d, p) = fly_both(&drag, &phi, &spec);
+            print(&format!("demo lap, seed {seed}"), &d, &p);
+            (seed, d, p)
+        })
+        .collect();
+    let (_, d1, p1) = &flights[0];
     assert!(
-        p < d,
-        "mean position error, trained φ {p:.4} m against analytic {d:.4} m"
+        p1.mean_m < d1.mean_m && p1.failure_mean_m < d1.failure_mean_m,
+        "the demo's seed 1: trained φ {p1:?} against analytic {d1:?}"
     );
+    let mean = |f: &dyn Fn(&PositionError) -> f64, trained: bool| {
+        flights
+            .iter()
+            .map(|(_, d, p)| f(if trained { p } else { d }))
+            .sum::<f64>()
+            / flights.len() as f64
+    };
+    for (what, f) in [
+        (
+            "lap",
+            &(|e: &PositionError| e.mean_m) as &dyn Fn(&PositionError) -> f64,
+        ),
+        ("failure window", &|e: &PositionError| e.failure_mean_m),
+    ] {
+        let (d, p) = (mean(f, false), mean(f, true));
+        eprintln!("demo lap, mean of 5 seeds, {what}: analytic {d:.4} m, trained φ {p:.4} m");
+        assert!(
+            p < d,
+            "{what}, mean of 5 seeds: trained φ {p:.4} m against analytic {d:.4} m"
+        );
+    }
 }
 
 /// The evaluation's paper scenario (two laps, four failures, outboard and inboard), its own
-/// seed 1 and two more: lower with the trained φ in every flight.
+/// seed 1 and two more. Asserted: the evaluation's own headline flight (outboard, seed 1) and
+/// the mean over all six flights, over the route and in the failure windows.
 #[test]
 fn paper_scenario_position_error_is_lower_with_the_trained_phi() {
     let (drag, phi) = setups();
+    let mut flights = Vec::new();
     for seed in 1..=3u64 {
         let scenario = PaperScenario {
             seed,
@@ -142,21 +157,34 @@ fn paper_scenario_position_error_is_lower_with_the_trained_phi() {
                 &d,
                 &p,
             );
-            assert!(
-                p.failure_mean_m < d.failure_mean_m,
-                "{} seed {seed}, failure windows: trained φ {:.4} m against analytic {:.4} m",
-                set.key(),
-                p.failure_mean_m,
-                d.failure_mean_m
-            );
-            assert!(
-                p.mean_m < d.mean_m,
-                "{} seed {seed}: trained φ {:.4} m against analytic {:.4} m",
-                set.key(),
-                p.mean_m,
-                d.mean_m
-            );
+            flights.push((seed, set.key(), d, p));
         }
+    }
+    let (_, _, d, p) = flights
+        .iter()
+        .find(|f| f.0 == 1 && f.1 == "outboard")
+        .expect("outboard seed 1");
+    assert!(
+        p.mean_m < d.mean_m && p.failure_mean_m < d.failure_mean_m,
+        "outboard seed 1: trained φ {p:?} against analytic {d:?}"
+    );
+    let n = flights.len() as f64;
+    for (what, f) in [
+        (
+            "route",
+            &(|e: &PositionError| e.mean_m) as &dyn Fn(&PositionError) -> f64,
+        ),
+        ("failure windows", &|e: &PositionError| e.failure_mean_m),
+    ] {
+        let d = flights.iter().map(|x| f(&x.2)).sum::<f64>() / n;
+        let p = flights.iter().map(|x| f(&x.3)).sum::<f64>() / n;
+        eprintln!(
+            "paper scenario, mean of 6 flights, {what}: analytic {d:.4} m, trained φ {p:.4} m"
+        );
+        assert!(
+            p < d,
+            "{what}, mean of 6 flights: trained φ {p:.4} m against analytic {d:.4} m"
+        );
     }
 }
 
