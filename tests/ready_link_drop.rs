@@ -86,14 +86,17 @@ fn a_link_cut_in_flight_is_recovered_from_nominal_without_a_restart() {
     let out = run.output();
     assert!(status.is_some_and(|s| s.success()), "{out}");
     assert!(!out.contains('\r'), "{out:?}");
-    // In this order: failure acked, lost, back, nominal acked, identified again, failure acked.
+    // In this order: failure acked, lost, back, nominal acked, then identified again and the
+    // failure acked. The last two are printed as the bridge's report shows them, and the ack
+    // may be in a report before the event is (both carry their vehicle times), so their
+    // order between themselves is not asserted.
     let at = |s: &str, from: usize| out[from..].find(s).map(|i| i + from);
     let lost = at("vehicle lost (", 0).unwrap();
     let back = at("back: pre-flight passed again", lost).expect("back after lost");
     let nominal = at("the vehicle acked the nominal mixer", back).expect("nominal after back");
-    let again = at("motor 6 Identified", nominal).expect("identified after nominal");
+    assert!(at("motor 6 Identified", nominal).is_some(), "{out}");
     assert!(
-        at("the vehicle acked the failure mixer", again).is_some(),
+        at("the vehicle acked the failure mixer", nominal).is_some(),
         "{out}"
     );
     eprintln!(
