@@ -14,13 +14,12 @@ mod ready_support;
 
 use std::time::{Duration, Instant};
 
-use hostile_link_support::{frame, summary_count, Relay};
+use hostile_link_support::{airborne_behind_relay, frame, summary_count};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
 use nfft::link::FrameDecoder;
-use ready_support::{port, Gcs, Run, Sim};
+use ready_support::port;
 
-const READY: &str = "ready: the mixer script acked the channel";
 const FRAMES: u64 = 100_000;
 const RATE_PER_S: u64 = 4_000;
 
@@ -191,18 +190,7 @@ fn mutate(class: Class, seed: &Seed, rng: &mut Rng) -> Vec<u8> {
 
 #[test]
 fn a_hundred_thousand_broken_frames_change_nothing_and_are_all_counted() {
-    let vehicle_port = port(3);
-    let _sim = Sim::start(vehicle_port);
-    let relay = Relay::start(vehicle_port);
-    let mut run = Run::start(&["--connect", &format!("udpout:127.0.0.1:{}", relay.port)]);
-    assert!(
-        run.wait_said(READY, Duration::from_secs(90)),
-        "never ready:\n{}",
-        run.output()
-    );
-    let gcs = Gcs::connect(vehicle_port);
-    // In flight, where the estimator acts on what it is fed.
-    gcs.take_off(&run);
+    let (_sim, relay, mut run, _gcs) = airborne_behind_relay(port(3));
 
     relay
         .capture

@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use hostile_link_support::{frame, summary_count};
+use hostile_link_support::{frame, stop_and_count_foreign, summary_count};
 use mavlink::dialects::ardupilotmega::*;
 use ready_support::{port, Run, Sim};
 
@@ -224,17 +224,7 @@ fn a_flood_does_not_steal_the_peer_and_a_vehicle_on_a_new_port_is_followed_after
     );
     assert!(bridge_rate(&moved, Duration::from_secs(2)) > 5.0);
 
-    run.interrupt().expect("nfft run did not stop");
-    let out = run.output();
-    let foreign = summary_count(&out, "datagrams from other sources")
-        .unwrap_or_else(|| panic!("no link summary:\n{out}"));
-    println!(
-        "{}",
-        out.lines()
-            .rev()
-            .find(|l| l.contains("nfft run: link"))
-            .unwrap()
-    );
+    let (out, foreign) = stop_and_count_foreign(&mut run);
     // Every non-empty datagram of the flood is counted; so are the vehicle's own before each
     // lock: its datagrams before its first HEARTBEAT, and those from the new port while the
     // bridge still held the old one (until the watchdog declared the link lost).

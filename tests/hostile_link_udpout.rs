@@ -10,26 +10,17 @@ mod ready_support;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-use hostile_link_support::{frame, parse, summary_count, with_servo6, Relay};
+use hostile_link_support::{
+    airborne_behind_relay, frame, parse, stop_and_count_foreign, with_servo6,
+};
 use mavlink::dialects::ardupilotmega::MavMessage;
-use ready_support::{port, Gcs, Run, Sim};
+use ready_support::port;
 
-const READY: &str = "ready: the mixer script acked the channel";
 const IDENTIFIED: &str = "motor 6 Identified";
 
 #[test]
 fn servo_copies_from_another_port_are_dropped_and_counted() {
-    let vehicle_port = port(0);
-    let _sim = Sim::start(vehicle_port);
-    let relay = Relay::start(vehicle_port);
-    let mut run = Run::start(&["--connect", &format!("udpout:127.0.0.1:{}", relay.port)]);
-    assert!(
-        run.wait_said(READY, Duration::from_secs(90)),
-        "never ready:\n{}",
-        run.output()
-    );
-    let gcs = Gcs::connect(vehicle_port);
-    gcs.take_off(&run);
+    let (_sim, relay, mut run, _gcs) = airborne_behind_relay(port(0));
     let bridge = relay.bridge().expect("the bridge sent nothing");
 
     let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -76,17 +67,7 @@ fn servo_copies_from_another_port_are_dropped_and_counted() {
         run.output()
     );
 
-    run.interrupt().expect("nfft run did not stop");
-    let out = run.output();
-    let foreign = summary_count(&out, "datagrams from other sources")
-        .unwrap_or_else(|| panic!("no link summary:\n{out}"));
-    println!(
-        "{}",
-        out.lines()
-            .rev()
-            .find(|l| l.contains("nfft run: link"))
-            .unwrap()
-    );
+    let (out, foreign) = stop_and_count_foreign(&mut run);
     // Loopback delivers every datagram here (a few hundred per second, far below the socket's
     // buffer); the bridge may also have counted a stray datagram of its own making: none is
     // expected, so equality is asserted.

@@ -79,6 +79,34 @@ pub fn spawn_telemetry(
 /// Slow streams are asked for again at most this often.
 const RE_REQUEST_EVERY: Duration = Duration::from_secs(2);
 
+type GrantResult = Result<Vec<StreamGrant>, String>;
+
+/// Asks for the streams off the telemetry loop (the acks take round trips); the grants come
+/// back on `tx`.
+fn spawn_stream_request(
+    config: &TelemetryConfig,
+    link: &LinkHandle,
+    vehicle_component: Option<u8>,
+    tx: &mpsc::Sender<GrantResult>,
+) {
+    let target = RequestTarget {
+        system: config.target_system,
+        component: vehicle_component.unwrap_or(config.target_component),
+        ack_timeout: config.ack_timeout,
+        tries: config.ack_tries,
+    };
+    let (link, streams, rate, tx) = (
+        link.clone(),
+        config.streams.clone(),
+        config.rate_hz,
+        tx.clone(),
+    );
+    tokio::spawn(async move {
+        let r = request_streams(&link, target, &streams, rate).await;
+        let _ = tx.send(r.map_err(|e| e.to_string())).await;
+    });
+}
+
 async fn run(
     link: LinkHandle,
     config: TelemetryConfig,
@@ -101,7 +129,7 @@ async fn run(
     let mut last_problems: Vec<StreamProblem> = Vec::new();
     let mut requested_for_open = 0u32;
     let mut last_rerequest: Option<std::time::Instant> = None;
-    let (grant_tx, mut grant_rx) = mpsc::channel::<Result<Vec<StreamGrant>, String>>(2);
+    let (grant_tx, mut grant_rx) = mpsc::channel::<GrantResult>(2);
     loop {
         tokio::select! {
             r = inbound.recv() => match r {
@@ -128,19 +156,8 @@ async fn run(
                             let due = last_rerequest.is_none_or(|t| t.elapsed() >= RE_REQUEST_EVERY);
                             if changed && !slow.is_empty() && config.request_streams && due {
                                 last_rerequest = Some(std::time::Instant::now());
-                                let s = status.borrow().clone();
-                                let target = RequestTarget {
-                                    system: config.target_system,
-                                    component: s.vehicle_component.unwrap_or(config.target_component),
-                                    ack_timeout: config.ack_timeout,
-                                    tries: config.ack_tries,
-                                };
-                                let (link, streams, rate, tx) =
-                                    (link.clone(), config.streams.clone(), config.rate_hz, grant_tx.clone());
-                                tokio::spawn(async move {
-                                    let r = request_streams(&link, target, &streams, rate).await;
-                                    let _ = tx.send(r.map_err(|e| e.to_string())).await;
-                                });
+                                let component = status.borrow().vehicle_component;
+                                spawn_stream_request(&config, &link, component, &grant_tx);
                             }
                             health_tx.send_modify(|h| h.slow_streams = slow);
                         }
@@ -161,18 +178,7 @@ async fn run(
                     requested_for_open = s.opens;
                     ingest.monitor_mut().restart(unix_time_us());
                     if config.request_streams {
-                        let target = RequestTarget {
-                            system: config.target_system,
-                            component: s.vehicle_component.unwrap_or(config.target_component),
-                            ack_timeout: config.ack_timeout,
-                            tries: config.ack_tries,
-                        };
-                        let (link, streams, rate, tx) =
-                            (link.clone(), config.streams.clone(), config.rate_hz, grant_tx.clone());
-                        tokio::spawn(async move {
-                            let r = request_streams(&link, target, &streams, rate).await;
-                            let _ = tx.send(r.map_err(|e| e.to_string())).await;
-                        });
+                        spawn_stream_request(&config, &link, s.vehicle_component, &grant_tx);
                     }
                 }
             },

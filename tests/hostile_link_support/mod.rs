@@ -11,6 +11,45 @@ use std::time::Duration;
 use mavlink::dialects::ardupilotmega::{MavMessage, SERVO_OUTPUT_RAW_DATA};
 use mavlink::{MavHeader, MavlinkVersion, Message};
 
+use crate::ready_support::{Gcs, Run, Sim};
+
+/// What `nfft run` says once the channel is open.
+pub const READY: &str = "ready: the mixer script acked the channel";
+
+/// `nfft sim` on `vehicle_port`, a relay in front of it, `nfft run --connect udpout:` to the
+/// relay, ready, and the vehicle taken off. Keep the `Sim`: dropping it stops the simulator.
+pub fn airborne_behind_relay(vehicle_port: u16) -> (Sim, Relay, Run, Gcs) {
+    let sim = Sim::start(vehicle_port);
+    let relay = Relay::start(vehicle_port);
+    let run = Run::start(&["--connect", &format!("udpout:127.0.0.1:{}", relay.port)]);
+    assert!(
+        run.wait_said(READY, Duration::from_secs(90)),
+        "never ready:\n{}",
+        run.output()
+    );
+    let gcs = Gcs::connect(vehicle_port);
+    // In flight, where the estimator acts on what it is fed.
+    gcs.take_off(&run);
+    (sim, relay, run, gcs)
+}
+
+/// Stops `nfft run` and prints its link summary; returns its output and the summary's count
+/// of datagrams from other sources.
+pub fn stop_and_count_foreign(run: &mut Run) -> (String, u64) {
+    run.interrupt().expect("nfft run did not stop");
+    let out = run.output();
+    let foreign = summary_count(&out, "datagrams from other sources")
+        .unwrap_or_else(|| panic!("no link summary:\n{out}"));
+    println!(
+        "{}",
+        out.lines()
+            .rev()
+            .find(|l| l.contains("nfft run: link"))
+            .unwrap()
+    );
+    (out, foreign)
+}
+
 /// Encodes `msg` as MAVLink 2 from `system`/`component`.
 pub fn frame(system: u8, component: u8, msg: &MavMessage) -> Vec<u8> {
     let mut wire = Vec::new();
