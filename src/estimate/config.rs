@@ -200,6 +200,44 @@ impl Default for NeuralFlyConfig {
     }
 }
 
+/// The thrust row's calibration and noise (estimate/thrust_row.rs), and the onset hold that
+/// keeps them, and â, from learning a failure (estimate/onset.rs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ThrustRowConfig {
+    /// false: the thrust row keeps its fixed `effectiveness.row_weights` entry everywhere, the
+    /// collective is not calibrated and nothing is held at an onset (the estimator as before).
+    pub enabled: bool,
+    /// Time constant of the collective-thrust calibration, learnt in healthy flight only, s.
+    pub calibration_time_s: f64,
+    /// Window of the residual rows' mean square in healthy flight (their measured noise), s.
+    pub noise_time_s: f64,
+    /// The thrust row decides between two explanations when one's noise-weighted misfit
+    /// exceeds the other's by this factor.
+    pub decisive_ratio: f64,
+    /// An unexplained roll or pitch moment beyond this many of its healthy-flight σ is an
+    /// onset: â and the calibration hold.
+    pub onset_sigma: f64,
+    /// ... for at most this long if no motor becomes a suspect (a manoeuvre), s.
+    pub onset_max_s: f64,
+    /// The hold ends once the suspected motors have stood unchanged and unambiguous this long, s.
+    pub settle_s: f64,
+}
+
+impl Default for ThrustRowConfig {
+    fn default() -> Self {
+        ThrustRowConfig {
+            enabled: true,
+            calibration_time_s: 5.0,
+            noise_time_s: 2.0,
+            decisive_ratio: 2.0,
+            onset_sigma: 6.0,
+            onset_max_s: 0.5,
+            settle_s: 0.3,
+        }
+    }
+}
+
 /// The excitation that resolves an ambiguous identification (estimate/excitation.rs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -240,6 +278,7 @@ pub struct EstimatorConfig {
     pub residual: ResidualConfig,
     pub effectiveness: EffectivenessConfig,
     pub rpm: RpmConfig,
+    pub thrust_row: ThrustRowConfig,
     pub neural_fly: NeuralFlyConfig,
     pub excitation: ExcitationConfig,
 }
@@ -377,6 +416,18 @@ impl EstimatorConfig {
         positive("rpm.calibration_time_s", p.calibration_time_s)?;
         positive("rpm.command_rise_s", p.command_rise_s)?;
         let n = &self.neural_fly;
+        let t = &self.thrust_row;
+        positive("thrust_row.calibration_time_s", t.calibration_time_s)?;
+        positive("thrust_row.noise_time_s", t.noise_time_s)?;
+        if !(t.decisive_ratio.is_finite() && t.decisive_ratio >= 1.0) {
+            return Err((
+                "thrust_row.decisive_ratio",
+                format!("expected a finite number >= 1, got {}", t.decisive_ratio),
+            ));
+        }
+        positive("thrust_row.onset_sigma", t.onset_sigma)?;
+        non_negative("thrust_row.onset_max_s", t.onset_max_s)?;
+        non_negative("thrust_row.settle_s", t.settle_s)?;
         positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
         positive("neural_fly.r", n.r)?;
         positive("neural_fly.q", n.q)?;

@@ -50,6 +50,37 @@ pub struct EtaEstimate {
     pub candidates: u16,
 }
 
+/// What the thrust row says between two explanations of the moments.
+enum ThrustVerdict {
+    /// The alternative fits decisively better: `debiased` is its estimate.
+    Alternative {
+        debiased: [f64; MAX_MOTORS],
+        ratio: f64,
+    },
+    /// The current estimate fits decisively better.
+    Current,
+    Undecided,
+}
+
+/// G0 = B0ᵀWB0 and the columns of W·B0.
+fn weighted_columns(
+    w: &[f64; 4],
+    b0: &[[f64; 4]; MAX_MOTORS],
+    m: usize,
+) -> (Hessian, [[f64; 4]; MAX_MOTORS]) {
+    let mut g0 = [[0.0; MAX_MOTORS]; MAX_MOTORS];
+    let mut wb0 = [[0.0; 4]; MAX_MOTORS];
+    for i in 0..m {
+        for r in 0..4 {
+            wb0[i][r] = w[r] * b0[i][r];
+        }
+        for j in 0..m {
+            g0[i][j] = (0..4).map(|r| w[r] * b0[i][r] * b0[j][r]).sum();
+        }
+    }
+    (g0, wb0)
+}
+
 /// Eq. 24.
 pub fn shape(eta: f64, zeta: f64, xi: f64) -> f64 {
     if eta >= zeta {
@@ -98,25 +129,29 @@ pub struct EffectivenessEstimator {
     candidates: u16,
     /// What `l1_weight` is relative to: the mean diagonal of M in steady hover.
     gamma_scale: f64,
+    /// B0's columns, the thrust entry times `thrust_scale` (the calibrated collective).
+    b0: [[f64; 4]; MAX_MOTORS],
+    thrust_scale: f64,
+    /// The thrust row alone, unweighted, with the same forgetting: its misfit of any η̄ is
+    /// what the ambiguity test weighs by the row's measured noise.
+    sum_mt: Hessian,
+    sum_bt: [f64; MAX_MOTORS],
+    sum_yyt: f64,
+    /// The thrust row's weight by its measured noise (thrust_row.rs), once measured.
+    selection_weight: Option<f64>,
+    decisive_ratio: f64,
+    /// The last update's explanation came from the ambiguity test's alternative, chosen by
+    /// the thrust row.
+    chosen_by_thrust: bool,
 }
 
 impl EffectivenessEstimator {
     /// `hover_u` is the thrust fraction at hover; it fixes the scale γ is relative to.
     pub fn new(cfg: EffectivenessConfig, b0_columns: &[[f64; 4]], hover_u: f64) -> Self {
         let m = b0_columns.len().min(MAX_MOTORS);
-        let w = cfg.row_weights;
-        let mut g0 = [[0.0; MAX_MOTORS]; MAX_MOTORS];
-        let mut wb0 = [[0.0; 4]; MAX_MOTORS];
-        for i in 0..m {
-            for r in 0..4 {
-                wb0[i][r] = w[r] * b0_columns[i][r];
-            }
-            for j in 0..m {
-                g0[i][j] = (0..4)
-                    .map(|r| w[r] * b0_columns[i][r] * b0_columns[j][r])
-                    .sum();
-            }
-        }
+        let mut b0 = [[0.0; 4]; MAX_MOTORS];
+        b0[..m].copy_from_slice(&b0_columns[..m]);
+        let (g0, wb0) = weighted_columns(&cfg.row_weights, &b0, m);
         let continuous = ContinuousLaw::new(&cfg, m);
         // γ is given relative to the mean diagonal of M in steady hover, u_hover²·G0_ii/ω_f, so
         // one value suits a 3 kg SITL octa and the paper's 9.4 kg octocopter alike.
@@ -129,6 +164,14 @@ impl EffectivenessEstimator {
         let gamma_scale = mean_g0 * hover_u * hover_u / cfg.forgetting_rate_per_s;
         EffectivenessEstimator {
             gamma_scale,
+            b0,
+            thrust_scale: 1.0,
+            sum_mt: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            sum_bt: [0.0; MAX_MOTORS],
+            sum_yyt: 0.0,
+            selection_weight: None,
+            decisive_ratio: f64::INFINITY,
+            chosen_by_thrust: false,
             cfg,
             m,
             g0,
@@ -157,11 +200,41 @@ impl EffectivenessEstimator {
         &self.cfg
     }
 
+    /// The calibrated collective (thrust_row.rs): B0's thrust entries times `scale`. Changed
+    /// only in healthy flight, and slowly, so the sums may carry across the change.
+    pub fn set_thrust_scale(&mut self, scale: f64) {
+        if !scale.is_finite() || (scale - self.thrust_scale).abs() <= 1e-4 * self.thrust_scale {
+            return;
+        }
+        for i in 0..self.m {
+            self.b0[i][0] *= scale / self.thrust_scale;
+        }
+        self.thrust_scale = scale;
+        (self.g0, self.wb0) = weighted_columns(&self.cfg.row_weights, &self.b0, self.m);
+    }
+
+    /// The thrust row's weight by its measured noise, for the ambiguity test (None: not
+    /// measured yet; the test then weighs it as the least squares do), and by what factor one
+    /// explanation's misfit must exceed the other's for that row to decide.
+    pub fn set_selection_weight(&mut self, w: Option<f64>, decisive_ratio: f64) {
+        self.selection_weight = w.filter(|w| w.is_finite() && *w >= 0.0);
+        self.decisive_ratio = decisive_ratio.max(1.0);
+    }
+
+    /// The last estimate is the alternative the thrust row chose over the ℓ1 solution.
+    pub fn chosen_by_thrust(&self) -> bool {
+        self.chosen_by_thrust
+    }
+
     /// Back to "all motors healthy, no history".
     pub fn reset(&mut self) {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
         self.sum_yy = 0.0;
+        self.sum_mt = [[0.0; MAX_MOTORS]; MAX_MOTORS];
+        self.sum_bt = [0.0; MAX_MOTORS];
+        self.sum_yyt = 0.0;
+        self.chosen_by_thrust = false;
         self.eta_bar = [0.0; MAX_MOTORS];
         self.alternative = [0.0; MAX_MOTORS];
         self.separation = f64::INFINITY;
@@ -213,11 +286,15 @@ impl EffectivenessEstimator {
         let w = self.cfg.row_weights;
         let yy: f64 = (0..4).map(|r| w[r] * y[r] * y[r]).sum();
         self.sum_yy = decay * self.sum_yy + dt_s * yy;
+        self.sum_yyt = decay * self.sum_yyt + dt_s * y[0] * y[0];
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
             self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
+            self.sum_bt[i] = decay * self.sum_bt[i] + dt_s * u[i] * self.b0[i][0] * y[0];
             for j in 0..m {
                 self.sum_m[i][j] = decay * self.sum_m[i][j] + dt_s * u[i] * u[j] * self.g0[i][j];
+                self.sum_mt[i][j] =
+                    decay * self.sum_mt[i][j] + dt_s * u[i] * u[j] * self.b0[i][0] * self.b0[j][0];
             }
         }
         let iterations = match self.cfg.method {
@@ -319,7 +396,7 @@ impl EffectivenessEstimator {
             selected[i] = eta < self.cfg.zeta
                 || (self.candidate_s[i] > 0.0 && self.candidate_s[i] >= self.cfg.debias_after_s);
         }
-        let mut iterations = report.iterations + self.test_ambiguity(&selected);
+        let mut iterations = report.iterations;
         // Debiasing (docs/estimator.md): the ℓ1 term both selects the failed motors and shrinks
         // their estimate towards 1 by about γ/(2M_ii). The selected motors are re-estimated by
         // the same least squares without the ℓ1 term, the others held at their ℓ1 value;
@@ -350,6 +427,9 @@ impl EffectivenessEstimator {
         } else {
             self.debiased = self.eta_bar;
         }
+        // After the debiasing: the test compares debiased explanations, and may replace this
+        // one by its alternative when the thrust row decides.
+        iterations += self.test_ambiguity(&selected);
         Ok(iterations)
     }
 
@@ -363,6 +443,7 @@ impl EffectivenessEstimator {
     /// however long the data: only a varied command separates them.
     fn test_ambiguity(&mut self, suspected: &[bool; MAX_MOTORS]) -> usize {
         let m = self.m;
+        self.chosen_by_thrust = false;
         self.candidates = (0..m)
             .filter(|&i| suspected[i])
             .fold(0, |c, i| c | (1 << i));
@@ -452,6 +533,21 @@ impl EffectivenessEstimator {
             gap = gap.min(worse.max(0.0));
             if k == 0 {
                 self.alternative = x;
+                match self.thrust_decides(&x) {
+                    ThrustVerdict::Alternative { debiased, ratio } => {
+                        // The data, the thrust row included, fits the other set of motors far
+                        // better: the ℓ1 prior chose the cheaper wrong one.
+                        self.debiased = debiased;
+                        self.eta_bar = x;
+                        self.chosen_by_thrust = true;
+                        self.candidates = 0;
+                        self.separation = ratio;
+                        self.settle_ambiguity(false, true);
+                        return iterations;
+                    }
+                    ThrustVerdict::Current => continue,
+                    ThrustVerdict::Undecided => {}
+                }
                 for i in 0..m {
                     if 1.0 + x[i] < self.cfg.zeta {
                         self.candidates |= 1 << i;
@@ -471,6 +567,88 @@ impl EffectivenessEstimator {
         let exit = self.cfg.ambiguity_separation;
         self.settle_ambiguity(self.separation < 0.5 * exit, self.separation > exit);
         iterations
+    }
+
+    /// The thrust row's verdict between the debiased estimate and the alternative `x` that
+    /// clears every suspect (itself debiased on its own motors below ζ), with the thrust row
+    /// weighted by its measured noise instead of `row_weights[0]`. Both explain the moments;
+    /// they differ in how much thrust is lost (docs/estimator.md, "Identifiability without
+    /// rpm"), which the least squares, trusting that row least, and the ℓ1 prior, preferring
+    /// less loss, cannot weigh.
+    fn thrust_decides(&self, x: &[f64; MAX_MOTORS]) -> ThrustVerdict {
+        let m = self.m;
+        let w0 = self.cfg.row_weights[0];
+        let Some(ws) = self.selection_weight.filter(|&ws| ws >= w0) else {
+            return ThrustVerdict::Undecided;
+        };
+        let mut debiased = *x;
+        let mut lo = [0.0; MAX_MOTORS];
+        let mut hi = [0.0; MAX_MOTORS];
+        let mut g = [0.0; MAX_MOTORS];
+        let mut any = false;
+        for i in 0..m {
+            let free = 1.0 + x[i] < self.cfg.zeta;
+            any |= free;
+            lo[i] = if free { -1.0 } else { x[i] };
+            hi[i] = if free { self.hi[i] } else { x[i] };
+            g[i] = if free {
+                -2.0 * self.sum_b[i]
+            } else {
+                self.lin[i]
+            };
+        }
+        if !any {
+            return ThrustVerdict::Undecided;
+        }
+        if box_qp::solve(
+            m,
+            &self.hess,
+            &g[..m],
+            &lo[..m],
+            &hi[..m],
+            &mut debiased[..m],
+        )
+        .is_err()
+        {
+            return ThrustVerdict::Undecided;
+        }
+        let quad = |mm: &Hessian, x: &[f64; MAX_MOTORS]| -> f64 {
+            (0..m)
+                .map(|i| x[i] * (0..m).map(|j| mm[i][j] * x[j]).sum::<f64>())
+                .sum()
+        };
+        let dot = |b: &[f64; MAX_MOTORS], x: &[f64; MAX_MOTORS]| -> f64 {
+            (0..m).map(|i| b[i] * x[i]).sum()
+        };
+        let extra = ws - w0;
+        let misfit = |x: &[f64; MAX_MOTORS]| -> f64 {
+            let all = self.sum_yy - 2.0 * dot(&self.sum_b, x) + quad(&self.sum_m, x);
+            let thrust = self.sum_yyt - 2.0 * dot(&self.sum_bt, x) + quad(&self.sum_mt, x);
+            all + extra * thrust
+        };
+        let floor = 1e-6 * (self.sum_yy + extra * self.sum_yyt) + 1e-12;
+        let current = misfit(&self.debiased).max(floor);
+        let other = misfit(&debiased).max(floor);
+        let ratio = self.decisive_ratio;
+        // Where both fit alike, the one that needs fewer motors to have lost thrust: motor
+        // failures are sparse, and the ℓ1 norm, which stands in for that count, cannot tell
+        // here (with the thrust row fitted, both lose the same thrust, so the same ℓ1).
+        let lost = |x: &[f64; MAX_MOTORS]| {
+            (0..m)
+                .filter(|&i| 1.0 + x[i] < self.cfg.debias_candidate)
+                .count()
+        };
+        let sparser = lost(&debiased) < lost(&self.debiased);
+        if current > ratio * other || (sparser && other <= current * ratio.sqrt()) {
+            ThrustVerdict::Alternative {
+                debiased,
+                ratio: current / other,
+            }
+        } else if other > ratio * current {
+            ThrustVerdict::Current
+        } else {
+            ThrustVerdict::Undecided
+        }
     }
 
     /// Hysteresis on the separation.

@@ -17,11 +17,13 @@ pub mod effectiveness;
 pub mod excitation;
 pub mod neural_fly;
 pub mod nfft;
+pub mod onset;
 pub mod residual;
 pub mod rpm;
 pub mod safetensors;
 pub mod sample;
 pub mod thrust_curve;
+pub mod thrust_row;
 
 pub use config::{EstimatorConfig, ExcitationConfig};
 pub use excitation::Excitation;

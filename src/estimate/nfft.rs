@@ -14,9 +14,11 @@ use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasi
 use super::config::EstimatorConfig;
 use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
+use super::onset::{OnsetHold, OnsetInput};
 use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
 use super::rpm::{RpmCeiling, RpmModel};
 use super::sample::Sample;
+use super::thrust_row::ThrustRow;
 use crate::model::MAX_MOTORS;
 
 #[derive(Debug, Error)]
@@ -82,6 +84,9 @@ pub struct Estimate {
     pub separation: f64,
     /// While ambiguous: the motors it cannot tell apart (bit i = motor i+1), else 0.
     pub candidates: u16,
+    /// φâ and the thrust row's calibration are holding: an onset, or an identification not
+    /// yet settled (estimate/onset.rs).
+    pub onset_hold: bool,
     pub status: Status,
 }
 
@@ -99,6 +104,7 @@ impl Estimate {
             ambiguous: false,
             separation: f64::INFINITY,
             candidates: 0,
+            onset_hold: false,
             status: Status::Held,
         }
     }
@@ -141,6 +147,10 @@ pub struct Estimator {
     moment_filter_s: f64,
     /// The last update's rpm ceilings (none without fresh ESC telemetry or with rpm off).
     last_rpm: RpmCeiling,
+    thrust_row: ThrustRow,
+    onset: OnsetHold,
+    /// What the thrust row decides with: its noise weight and `decisive_ratio`.
+    decisive_ratio: f64,
 }
 
 impl Estimator {
@@ -184,6 +194,9 @@ impl Estimator {
         let moment_filter_s = cfg.residual.moment_filter_s;
         Ok(Estimator {
             moment_filter_s,
+            thrust_row: ThrustRow::new(cfg.thrust_row.clone(), lift_n * hover_u),
+            onset: OnsetHold::new(cfg.thrust_row.clone()),
+            decisive_ratio: cfg.thrust_row.decisive_ratio,
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), esc_rpm, m),
             last_rpm: RpmCeiling::none(),
@@ -224,6 +237,11 @@ impl Estimator {
         &self.adaptation
     }
 
+    /// The thrust row's calibration and measured noise.
+    pub fn thrust_row(&self) -> &ThrustRow {
+        &self.thrust_row
+    }
+
     /// Takes one sample of any stream. IMU samples run a full update (η̂ + â + φ).
     pub fn update(&mut self, sample: &Sample) -> Estimate {
         let z = match self.residual.push(sample) {
@@ -262,8 +280,21 @@ impl Estimator {
         let frame = self.basis.frame();
         let aero_body = to_body(self.adaptation.predict(&self.phi[..h]), frame);
 
+        // The thrust row as calibrated in healthy flight (thrust_row.rs): B0 predicts
+        // `collective_n`, the vehicle makes `scale` times that.
+        let scale = self.thrust_row.scale();
+        let collective_n: f64 = (0..m)
+            .map(|i| self.residual.b0_column(i)[0] * z.u_filtered[i])
+            .sum();
+        let calibration_n = (scale - 1.0) * collective_n;
+        self.effectiveness.set_thrust_scale(scale);
+        let row_weights = self.effectiveness.config().row_weights;
+        self.effectiveness.set_selection_weight(
+            self.thrust_row.selection_weight(&row_weights),
+            self.decisive_ratio,
+        );
         // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
-        let y_eta = z.wrench - Vector4::new(-aero_body.z, 0.0, 0.0, 0.0);
+        let y_eta = z.wrench - Vector4::new(-aero_body.z + calibration_n, 0.0, 0.0, 0.0);
         // The rpm calibration holds still while any motor is in doubt (estimate/rpm.rs).
         let zeta = self.effectiveness.config().zeta;
         let suspected = self.last.eta_raw[..m].iter().any(|&e| e < zeta);
@@ -292,17 +323,26 @@ impl Estimator {
                 est.ambiguous = false;
                 est.separation = f64::INFINITY;
                 est.candidates = 0;
+                self.onset.reset();
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }
         }
 
         // â on y − B0(Ĥ − I)u: remove the fault model's thrust deficit from the force residual.
+        let column = |i: usize| {
+            let mut c = *self.residual.b0_column(i);
+            c[0] *= scale;
+            c
+        };
         let mut fault = Vector4::<f64>::zeros();
+        let mut fault_raw = Vector4::<f64>::zeros();
         for i in 0..m {
-            let c = self.residual.b0_column(i);
+            let c = column(i);
             let k = (est.eta[i] - 1.0) * z.u_filtered[i];
+            let k_raw = (est.eta_raw[i] - 1.0) * z.u_filtered[i];
             for r in 0..4 {
                 fault[r] += c[r] * k;
+                fault_raw[r] += c[r] * k_raw;
             }
         }
         // The thrust â is adapted against is the physical deficit, the raw η̂ of the motors in
@@ -314,7 +354,7 @@ impl Estimator {
             .map(|i| {
                 let raw = est.eta_raw[i];
                 let eta = if raw < zeta { raw } else { 1.0 };
-                self.residual.b0_column(i)[0] * (eta - 1.0) * z.u_filtered[i]
+                column(i)[0] * (eta - 1.0) * z.u_filtered[i]
             })
             .sum();
         // The same fault model's moments; what it leaves over, low-passed (exact first order).
@@ -327,16 +367,36 @@ impl Estimator {
             let alpha = 1.0 - (-z.dt_s.max(0.0) / self.moment_filter_s).exp();
             est.moment_disturbance_nm += (unexplained - est.moment_disturbance_nm) * alpha;
         }
-        let y_a_body = z.force_body_n + Vector3::new(0.0, 0.0, fault_thrust);
+        // From the first unexplained moment until the identification settles, nothing that
+        // adapts in healthy flight learns (onset.rs): φâ would learn the thrust deficit as lift.
+        let suspects = (0..m)
+            .filter(|&i| est.eta_raw[i] < zeta)
+            .fold(0u16, |b, i| b | (1 << i));
+        let doubt_below = self.effectiveness.config().debias_candidate;
+        let doubt = est.eta_raw[..m].iter().any(|&e| e < doubt_below);
+        est.onset_hold = self.onset.update(&OnsetInput {
+            dt_s: z.dt_s,
+            unexplained_nm: unexplained,
+            thrust_left_n: y_eta[0] - fault_raw[0],
+            noise: self.thrust_row.noise(),
+            suspects,
+            doubt,
+            ambiguous: est.ambiguous,
+        });
+        if !est.onset_hold && suspects == 0 && !doubt && !est.ambiguous {
+            self.thrust_row
+                .learn(z.dt_s, &(y_eta - fault_raw), collective_n);
+        }
+        let y_a_body = z.force_body_n + Vector3::new(0.0, 0.0, fault_thrust + calibration_n);
         let s_ned = z.tracking_error_ned.unwrap_or_else(Vector3::zeros);
         let (y_a, s) = match frame {
             ForceFrame::Body => (y_a_body, z.body_to_ned.inverse_transform_vector(&s_ned)),
             ForceFrame::Ned => (z.body_to_ned.transform_vector(&y_a_body), s_ned),
         };
-        // While the identification is ambiguous, â holds: the thrust row is then the evidence
-        // that separates the explanations, and â adapting on it would learn whichever one the
-        // estimate leans to as aerodynamic lift (SITL hover-m4m7-half: 2+6 named after 2 s).
-        let predicted = if est.ambiguous {
+        // While the identification is ambiguous, â holds too: the thrust row is then the
+        // evidence that separates the explanations, and â adapting on it would learn whichever
+        // one the estimate leans to as aerodynamic lift (SITL hover-m4m7-half: 2+6 named).
+        let predicted = if est.onset_hold {
             self.adaptation.predict(&self.phi[..h])
         } else {
             self.adaptation.update(z.dt_s, &self.phi[..h], &y_a, &s)

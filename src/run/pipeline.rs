@@ -640,6 +640,7 @@ mod tests {
             ambiguous: false,
             separation: f64::INFINITY,
             candidates: 0,
+            onset_hold: false,
             status: Status::Updated,
         }
     }

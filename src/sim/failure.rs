@@ -19,6 +19,10 @@ pub enum FailureKind {
     /// `multiplier` before the motor sees it (libraries/AP_HAL_SITL/SITL_State.cpp). η then
     /// depends on the command; "50 %" in SITL is not half thrust.
     PwmMultiplier { multiplier: f64 },
+    /// A motor that cannot reach its commanded speed (a weak ESC or motor, not the
+    /// propeller): it turns only as fast as `effectiveness` of the commanded thrust needs, so
+    /// ESC rpm reads the loss, unlike `Partial` (a damaged propeller at full speed).
+    Slowed { effectiveness: f64 },
 }
 
 /// One failure of one motor from `start_s` until `end_s` (recovery), or for good.
@@ -111,9 +115,22 @@ impl FailureScript {
                         1.0
                     }
                 }
-                FailureKind::PwmMultiplier { .. } => 1.0,
+                FailureKind::PwmMultiplier { .. } | FailureKind::Slowed { .. } => 1.0,
             };
             out[i] *= s;
+        }
+    }
+
+    /// Thrust fraction each slowed motor is held to at `t_s` (1 where none is active).
+    pub fn slowed(&self, t_s: f64, out: &mut [f64; MAX_MOTORS]) {
+        *out = [1.0; MAX_MOTORS];
+        for e in &self.events {
+            let Some(i) = e.index() else { continue };
+            if let FailureKind::Slowed { effectiveness } = e.kind {
+                if e.active(t_s) {
+                    out[i] *= effectiveness.clamp(0.0, 1.0);
+                }
+            }
         }
     }
 

@@ -306,8 +306,10 @@ impl Sim {
         let dt = self.dt_s;
         let mut scale = [1.0; MAX_MOTORS];
         let mut mult = [1.0; MAX_MOTORS];
+        let mut slowed = [1.0; MAX_MOTORS];
         self.cfg.failures.thrust_scale(t, &mut scale);
         self.cfg.failures.pwm_multiplier(t, &mut mult);
+        self.cfg.failures.slowed(t, &mut slowed);
         for i in 0..n {
             let pwm = pwm_us
                 .get(i)
@@ -326,11 +328,15 @@ impl Sim {
             } else {
                 f64::INFINITY
             };
-            for (cmd, state) in [
-                (failed_pwm, &mut self.ratio[i]),
-                (pwm, &mut self.ratio_healthy[i]),
+            let e = r.prop_expo;
+            for (cmd, state, kept) in [
+                (failed_pwm, &mut self.ratio[i], slowed[i]),
+                (pwm, &mut self.ratio_healthy[i], 1.0),
             ] {
-                let target = self.chain.pwm_to_throttle_ratio(cmd);
+                let mut target = self.chain.pwm_to_throttle_ratio(cmd);
+                if kept < 1.0 {
+                    target = speed_for_thrust(e, kept * thrust_curve(e, target));
+                }
                 let limited = target.clamp(*state - slew, *state + slew);
                 *state += alpha * (limited - *state);
             }
@@ -374,7 +380,7 @@ impl Sim {
         let mut eta = [1.0; MAX_MOTORS];
         for (i, e) in eta.iter_mut().enumerate().take(n) {
             let ex = self.rotors[i].prop_expo;
-            let curve = |c: f64| (1.0 - ex) * c + ex * c * c;
+            let curve = |c: f64| thrust_curve(ex, c);
             let healthy = curve(self.ratio_healthy[i]);
             *e = if healthy > 1e-9 {
                 (scale[i] * curve(self.ratio[i]) / healthy).clamp(0.0, 1.0)
@@ -429,4 +435,19 @@ impl Sim {
             rpm,
         };
     }
+}
+
+/// A rotor's thrust per unit of its maximum at throttle ratio c (SIM_Motor.cpp).
+fn thrust_curve(expo: f64, c: f64) -> f64 {
+    (1.0 - expo) * c + expo * c * c
+}
+
+/// The throttle ratio at which a rotor makes `thrust` of its maximum: `thrust_curve`'s inverse.
+fn speed_for_thrust(expo: f64, thrust: f64) -> f64 {
+    let thrust = thrust.max(0.0);
+    if expo.abs() < 1e-9 {
+        return thrust;
+    }
+    let b = 1.0 - expo;
+    ((b * b + 4.0 * expo * thrust).max(0.0).sqrt() - b) / (2.0 * expo)
 }
