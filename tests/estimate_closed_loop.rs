@@ -291,10 +291,17 @@ fn closed_loop_double_failures_where_the_allocation_keeps_control() {
         let (_, excited, wrong) = *excitation_s.iter().find(|(p, _, _)| *p == pair).unwrap();
         let (_, iso, _, tilt) = *report.iter().find(|r| r.0 == pair).unwrap();
         assert!(excited > 0.5, "{pair:?}: excitation {excited} s");
+        // Never the twin: a healthy motor named while the estimate claims to know.
+        assert_eq!(
+            wrong, 0,
+            "{pair:?}: a healthy motor named in {wrong} updates"
+        );
         if matches!(pair, (3, 6) | (4, 5)) {
-            // Outboard: the excitation separates them.
+            // Outboard: the excitation separates them. Within 3 s, as in the bridge's own
+            // loop (pipeline_ambiguity): the thrust row's verdict waits for the search to find
+            // the pair alone, which the jerk-limited excitation takes 0.5–2.6 s to make so.
             assert!(
-                iso.is_some_and(|t| t <= 2.0),
+                iso.is_some_and(|t| t <= 3.0),
                 "{pair:?}: isolated in {iso:?} s"
             );
         } else if iso.is_none() {

@@ -81,9 +81,30 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
     let mut wrong = None;
     let (mut last_n, mut last_ok, mut last_ambiguous) = (0usize, 0usize, 0usize);
     let mut tilt = 0.0f64;
+    let trace = std::env::var_os("TRACE").is_some();
+    let mut k = 0usize;
     fly(&f, |r| {
         if r.t_s < AT_S {
             return;
+        }
+        k += 1;
+        if trace && k.is_multiple_of(20) && r.t_s < AT_S + 2.0 {
+            let round = |v: &[f64]| {
+                v.iter()
+                    .map(|x| (x * 100.0).round() / 100.0)
+                    .collect::<Vec<_>>()
+            };
+            println!(
+                "{:.3} amb {} hold {} raw {:?} misfit est {:.2e}/{:.2e} truth {:.2e}/{:.2e}",
+                r.t_s - AT_S,
+                r.est.ambiguous,
+                r.est.onset_hold,
+                round(&r.est.eta_raw[..M]),
+                r.misfit_estimate.0,
+                r.misfit_estimate.1,
+                r.misfit_truth.0,
+                r.misfit_truth.1
+            );
         }
         tilt = tilt.max(r.tilt_deg);
         let e = &r.est;
@@ -232,4 +253,17 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
         .count();
     assert!(flyable >= 50, "only {flyable} of 56 flights flyable");
+}
+
+/// One flight's trace, for diagnosis: A=2 B=3 FR=0.5 [FWD=1] [RPM=1]
+/// `cargo test --release --test estimate_pair_table trace -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn trace() {
+    let var = |k: &str| std::env::var(k).ok();
+    let a: usize = var("A").and_then(|v| v.parse().ok()).unwrap_or(2);
+    let b: usize = var("B").and_then(|v| v.parse().ok()).unwrap_or(3);
+    let fr: f64 = var("FR").and_then(|v| v.parse().ok()).unwrap_or(0.5);
+    let c = fly_pair(a, b, fr, var("FWD").is_some(), var("RPM").is_some());
+    println!("{:?} tilt {:.1}", c.outcome, c.tilt_deg);
 }

@@ -109,4 +109,6 @@ fn without_the_excitation_the_pair_stays_unnamed() {
         !ids.iter().any(|i| i.0 == 3) || !ids.iter().any(|i| i.0 == 6),
         "{ids:?}"
     );
+    // Nor its twin, which in steady hover fits the data alike: the estimate says ambiguous.
+    assert!(!ids.iter().any(|i| i.0 == 4 || i.0 == 5), "{ids:?}");
 }

@@ -18,6 +18,7 @@ use super::box_qp::{self, BoxQpError, Hessian};
 use super::config::{EffectivenessConfig, EffectivenessMethod};
 use super::continuous::ContinuousLaw;
 use super::rpm::RpmCeiling;
+use super::subset;
 use crate::model::MAX_MOTORS;
 
 #[derive(Debug, Error, Clone, Copy, PartialEq)]
@@ -50,6 +51,33 @@ pub struct EtaEstimate {
     pub candidates: u16,
 }
 
+/// A pair must fit this much more than `decisive_ratio` better than the best single motor to
+/// be preferred to it: in forward flight with wind, the two neighbours of a dead motor 8 fit
+/// its data 2.25 times better than motor 8 itself (the rotors' drag moment, which the fault
+/// model does not have), and at 2 the search named them.
+const PAIR_OVER_SINGLE: f64 = 1.5;
+
+/// The search's least squares: R(x) = c − 2bᵀx + xᵀMx.
+struct SearchSums {
+    mm: Hessian,
+    b: [f64; MAX_MOTORS],
+    c: f64,
+    floor: f64,
+}
+
+impl SearchSums {
+    fn misfit(&self, m: usize, x: &[f64; MAX_MOTORS]) -> f64 {
+        let mut r = self.c;
+        for i in 0..m {
+            r -= 2.0 * self.b[i] * x[i];
+            for j in 0..m {
+                r += x[i] * self.mm[i][j] * x[j];
+            }
+        }
+        r.max(self.floor)
+    }
+}
+
 /// What the thrust row says between two explanations of the moments.
 enum ThrustVerdict {
     /// The alternative fits decisively better: `debiased` is its estimate.
@@ -60,6 +88,74 @@ enum ThrustVerdict {
     /// The current estimate fits decisively better.
     Current,
     Undecided,
+}
+
+/// The least-squares sums again, weighted and of the thrust row alone, but restarted at each
+/// onset: what the thrust row's verdict compares explanations on.
+#[derive(Clone, Copy)]
+struct VerdictSums {
+    m: Hessian,
+    b: [f64; MAX_MOTORS],
+    yy: f64,
+    mt: Hessian,
+    bt: [f64; MAX_MOTORS],
+    yyt: f64,
+}
+
+impl Default for VerdictSums {
+    fn default() -> Self {
+        VerdictSums {
+            m: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            b: [0.0; MAX_MOTORS],
+            yy: 0.0,
+            mt: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            bt: [0.0; MAX_MOTORS],
+            yyt: 0.0,
+        }
+    }
+}
+
+impl VerdictSums {
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &mut self,
+        decay: f64,
+        dt_s: f64,
+        y: &Vector4<f64>,
+        u: &[f64; MAX_MOTORS],
+        wb0: &[[f64; 4]; MAX_MOTORS],
+        g0: &Hessian,
+        b0: &[[f64; 4]; MAX_MOTORS],
+        m: usize,
+        yy: f64,
+    ) {
+        self.yy = decay * self.yy + dt_s * yy;
+        self.yyt = decay * self.yyt + dt_s * y[0] * y[0];
+        for i in 0..m {
+            let wy: f64 = (0..4).map(|r| wb0[i][r] * y[r]).sum();
+            self.b[i] = decay * self.b[i] + dt_s * u[i] * wy;
+            self.bt[i] = decay * self.bt[i] + dt_s * u[i] * b0[i][0] * y[0];
+            for j in 0..m {
+                let uu = dt_s * u[i] * u[j];
+                self.m[i][j] = decay * self.m[i][j] + uu * g0[i][j];
+                self.mt[i][j] = decay * self.mt[i][j] + uu * b0[i][0] * b0[j][0];
+            }
+        }
+    }
+
+    /// (weighted misfit, thrust-row misfit) of η̄ `x`.
+    fn misfit(&self, m: usize, x: &[f64; MAX_MOTORS]) -> (f64, f64) {
+        let quad = |mm: &Hessian| -> f64 {
+            (0..m)
+                .map(|i| x[i] * (0..m).map(|j| mm[i][j] * x[j]).sum::<f64>())
+                .sum()
+        };
+        let dot = |b: &[f64; MAX_MOTORS]| -> f64 { (0..m).map(|i| b[i] * x[i]).sum() };
+        (
+            self.yy - 2.0 * dot(&self.b) + quad(&self.m),
+            self.yyt - 2.0 * dot(&self.bt) + quad(&self.mt),
+        )
+    }
 }
 
 /// G0 = B0ᵀWB0 and the columns of W·B0.
@@ -132,17 +228,17 @@ pub struct EffectivenessEstimator {
     /// B0's columns, the thrust entry times `thrust_scale` (the calibrated collective).
     b0: [[f64; 4]; MAX_MOTORS],
     thrust_scale: f64,
-    /// The thrust row alone, unweighted, with the same forgetting: its misfit of any η̄ is
-    /// what the ambiguity test weighs by the row's measured noise.
-    sum_mt: Hessian,
-    sum_bt: [f64; MAX_MOTORS],
-    sum_yyt: f64,
+    /// The sums the thrust row's verdict compares explanations on: restarted at an onset.
+    verdict: VerdictSums,
     /// The thrust row's weight by its measured noise (thrust_row.rs), once measured.
     selection_weight: Option<f64>,
     decisive_ratio: f64,
     /// The last update's explanation came from the ambiguity test's alternative, chosen by
     /// the thrust row.
     chosen_by_thrust: bool,
+    /// The support the search chose over the ℓ1 solution (bit i = motor i+1), kept until the
+    /// ℓ1 solution fits decisively better or the motors recover; 0: none.
+    chosen: u16,
 }
 
 impl EffectivenessEstimator {
@@ -166,12 +262,11 @@ impl EffectivenessEstimator {
             gamma_scale,
             b0,
             thrust_scale: 1.0,
-            sum_mt: [[0.0; MAX_MOTORS]; MAX_MOTORS],
-            sum_bt: [0.0; MAX_MOTORS],
-            sum_yyt: 0.0,
+            verdict: VerdictSums::default(),
             selection_weight: None,
             decisive_ratio: f64::INFINITY,
             chosen_by_thrust: false,
+            chosen: 0,
             cfg,
             m,
             g0,
@@ -221,6 +316,23 @@ impl EffectivenessEstimator {
         self.decisive_ratio = decisive_ratio.max(1.0);
     }
 
+    /// The data's misfit of an η (not η̄) since the last onset (`restart_verdict`), within
+    /// the forgetting window: with the row weights, and of the thrust row alone, unweighted.
+    /// For diagnosis and tests.
+    pub fn misfit(&self, eta: &[f64; MAX_MOTORS]) -> (f64, f64) {
+        let mut x = [0.0; MAX_MOTORS];
+        for i in 0..self.m {
+            x[i] = eta[i] - 1.0;
+        }
+        self.verdict.misfit(self.m, &x)
+    }
+
+    /// An onset (estimate/onset.rs): the data from before it fit every explanation of the
+    /// failure badly alike, and would blur the verdict between them; it starts afresh.
+    pub fn restart_verdict(&mut self) {
+        self.verdict = VerdictSums::default();
+    }
+
     /// The last estimate is the alternative the thrust row chose over the ℓ1 solution.
     pub fn chosen_by_thrust(&self) -> bool {
         self.chosen_by_thrust
@@ -231,10 +343,10 @@ impl EffectivenessEstimator {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
         self.sum_yy = 0.0;
-        self.sum_mt = [[0.0; MAX_MOTORS]; MAX_MOTORS];
-        self.sum_bt = [0.0; MAX_MOTORS];
-        self.sum_yyt = 0.0;
+        self.verdict = VerdictSums::default();
         self.chosen_by_thrust = false;
+        self.chosen = 0;
+
         self.eta_bar = [0.0; MAX_MOTORS];
         self.alternative = [0.0; MAX_MOTORS];
         self.separation = f64::INFINITY;
@@ -286,15 +398,13 @@ impl EffectivenessEstimator {
         let w = self.cfg.row_weights;
         let yy: f64 = (0..4).map(|r| w[r] * y[r] * y[r]).sum();
         self.sum_yy = decay * self.sum_yy + dt_s * yy;
-        self.sum_yyt = decay * self.sum_yyt + dt_s * y[0] * y[0];
+        self.verdict
+            .add(decay, dt_s, y, u, &self.wb0, &self.g0, &self.b0, m, yy);
         for i in 0..m {
             let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
             self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
-            self.sum_bt[i] = decay * self.sum_bt[i] + dt_s * u[i] * self.b0[i][0] * y[0];
             for j in 0..m {
                 self.sum_m[i][j] = decay * self.sum_m[i][j] + dt_s * u[i] * u[j] * self.g0[i][j];
-                self.sum_mt[i][j] =
-                    decay * self.sum_mt[i][j] + dt_s * u[i] * u[j] * self.b0[i][0] * self.b0[j][0];
             }
         }
         let iterations = match self.cfg.method {
@@ -359,7 +469,10 @@ impl EffectivenessEstimator {
         // last 0.2 s about as well (double failures: held 0–100 % → 100 % of the last second).
         // The data alone still brings a recovered motor back: the least squares want it at 1.
         for i in 0..m {
-            if !self.ambiguous && self.failed_s[i] >= self.cfg.established_after_s {
+            // The search's choice counts as established too: the ℓ1 weights then lean towards
+            // it, as reweighting would after it had held a while.
+            let chosen = self.chosen & (1 << i) != 0;
+            if chosen || (!self.ambiguous && self.failed_s[i] >= self.cfg.established_after_s) {
                 gamma[i] *= self.cfg.established_l1_factor;
             }
         }
@@ -430,6 +543,7 @@ impl EffectivenessEstimator {
         // After the debiasing: the test compares debiased explanations, and may replace this
         // one by its alternative when the thrust row decides.
         iterations += self.test_ambiguity(&selected);
+        self.check_supports();
         Ok(iterations)
     }
 
@@ -453,7 +567,8 @@ impl EffectivenessEstimator {
         // Tested on one alone, the ratio reads the noise: in 7.5 m/s of turbulent flight a
         // dead motor 6, never in doubt, scored 0.1–0.3.
         // A suspect whose rpm proves it below ζ cannot be cleared: no alternative frees it.
-        let proven = |i: usize| self.rpm_flagged & (1 << i) != 0;
+        let flagged = self.rpm_flagged;
+        let proven = move |i: usize| flagged & (1 << i) != 0;
         let unproven = (0..m).filter(|&i| suspected[i] && !proven(i)).count();
         if suspected.iter().filter(|&&s| s).count() < 2 || unproven == 0 {
             self.candidates = 0;
@@ -534,7 +649,11 @@ impl EffectivenessEstimator {
             if k == 0 {
                 self.alternative = x;
                 match self.thrust_decides(&x) {
-                    ThrustVerdict::Alternative { debiased, ratio } => {
+                    // Only if the search finds that set alone at its size: between twins
+                    // (3 + 6 and 4 + 5, excitation off) the verdict named either, ratio ~90
+                    // (it compares a blend of both with one of them), and named 4 + 5 for 3 + 6
+                    // when 10 updates in a row were taken as enough.
+                    ThrustVerdict::Alternative { debiased, ratio } if self.confirmed(&debiased) => {
                         // The data, the thrust row included, fits the other set of motors far
                         // better: the ℓ1 prior chose the cheaper wrong one.
                         self.debiased = debiased;
@@ -546,7 +665,7 @@ impl EffectivenessEstimator {
                         return iterations;
                     }
                     ThrustVerdict::Current => continue,
-                    ThrustVerdict::Undecided => {}
+                    _ => {}
                 }
                 for i in 0..m {
                     if 1.0 + x[i] < self.cfg.zeta {
@@ -569,6 +688,129 @@ impl EffectivenessEstimator {
         iterations
     }
 
+    /// Checks the estimate against the best explanations by one and by two motors
+    /// (subset.rs), on the sums since the onset with the thrust row weighed by its noise. One
+    /// that is unique at its size (its runner-up fits `decisive_ratio` worse), no larger than
+    /// it need be (a pair only if it fits `decisive_ratio` better than the best single), and
+    /// fits `decisive_ratio` better than the estimate replaces it. Where two explanations fit
+    /// alike (3 + 6 and 4 + 5) nothing is replaced and the ambiguity test's verdict stands.
+    fn check_supports(&mut self) {
+        let m = self.m;
+        // rpm-proven motors are right by measurement; the search would not keep them.
+        if self.rpm_flagged != 0 {
+            self.chosen = 0;
+            return;
+        }
+        let lost = self.lost(&self.debiased);
+        if lost == 0 && self.chosen == 0 {
+            return;
+        }
+        let Some(q) = self.search_sums() else {
+            return;
+        };
+        let r = self.decisive_ratio;
+        let current = q.misfit(m, &self.debiased);
+        // A choice holds until the ℓ1 estimate fits decisively better, or its motors recover.
+        if self.chosen != 0 {
+            let kept = subset::fit(m, &q.mm, &q.b, q.c, &self.hi, self.chosen).filter(|f| {
+                let failing = (0..m).any(|i| 1.0 + f.eta_bar[i] < self.cfg.zeta);
+                failing && current * r >= f.misfit.max(q.floor)
+            });
+            match kept {
+                Some(f) => {
+                    self.apply_choice(&f, current);
+                    return;
+                }
+                None => self.chosen = 0,
+            }
+        }
+        // An estimate the ambiguity test found ambiguous has two explanations that fit alike:
+        // the search would pick between twins by the noise.
+        if lost == 0 || self.ambiguous {
+            return;
+        }
+        let Some(choice) = self.unique_best(&q) else {
+            return;
+        };
+        if choice.motors == lost {
+            return;
+        }
+        if current > r * choice.misfit.max(q.floor) {
+            self.chosen = choice.motors;
+            self.apply_choice(&choice, current);
+        }
+    }
+
+    /// Motors below `debias_candidate` in η̄ `x` (bit i = motor i+1).
+    fn lost(&self, x: &[f64; MAX_MOTORS]) -> u16 {
+        (0..self.m)
+            .filter(|&i| 1.0 + x[i] < self.cfg.debias_candidate)
+            .fold(0u16, |b, i| b | (1 << i))
+    }
+
+    /// The sums since the onset with the thrust row weighed by its noise; None until the noise
+    /// is measured.
+    fn search_sums(&self) -> Option<SearchSums> {
+        let m = self.m;
+        let w0 = self.cfg.row_weights[0];
+        let ws = self.selection_weight.filter(|&ws| ws >= w0)?;
+        let e = ws - w0;
+        let v = &self.verdict;
+        let mut q = SearchSums {
+            mm: [[0.0; MAX_MOTORS]; MAX_MOTORS],
+            b: [0.0; MAX_MOTORS],
+            c: v.yy + e * v.yyt,
+            floor: 0.0,
+        };
+        for i in 0..m {
+            q.b[i] = v.b[i] + e * v.bt[i];
+            for j in 0..m {
+                q.mm[i][j] = v.m[i][j] + e * v.mt[i][j];
+            }
+        }
+        q.floor = 1e-6 * q.c + 1e-12;
+        Some(q)
+    }
+
+    /// The best explanation by one or two motors if it is unique at its size (its runner-up
+    /// fits √`decisive_ratio` worse) and no larger than it need be (a pair only if it fits
+    /// `PAIR_OVER_SINGLE`·`decisive_ratio` better than the best single).
+    fn unique_best(&self, q: &SearchSums) -> Option<subset::Support> {
+        let ranking = subset::rank(self.m, &q.mm, &q.b, q.c, &self.hi);
+        let r = self.decisive_ratio;
+        let fl = |s: &subset::Support| s.misfit.max(q.floor);
+        let unique = |slot: &[Option<subset::Support>; 2]| {
+            slot[0].filter(|best| slot[1].is_none_or(|next| fl(&next) > r.sqrt() * fl(best)))
+        };
+        let single = ranking.single[0].map_or(f64::INFINITY, |s| fl(&s));
+        let pair_wins = |p: &subset::Support| fl(p) * PAIR_OVER_SINGLE * r < single;
+        match (unique(&ranking.single), unique(&ranking.pair)) {
+            (_, Some(p)) if pair_wins(&p) => Some(p),
+            (Some(s), _) if ranking.pair[0].is_none_or(|p| !pair_wins(&p)) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// The verdict's alternative `x` stands: the search finds its motors (below
+    /// `debias_candidate`) the unique best set.
+    fn confirmed(&self, x: &[f64; MAX_MOTORS]) -> bool {
+        let Some(q) = self.search_sums() else {
+            return false;
+        };
+        self.unique_best(&q)
+            .is_some_and(|s| s.motors == self.lost(x))
+    }
+
+    /// The search's explanation becomes the estimate.
+    fn apply_choice(&mut self, choice: &subset::Support, current: f64) {
+        self.debiased = choice.eta_bar;
+        self.eta_bar = choice.eta_bar;
+        self.chosen_by_thrust = true;
+        self.candidates = 0;
+        self.separation = current / choice.misfit.max(1e-300);
+        self.settle_ambiguity(false, true);
+    }
+
     /// The thrust row's verdict between the debiased estimate and the alternative `x` that
     /// clears every suspect (itself debiased on its own motors below ζ), with the thrust row
     /// weighted by its measured noise instead of `row_weights[0]`. Both explain the moments;
@@ -587,7 +829,7 @@ impl EffectivenessEstimator {
         let mut g = [0.0; MAX_MOTORS];
         let mut any = false;
         for i in 0..m {
-            let free = 1.0 + x[i] < self.cfg.zeta;
+            let free = 1.0 + x[i] < self.cfg.debias_candidate;
             any |= free;
             lo[i] = if free { -1.0 } else { x[i] };
             hi[i] = if free { self.hi[i] } else { x[i] };
@@ -612,21 +854,12 @@ impl EffectivenessEstimator {
         {
             return ThrustVerdict::Undecided;
         }
-        let quad = |mm: &Hessian, x: &[f64; MAX_MOTORS]| -> f64 {
-            (0..m)
-                .map(|i| x[i] * (0..m).map(|j| mm[i][j] * x[j]).sum::<f64>())
-                .sum()
-        };
-        let dot = |b: &[f64; MAX_MOTORS], x: &[f64; MAX_MOTORS]| -> f64 {
-            (0..m).map(|i| b[i] * x[i]).sum()
-        };
         let extra = ws - w0;
         let misfit = |x: &[f64; MAX_MOTORS]| -> f64 {
-            let all = self.sum_yy - 2.0 * dot(&self.sum_b, x) + quad(&self.sum_m, x);
-            let thrust = self.sum_yyt - 2.0 * dot(&self.sum_bt, x) + quad(&self.sum_mt, x);
+            let (all, thrust) = self.verdict.misfit(m, x);
             all + extra * thrust
         };
-        let floor = 1e-6 * (self.sum_yy + extra * self.sum_yyt) + 1e-12;
+        let floor = 1e-6 * (self.verdict.yy + extra * self.verdict.yyt) + 1e-12;
         let current = misfit(&self.debiased).max(floor);
         let other = misfit(&debiased).max(floor);
         let ratio = self.decisive_ratio;

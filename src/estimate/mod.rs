@@ -22,6 +22,7 @@ pub mod residual;
 pub mod rpm;
 pub mod safetensors;
 pub mod sample;
+pub mod subset;
 pub mod thrust_curve;
 pub mod thrust_row;
 

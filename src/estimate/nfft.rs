@@ -374,6 +374,7 @@ impl Estimator {
             .fold(0u16, |b, i| b | (1 << i));
         let doubt_below = self.effectiveness.config().debias_candidate;
         let doubt = est.eta_raw[..m].iter().any(|&e| e < doubt_below);
+        let was_holding = self.onset.holding();
         est.onset_hold = self.onset.update(&OnsetInput {
             dt_s: z.dt_s,
             unexplained_nm: unexplained,
@@ -383,6 +384,12 @@ impl Estimator {
             doubt,
             ambiguous: est.ambiguous,
         });
+        // An onset from healthy flight: the data before it fits every explanation of the
+        // failure alike badly. A hold that resumes because the suspects changed keeps them.
+        let was_healthy = !self.last.eta_raw[..m].iter().any(|&e| e < doubt_below);
+        if est.onset_hold && !was_holding && was_healthy {
+            self.effectiveness.restart_verdict();
+        }
         if !est.onset_hold && suspects == 0 && !doubt && !est.ambiguous {
             self.thrust_row
                 .learn(z.dt_s, &(y_eta - fault_raw), collective_n);

@@ -130,6 +130,9 @@ pub struct Record {
     pub u: [f64; MAX_MOTORS],
     /// The excitation was running.
     pub exciting: bool,
+    /// The estimator's misfit (weighted, thrust alone) of its own η̂ and of the true η.
+    pub misfit_estimate: (f64, f64),
+    pub misfit_truth: (f64, f64),
 }
 
 pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
@@ -276,6 +279,8 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             tilt_deg: z.z.clamp(-1.0, 1.0).acos().to_degrees(),
             u,
             exciting: excitation.active(),
+            misfit_estimate: est.effectiveness().misfit(&e.eta_raw),
+            misfit_truth: est.effectiveness().misfit(&truth.eta),
         });
     }
 }
