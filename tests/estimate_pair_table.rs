@@ -82,13 +82,19 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
     let (mut last_n, mut last_ok, mut last_ambiguous) = (0usize, 0usize, 0usize);
     let mut tilt = 0.0f64;
     let trace = std::env::var_os("TRACE").is_some();
+    // TRACE=all: the whole flight, not only the first 2 s after the onset.
+    let trace_s = if std::env::var("TRACE").is_ok_and(|v| v == "all") {
+        AFTER_S
+    } else {
+        2.0
+    };
     let mut k = 0usize;
     fly(&f, |r| {
         if r.t_s < AT_S {
             return;
         }
         k += 1;
-        if trace && k.is_multiple_of(20) && r.t_s < AT_S + 2.0 {
+        if trace && k.is_multiple_of(20) && r.t_s < AT_S + trace_s {
             let round = |v: &[f64]| {
                 v.iter()
                     .map(|x| (x * 100.0).round() / 100.0)
