@@ -13,19 +13,23 @@
 //! - missed: neither;
 //! - wrong: a healthy motor named for 50 ms or more, unambiguously, at any time after the onset.
 //!
-//! Asserted: in hover with rpm, at the fractions rpm proves (25 % and 50 %: the ceiling
-//! κ + margin is under ζ), no flight the vehicle survives (peak tilt under `FLYABLE_TILT_DEG`)
-//! is wrong or missed. Issue 16 asks for more, and this table shows it does not hold yet
-//! (docs/estimator.md, "Known limits"): at 7.5 m/s two rpm flights fail (3+8 at 25 % missed,
-//! 3+4 at 50 % names motor 8); at 70 % the ceiling proves nothing and the pairs behave as
-//! without rpm; and without rpm the closed loop names a single wrong motor for most
-//! mixed-spin pairs.
+//! Each flight is also classified as the bridge reports it: its event detector
+//! (run/events.rs) over the estimates, with its confirmation and second-failure rule.
+//!
+//! Asserted: with rpm, at the fractions rpm proves (25 % and 50 %: the ceiling κ + margin is
+//! under ζ), no flight the vehicle survives (peak tilt under `FLYABLE_TILT_DEG`) is wrong or
+//! missed in hover, and none is as the bridge reports it at 7.5 m/s either. Issue 16 asks for
+//! more, and this table shows it does not hold yet (docs/estimator.md, "Known limits"): by the
+//! raw criterion two rpm flights at 7.5 m/s fail (3+8 at 25 % missed, 3+4 at 50 % names motor
+//! 8); at 70 % the ceiling proves nothing and the pairs behave as without rpm; and without rpm
+//! the closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
 
 #![allow(clippy::needless_range_loop)]
 
 mod closed_loop_support;
 
-use closed_loop_support::{fly, Flight, M};
+use closed_loop_support::{estimator_config, fly, octocopter, Flight, M};
+use nfft::run::events::{EventDetector, EventKind, DEFAULT_CONFIRM_MS};
 use nfft::sim::FailureKind;
 
 const AT_S: f64 = 6.0013;
@@ -52,6 +56,9 @@ struct Cell {
     forward: bool,
     rpm: bool,
     outcome: Outcome,
+    /// The same flight as the bridge reports it: its event detector (run/events.rs) over the
+    /// estimates it may act on.
+    bridge: Outcome,
     tilt_deg: f64,
 }
 
@@ -89,7 +96,17 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
         2.0
     };
     let mut k = 0usize;
+    let eff = estimator_config(&octocopter()).effectiveness;
+    let mut detector = EventDetector::as_bridge_runs_it(eff.zeta, eff.xi, DEFAULT_CONFIRM_MS);
+    let mut events = Vec::new();
     fly(&f, |r| {
+        // From take-off: an event before the onset is as wrong as one after it.
+        if r.est.ambiguous {
+            detector.forget_pending();
+        } else {
+            let ms = (r.t_s * 1000.0).round() as u64;
+            detector.observe(ms, &r.est.eta_raw[..M], &mut events);
+        }
         if r.t_s < AT_S {
             return;
         }
@@ -145,12 +162,33 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
         _ if last_ambiguous * 2 >= last_n => Outcome::Ambiguous,
         _ => Outcome::Missed,
     };
+    let identified = |i: usize| {
+        events
+            .iter()
+            .find(|e| e.kind == EventKind::Identified && e.motor == i + 1)
+            .map(|e| e.confirmed_ms as f64 / 1000.0 - AT_S)
+    };
+    let wrong_event = (0..M)
+        .filter(|i| !failed.contains(i))
+        .filter_map(|i| identified(i).map(|t| (i + 1, t)))
+        .min_by(|x, y| x.1.total_cmp(&y.1));
+    let both: Option<Vec<f64>> = failed.iter().map(|&i| identified(i)).collect();
+    let still_held = failed.iter().all(|&i| detector.is_degraded(i));
+    let bridge = match (wrong_event, both) {
+        (Some((motor, after_s)), _) => Outcome::Wrong { motor, after_s },
+        (None, Some(t)) if still_held => Outcome::Identified {
+            after_s: t.into_iter().fold(0.0, f64::max),
+        },
+        _ if last_ambiguous * 2 >= last_n => Outcome::Ambiguous,
+        _ => Outcome::Missed,
+    };
     Cell {
         pair: (a, b),
         fraction,
         forward,
         rpm,
         outcome,
+        bridge,
         tilt_deg: tilt,
     }
 }
@@ -169,7 +207,72 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
             }
         }
     }
-    // The table docs/estimator.md carries: one row per pair, one column per condition.
+    // The tables docs/estimator.md carries: one row per pair, one column per condition.
+    print_table(&cells, |c| c.outcome);
+    println!("As the bridge reports it:");
+    print_table(&cells, |c| c.bridge);
+    summarise(&cells, |c| c.outcome, "");
+    summarise(&cells, |c| c.bridge, "as the bridge reports it, ");
+    let bridge_failed: Vec<String> = cells
+        .iter()
+        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. } | Outcome::Missed))
+        .map(|c| {
+            format!(
+                "{} {}+{} at {} {}: {:?}",
+                if c.rpm { "rpm" } else { "no rpm" },
+                c.pair.0,
+                c.pair.1,
+                c.fraction,
+                if c.forward { "7.5 m/s" } else { "hover" },
+                c.bridge
+            )
+        })
+        .collect();
+    println!("as the bridge reports it, wrong or missed: {bridge_failed:#?}");
+    let bad: Vec<_> = cells
+        .iter()
+        .filter(|c| c.rpm && !c.forward && PROVEN_BY_RPM.contains(&c.fraction))
+        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
+        .filter(|c| matches!(c.outcome, Outcome::Wrong { .. } | Outcome::Missed))
+        .map(|c| (c.pair, c.fraction, c.forward, c.outcome, c.tilt_deg))
+        .collect();
+    let departed: Vec<_> = cells
+        .iter()
+        .filter(|c| c.tilt_deg >= FLYABLE_TILT_DEG)
+        .map(|c| (c.pair, c.fraction, c.forward, c.rpm))
+        .collect();
+    println!("departed (peak tilt >= {FLYABLE_TILT_DEG}°): {departed:?}");
+    assert!(
+        bad.is_empty(),
+        "hover with rpm: {} flyable flights wrong or missed: {bad:?}",
+        bad.len()
+    );
+    // As the bridge reports it (its confirmation and its second-failure rule), the same holds
+    // at 7.5 m/s too: the two forward flights above that fail the raw criterion (3+8 at 25 %,
+    // motor 7 dipping to ζ in the last second; 3+4 at 50 %, motor 8) are named right.
+    let bad_reported: Vec<_> = cells
+        .iter()
+        .filter(|c| c.rpm && PROVEN_BY_RPM.contains(&c.fraction))
+        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
+        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. } | Outcome::Missed))
+        .map(|c| (c.pair, c.fraction, c.forward, c.bridge, c.tilt_deg))
+        .collect();
+    assert!(
+        bad_reported.is_empty(),
+        "with rpm, as the bridge reports it: {} flyable flights wrong or missed: {bad_reported:?}",
+        bad_reported.len()
+    );
+    // Most pairs at these fractions are flyable: the filter above cannot hide the table.
+    let flyable = cells
+        .iter()
+        .filter(|c| c.rpm && !c.forward && PROVEN_BY_RPM.contains(&c.fraction))
+        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
+        .count();
+    assert!(flyable >= 50, "only {flyable} of 56 flights flyable");
+}
+
+/// One row per pair, one column per condition, of the outcome `pick` reads.
+fn print_table(cells: &[Cell], pick: fn(&Cell) -> Outcome) {
     println!("| pair | rpm hover 0.25 / 0.5 / 0.7 | rpm 7.5 m/s | no rpm hover | no rpm 7.5 m/s |");
     println!("|---|---|---|---|---|");
     let word = |o: Outcome| match o {
@@ -194,7 +297,7 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
                                     && c.rpm == rpm
                             })
                             .unwrap();
-                        word(c.outcome)
+                        word(pick(c))
                     })
                     .collect();
                 row += &format!(" {} |", v.join(" / "));
@@ -202,17 +305,18 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
             println!("{row}");
         }
     }
+}
+
+/// Counts and isolation times over `cells`, by rpm, of the outcome `pick` reads.
+fn summarise(cells: &[Cell], pick: fn(&Cell) -> Outcome, label: &str) {
     let count = |rpm: bool, f: &dyn Fn(Outcome) -> bool| {
-        cells
-            .iter()
-            .filter(|c| c.rpm == rpm && f(c.outcome))
-            .count()
+        cells.iter().filter(|c| c.rpm == rpm && f(pick(c))).count()
     };
     for rpm in [true, false] {
         let mut times: Vec<f64> = cells
             .iter()
             .filter(|c| c.rpm == rpm)
-            .filter_map(|c| match c.outcome {
+            .filter_map(|c| match pick(c) {
                 Outcome::Identified { after_s } => Some(after_s),
                 _ => None,
             })
@@ -224,7 +328,7 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
             .map(|c| c.tilt_deg)
             .fold(0.0, f64::max);
         println!(
-            "{}: identified {}, ambiguous {}, missed {}, wrong {}; isolation median {:.3} s, worst {:.3} s; peak tilt {tilt:.1}°",
+            "{label}{}: identified {}, ambiguous {}, missed {}, wrong {}; isolation median {:.3} s, worst {:.3} s; peak tilt {tilt:.1}°",
             if rpm { "rpm" } else { "no rpm" },
             times.len(),
             count(rpm, &|o| o == Outcome::Ambiguous),
@@ -234,31 +338,6 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
             times.last().copied().unwrap_or(f64::NAN),
         );
     }
-    let bad: Vec<_> = cells
-        .iter()
-        .filter(|c| c.rpm && !c.forward && PROVEN_BY_RPM.contains(&c.fraction))
-        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
-        .filter(|c| matches!(c.outcome, Outcome::Wrong { .. } | Outcome::Missed))
-        .map(|c| (c.pair, c.fraction, c.forward, c.outcome, c.tilt_deg))
-        .collect();
-    let departed: Vec<_> = cells
-        .iter()
-        .filter(|c| c.tilt_deg >= FLYABLE_TILT_DEG)
-        .map(|c| (c.pair, c.fraction, c.forward, c.rpm))
-        .collect();
-    println!("departed (peak tilt >= {FLYABLE_TILT_DEG}°): {departed:?}");
-    assert!(
-        bad.is_empty(),
-        "hover with rpm: {} flyable flights wrong or missed: {bad:?}",
-        bad.len()
-    );
-    // Most pairs at these fractions are flyable: the filter above cannot hide the table.
-    let flyable = cells
-        .iter()
-        .filter(|c| c.rpm && !c.forward && PROVEN_BY_RPM.contains(&c.fraction))
-        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
-        .count();
-    assert!(flyable >= 50, "only {flyable} of 56 flights flyable");
 }
 
 /// One flight's trace, for diagnosis: A=2 B=3 FR=0.5 [FWD=1] [RPM=1]
@@ -271,5 +350,8 @@ fn trace() {
     let b: usize = var("B").and_then(|v| v.parse().ok()).unwrap_or(3);
     let fr: f64 = var("FR").and_then(|v| v.parse().ok()).unwrap_or(0.5);
     let c = fly_pair(a, b, fr, var("FWD").is_some(), var("RPM").is_some());
-    println!("{:?} tilt {:.1}", c.outcome, c.tilt_deg);
+    println!(
+        "{:?} bridge {:?} tilt {:.1}",
+        c.outcome, c.bridge, c.tilt_deg
+    );
 }

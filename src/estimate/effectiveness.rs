@@ -57,6 +57,9 @@ pub struct EtaEstimate {
 /// model does not have), and at 2 the search named them.
 const PAIR_OVER_SINGLE: f64 = 1.5;
 
+/// Twins whose η̄ differ by more than this are a single and a thrust-and-yaw change.
+const TWIN_UNEQUAL: f64 = 0.15;
+
 /// The search's least squares: R(x) = c − 2bᵀx + xᵀMx.
 struct SearchSums {
     mm: Hessian,
@@ -239,6 +242,11 @@ pub struct EffectivenessEstimator {
     /// The support the search chose over the ℓ1 solution (bit i = motor i+1), kept until the
     /// ℓ1 solution fits decisively better or the motors recover; 0: none.
     chosen: u16,
+    /// An identification is under way (the onset hold, estimate/onset.rs): the thrust row's
+    /// evidence since the onset may name another set of motors than the ℓ1 solution.
+    identifying: bool,
+    /// Each motor's twins (subset::twins).
+    twins: [u16; MAX_MOTORS],
 }
 
 impl EffectivenessEstimator {
@@ -267,6 +275,8 @@ impl EffectivenessEstimator {
             decisive_ratio: f64::INFINITY,
             chosen_by_thrust: false,
             chosen: 0,
+            identifying: true,
+            twins: subset::twins(&b0[..m]),
             cfg,
             m,
             g0,
@@ -314,6 +324,15 @@ impl EffectivenessEstimator {
     pub fn set_selection_weight(&mut self, w: Option<f64>, decisive_ratio: f64) {
         self.selection_weight = w.filter(|w| w.is_finite() && *w >= 0.0);
         self.decisive_ratio = decisive_ratio.max(1.0);
+    }
+
+    /// Whether an identification is under way (the onset hold). Once it has settled, the
+    /// thrust row no longer names a set of motors the ℓ1 solution does not: the vehicle then
+    /// flies at another tilt and airspeed than the calibration saw, and the sums since the
+    /// onset read the thrust row's drift as a loss (the Monte-Carlo campaign: motor 8 dead at
+    /// 3–10 m/s, 3 + 4 named 1.4–3 s later in 15 of 24 windy flights).
+    pub fn set_identifying(&mut self, identifying: bool) {
+        self.identifying = identifying;
     }
 
     /// The data's misfit of an η (not η̄) since the last onset (`restart_verdict`), within
@@ -653,7 +672,9 @@ impl EffectivenessEstimator {
                     // (3 + 6 and 4 + 5, excitation off) the verdict named either, ratio ~90
                     // (it compares a blend of both with one of them), and named 4 + 5 for 3 + 6
                     // when 10 updates in a row were taken as enough.
-                    ThrustVerdict::Alternative { debiased, ratio } if self.confirmed(&debiased) => {
+                    ThrustVerdict::Alternative { debiased, ratio }
+                        if self.identifying && self.confirmed(&debiased) =>
+                    {
                         // The data, the thrust row included, fits the other set of motors far
                         // better: the ℓ1 prior chose the cheaper wrong one.
                         self.debiased = debiased;
@@ -726,7 +747,7 @@ impl EffectivenessEstimator {
         }
         // An estimate the ambiguity test found ambiguous has two explanations that fit alike:
         // the search would pick between twins by the noise.
-        if lost == 0 || self.ambiguous {
+        if lost == 0 || self.ambiguous || !self.identifying {
             return;
         }
         let Some(choice) = self.unique_best(&q) else {
@@ -784,6 +805,21 @@ impl EffectivenessEstimator {
         };
         let single = ranking.single[0].map_or(f64::INFINITY, |s| fl(&s));
         let pair_wins = |p: &subset::Support| fl(p) * PAIR_OVER_SINGLE * r < single;
+        // Twins at unequal losses are not unique (subset::twins): neither they nor the single
+        // they beat are chosen (the campaign: motor 3 at 50 % at 3 m/s, the onset's thrust
+        // transient read as 3 at 0.32 + 6 at 0.69, and motor 6 reported). At equal losses the
+        // runner-up, the other twin pair, already tells.
+        let twin_pair = |p: &subset::Support| {
+            let i = p.motors.trailing_zeros() as usize;
+            if i >= MAX_MOTORS || self.twins[i] & p.motors == 0 {
+                return false;
+            }
+            let j = (p.motors & !(1 << i)).trailing_zeros() as usize;
+            j < MAX_MOTORS && (p.eta_bar[i] - p.eta_bar[j]).abs() > TWIN_UNEQUAL
+        };
+        if ranking.pair[0].is_some_and(|p| twin_pair(&p) && pair_wins(&p)) {
+            return None;
+        }
         match (unique(&ranking.single), unique(&ranking.pair)) {
             (_, Some(p)) if pair_wins(&p) => Some(p),
             (Some(s), _) if ranking.pair[0].is_none_or(|p| !pair_wins(&p)) => Some(s),

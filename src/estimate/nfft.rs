@@ -293,6 +293,7 @@ impl Estimator {
             self.thrust_row.selection_weight(&row_weights),
             self.decisive_ratio,
         );
+        self.effectiveness.set_identifying(self.onset.holding());
         // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
         let y_eta = z.wrench - Vector4::new(-aero_body.z + calibration_n, 0.0, 0.0, 0.0);
         // The rpm calibration holds still while any motor is in doubt (estimate/rpm.rs).

@@ -10,6 +10,37 @@
 use super::box_qp::Hessian;
 use crate::model::MAX_MOTORS;
 
+/// For each motor, its twins (bit j = motor j+1): the rotors opposite it on the frame with the
+/// same spin, equal thrust, so that the two losing thrust alike change only thrust and yaw.
+/// A pair of twins is never the one explanation of its data: their unequal losses δ_i > δ_j
+/// are motor i at δ_i − δ_j plus both at δ_j, and both at δ_j is any other twin pair at δ_j
+/// (docs/estimator.md, "Identifiability without rpm"), so the pair fits exactly as well as a
+/// single and another twin pair.
+pub fn twins(b0: &[[f64; 4]]) -> [u16; MAX_MOTORS] {
+    let m = b0.len().min(MAX_MOTORS);
+    let scale = b0[..m]
+        .iter()
+        .flat_map(|c| c.iter().map(|v| v.abs()))
+        .fold(0.0, f64::max);
+    let tol = 1e-6 * scale;
+    let mut out = [0u16; MAX_MOTORS];
+    for i in 0..m {
+        for j in 0..m {
+            let (a, b) = (&b0[i], &b0[j]);
+            if i != j
+                && (a[0] - b[0]).abs() <= tol
+                && (a[1] + b[1]).abs() <= tol
+                && (a[2] + b[2]).abs() <= tol
+                && a[3] * b[3] > 0.0
+                && (a[3] - b[3]).abs() <= tol
+            {
+                out[i] |= 1 << j;
+            }
+        }
+    }
+    out
+}
+
 /// One explanation: the motors in it (bit i = motor i+1), their η̄, and its misfit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Support {
@@ -185,6 +216,35 @@ fn pair(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn columns(file: &str) -> Vec<[f64; 4]> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let v = crate::model::Vehicle::from_toml_str(&text, &path).unwrap();
+        let b0 = v.b0();
+        (0..b0.ncols())
+            .map(|i| [b0[(0, i)], b0[(1, i)], b0[(2, i)], b0[(3, i)]])
+            .collect()
+    }
+
+    /// The plus-octocopter's twins are the same-spin opposite pairs of docs/estimator.md's
+    /// identifiability table, 1+2, 7+8, 3+6 and 4+5, and nothing else; the hexa-X has none
+    /// (its opposite rotors spin the other way).
+    #[test]
+    fn twins_are_the_same_spin_opposite_rotors() {
+        let t = twins(&columns("params/octocopter.toml"));
+        let pairs: Vec<(usize, usize)> = (0..8)
+            .flat_map(|i| (i + 1..8).map(move |j| (i, j)))
+            .filter(|&(i, j)| t[i] & (1 << j) != 0)
+            .map(|(i, j)| (i + 1, j + 1))
+            .collect();
+        assert_eq!(pairs, vec![(1, 2), (3, 6), (4, 5), (7, 8)]);
+        for i in 0..8 {
+            assert_eq!(t[i].count_ones(), 1, "motor {}", i + 1);
+        }
+        let hexa = twins(&columns("params/hexa-x.toml"));
+        assert!(hexa.iter().all(|&b| b == 0), "{hexa:?}");
+    }
 
     /// Sums of a noiseless residual y = A x_true for a random-ish A: the search finds x_true's
     /// support and level, and ranks it first with a misfit of ~0.

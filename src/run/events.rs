@@ -36,10 +36,14 @@ pub struct EventDetector {
     /// Within `settle_ms` of another motor's identification, a new one needs η̂ below this.
     second_threshold: f64,
     settle_ms: u64,
+    /// Within `settle_ms`, a crossing of ζ not below `second_threshold` is confirmed after this.
+    second_hold_ms: u64,
     last_identified_ms: Option<u64>,
     degraded: [bool; MAX_MOTORS],
     /// Since when the estimate has been on the other side of ζ, if it has.
     crossing_since_ms: [Option<u64>; MAX_MOTORS],
+    /// Since when it has been below `second_threshold`, if it has.
+    deep_since_ms: [Option<u64>; MAX_MOTORS],
 }
 
 /// How long a crossing of ζ must hold before it is an event.
@@ -52,6 +56,12 @@ pub const DEFAULT_SETTLE_MS: u64 = 1000;
 /// the Monte-Carlo campaign were 0.39 and 0.40 (ξ = 0.45); a second complete failure reads ~0.
 pub const SECOND_FAILURE_XI_FRACTION: f64 = 0.5;
 
+/// A crossing of ζ that stays above that evidence is still a second failure once it holds this
+/// long. The transient dips of healthy rotors last 100–120 ms; two rotors failing together at
+/// half thrust read ~0.5 each, and the second waited the whole `DEFAULT_SETTLE_MS` to be named
+/// (1.26 s after the onset in tests/estimate_pair_table.rs, against 0.24 s for the estimate).
+pub const DEFAULT_SECOND_HOLD_MS: u64 = 300;
+
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
         EventDetector {
@@ -59,10 +69,21 @@ impl EventDetector {
             confirm_ms,
             second_threshold: zeta,
             settle_ms: 0,
+            second_hold_ms: u64::MAX,
             last_identified_ms: None,
             degraded: [false; MAX_MOTORS],
             crossing_since_ms: [None; MAX_MOTORS],
+            deep_since_ms: [None; MAX_MOTORS],
         }
+    }
+
+    /// The detector as the bridge runs it: confirmation over `confirm_ms`, and the second-failure
+    /// rule (below ξ·`SECOND_FAILURE_XI_FRACTION`, or held `DEFAULT_SECOND_HOLD_MS`, for
+    /// `DEFAULT_SETTLE_MS` after an identification).
+    pub fn as_bridge_runs_it(zeta: f64, xi: f64, confirm_ms: u64) -> Self {
+        EventDetector::new(zeta, confirm_ms)
+            .with_second_failure_threshold(xi * SECOND_FAILURE_XI_FRACTION, DEFAULT_SETTLE_MS)
+            .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS)
     }
 
     /// For `settle_ms` after a motor is identified, another one is identified only below
@@ -78,10 +99,18 @@ impl EventDetector {
         self
     }
 
+    /// Within `settle_ms`, a crossing of ζ that does not reach the second-failure threshold is
+    /// confirmed once it has held `hold_ms` (from when it began), not only after the settling.
+    pub fn with_second_failure_hold(mut self, hold_ms: u64) -> Self {
+        self.second_hold_ms = hold_ms;
+        self
+    }
+
     /// Drops every crossing not yet confirmed: the estimate in between could not be acted on
     /// (it was ambiguous), so the time it spent there does not count towards `confirm_ms`.
     pub fn forget_pending(&mut self) {
         self.crossing_since_ms = [None; MAX_MOTORS];
+        self.deep_since_ms = [None; MAX_MOTORS];
     }
 
     pub fn is_degraded(&self, motor_index: usize) -> bool {
@@ -99,20 +128,31 @@ impl EventDetector {
             .last_identified_ms
             .is_some_and(|t| time_boot_ms < t + self.settle_ms);
         for (i, &e) in eta_raw.iter().enumerate().take(MAX_MOTORS) {
-            let threshold = if settling && !self.degraded[i] {
-                self.second_threshold
-            } else {
-                self.zeta
-            };
-            let below = e < threshold;
+            let below = e < self.zeta;
             if below == self.degraded[i] {
                 self.crossing_since_ms[i] = None;
+                self.deep_since_ms[i] = None;
                 continue;
             }
             let since = *self.crossing_since_ms[i].get_or_insert(time_boot_ms);
-            if time_boot_ms >= since + self.confirm_ms {
+            let held = |from: u64, ms: u64| time_boot_ms >= from.saturating_add(ms);
+            let deep = if !self.degraded[i] && e < self.second_threshold {
+                Some(*self.deep_since_ms[i].get_or_insert(time_boot_ms))
+            } else {
+                self.deep_since_ms[i] = None;
+                None
+            };
+            let confirmed = if settling && !self.degraded[i] {
+                // The evidence a second failure needs: deep for `confirm_ms`, or below ζ for
+                // longer than a healthy rotor's transient dip.
+                deep.is_some_and(|d| held(d, self.confirm_ms)) || held(since, self.second_hold_ms)
+            } else {
+                held(since, self.confirm_ms)
+            };
+            if confirmed {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
+                self.deep_since_ms[i] = None;
                 let kind = if below {
                     self.last_identified_ms = Some(time_boot_ms);
                     EventKind::Identified
@@ -128,5 +168,67 @@ impl EventDetector {
                 });
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ZETA: f64 = 0.75;
+    const XI: f64 = 0.45;
+
+    /// Motor 1 dies at 1000 ms (confirmed at 1050); from 1020 ms, while motor 1's crossing is
+    /// still pending, motor 2 reads `second` for `for_ms`; an estimate every 5 ms. Returns the
+    /// motors identified.
+    fn second_reading(second: f64, for_ms: u64) -> Vec<usize> {
+        let mut d = EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS);
+        let mut out = Vec::new();
+        for t in (0..3000).step_by(5) {
+            let mut eta = [1.0; 8];
+            if t >= 1000 {
+                eta[0] = 0.0;
+            }
+            if (1020..1020 + for_ms).contains(&t) {
+                eta[1] = second;
+            }
+            d.observe(t, &eta, &mut out);
+        }
+        out.iter()
+            .filter(|e| e.kind == EventKind::Identified)
+            .map(|e| e.motor)
+            .collect()
+    }
+
+    #[test]
+    fn a_healthy_rotors_transient_dip_is_not_a_second_failure() {
+        // Shallower than ξ/2 and shorter than the hold: the dips the campaign measured.
+        assert_eq!(second_reading(0.39, 120), vec![1]);
+        assert_eq!(second_reading(0.5, DEFAULT_SECOND_HOLD_MS - 10), vec![1]);
+    }
+
+    #[test]
+    fn a_second_failure_is_named_deep_at_once_or_shallow_once_it_holds() {
+        assert_eq!(second_reading(0.1, 80), vec![1, 2]);
+        assert_eq!(second_reading(0.5, DEFAULT_SECOND_HOLD_MS + 20), vec![1, 2]);
+    }
+
+    #[test]
+    fn the_hold_counts_from_when_the_crossing_began() {
+        let mut d = EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS);
+        let mut out = Vec::new();
+        for t in (0..2000).step_by(5) {
+            let mut eta = [1.0; 8];
+            if t >= 1000 {
+                eta[0] = 0.0;
+            }
+            if t >= 1020 {
+                eta[1] = 0.5;
+            }
+            d.observe(t, &eta, &mut out);
+        }
+        let second = out.iter().find(|e| e.motor == 2).expect("motor 2 named");
+        assert_eq!(second.time_boot_ms, 1020);
+        assert_eq!(second.confirmed_ms, 1020 + DEFAULT_SECOND_HOLD_MS);
     }
 }

@@ -311,10 +311,7 @@ impl Pipeline {
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
-            detector: EventDetector::new(zeta, cfg.confirm_ms).with_second_failure_threshold(
-                xi * super::events::SECOND_FAILURE_XI_FRACTION,
-                super::events::DEFAULT_SETTLE_MS,
-            ),
+            detector: EventDetector::as_bridge_runs_it(zeta, xi, cfg.confirm_ms),
             xi,
             events: Vec::new(),
             known_eta: None,
