@@ -1,0 +1,39 @@
+//! The whole Monte-Carlo campaign of `nfft evaluate` (512 failure flights and 32 nominal
+//! minutes, every motor × 4 speeds × 8 winds × {complete, 50 %}), not only the `--quick`
+//! subset: the quick one flies a single wind, and missed 30 false identifications the whole
+//! campaign made (motor 8 dead at 3–10 m/s in the other winds, 3 + 4 named 1.4–3 s later).
+//! Seeded and in simulated time: the figures are deterministic. ~15 s on two cores.
+
+use nfft::evaluate::monte_carlo::{run_campaign, CampaignPlan, CampaignSummary};
+use nfft::evaluate::EvalSetup;
+
+#[test]
+fn the_whole_campaign_names_every_failure_and_no_healthy_motor() {
+    let setup = EvalSetup::shipped().expect("shipped vehicle and estimator files");
+    let outcomes = run_campaign(&setup, &CampaignPlan::full(), &|| {}).expect("campaign");
+    let s = CampaignSummary::of(&outcomes);
+    println!("{s:#?}");
+    let false_ids: Vec<_> = outcomes
+        .iter()
+        .filter(|o| o.false_identifications > 0)
+        .map(|o| (o.run, o.first_false_identification))
+        .collect();
+    assert!(
+        false_ids.is_empty(),
+        "{} false identifications: {false_ids:#?}",
+        s.false_identifications
+    );
+    assert_eq!(s.failures, 512);
+    assert_eq!(
+        s.complete_detected, s.complete_failures,
+        "complete failures missed"
+    );
+    assert_eq!(s.half_detected, s.half_failures, "50 % failures missed");
+    // Isolation of the complete failures, as the bridge reports them (confirmed): the
+    // campaign's figure since issue 8, 0.161 s median and 0.216 s max.
+    assert!(
+        s.complete_isolation_s.median <= 0.17 && s.complete_isolation_s.max <= 0.25,
+        "{:?}",
+        s.complete_isolation_s
+    );
+}
