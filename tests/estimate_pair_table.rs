@@ -62,6 +62,21 @@ struct Cell {
     tilt_deg: f64,
 }
 
+/// A flight's outcome: a wrong motor named at any time outranks the pair named and held to
+/// the end (`held_since`, s after the onset), which outranks an ambiguity at the end.
+fn classify(
+    wrong: Option<(usize, f64)>,
+    held_since: Option<f64>,
+    ambiguous_at_end: bool,
+) -> Outcome {
+    match (wrong, held_since) {
+        (Some((motor, after_s)), _) => Outcome::Wrong { motor, after_s },
+        (None, Some(after_s)) => Outcome::Identified { after_s },
+        _ if ambiguous_at_end => Outcome::Ambiguous,
+        _ => Outcome::Missed,
+    }
+}
+
 fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell {
     let seed = 1600 + (a * 8 + b) as u64 + (fraction * 100.0) as u64 * 64;
     let base = if forward {
@@ -155,13 +170,12 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
             last_ambiguous += usize::from(e.ambiguous && candidates);
         }
     });
-    let held = last_ok * 10 >= last_n * 9;
-    let outcome = match (wrong, first_identified) {
-        (Some((motor, after_s)), _) => Outcome::Wrong { motor, after_s },
-        (None, Some(after_s)) if held => Outcome::Identified { after_s },
-        _ if last_ambiguous * 2 >= last_n => Outcome::Ambiguous,
-        _ => Outcome::Missed,
-    };
+    let ambiguous_at_end = last_ambiguous * 2 >= last_n;
+    let outcome = classify(
+        wrong,
+        first_identified.filter(|_| last_ok * 10 >= last_n * 9),
+        ambiguous_at_end,
+    );
     let identified = |i: usize| {
         events
             .iter()
@@ -174,14 +188,12 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
         .min_by(|x, y| x.1.total_cmp(&y.1));
     let both: Option<Vec<f64>> = failed.iter().map(|&i| identified(i)).collect();
     let still_held = failed.iter().all(|&i| detector.is_degraded(i));
-    let bridge = match (wrong_event, both) {
-        (Some((motor, after_s)), _) => Outcome::Wrong { motor, after_s },
-        (None, Some(t)) if still_held => Outcome::Identified {
-            after_s: t.into_iter().fold(0.0, f64::max),
-        },
-        _ if last_ambiguous * 2 >= last_n => Outcome::Ambiguous,
-        _ => Outcome::Missed,
-    };
+    let bridge = classify(
+        wrong_event,
+        both.filter(|_| still_held)
+            .map(|t| t.into_iter().fold(0.0, f64::max)),
+        ambiguous_at_end,
+    );
     Cell {
         pair: (a, b),
         fraction,
