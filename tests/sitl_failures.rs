@@ -1,8 +1,9 @@
 //! Complete motor failures on real ArduCopter SITL, in hover and at 6 m/s forward, flown
 //! twice at once: with `nfft run` and without it (same .parm, same scripts). Asserted per
 //! failure, in vehicle time: identified without rpm within 0.3 s, failure mixer acked within
-//! 0.4 s, altitude within 1 m, tilt ≤ 0.8×, yaw ≤ 0.5× and cross-track ≤ 0.5× of the flight
-//! without the bridge; after the clear, the motor healthy and the nominal mixer back in 2 s.
+//! 0.4 s, altitude within 1 m, tilt ≤ 0.8×, yaw excursion ≤ 0.5× and cross-track ≤ 0.5× of
+//! the flight without the bridge; after the clear, the motor healthy and the nominal mixer
+//! back in 2 s.
 
 mod embedded_twin;
 mod sitl_support;
@@ -102,7 +103,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
         }
     }
     eprintln!(
-        "| motor | regime | speed m/s nfft / base | onset ± ms | identified s (event) | mixer ack s (text) | tilt ° nfft / base | yaw ° nfft / base | cross-track m nfft / base | alt m nfft / base | healthy s | nominal s |"
+        "| motor | regime | speed m/s nfft / base | onset ± ms | identified s (event) | mixer ack s (text) | tilt ° nfft / base | yaw excursion ° nfft / base | heading error ° nfft / base | cross-track m nfft / base | alt m nfft / base | healthy s | nominal s |"
     );
     for (i, f) in with.records.iter().enumerate() {
         let (e, b, r) = (
@@ -111,7 +112,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             &with.responses[i],
         );
         eprintln!(
-            "| {} | {} | {:.1} / {:.1} | {} | {} ({}) | {} ({}) | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {} | {} |",
+            "| {} | {} | {:.1} / {:.1} | {} | {} ({}) | {} ({}) | {:.1} / {:.1} | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {} | {} |",
             f.motor,
             f.regime.name(),
             e.speed_mps,
@@ -123,6 +124,8 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             ms(r.mixer_text_ms),
             e.tilt_deg,
             b.tilt_deg,
+            e.yaw_excursion_deg,
+            b.yaw_excursion_deg,
             e.yaw_deg,
             b.yaw_deg,
             e.cross_track_m,
@@ -175,9 +178,15 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
                 e.tilt_deg, b.tilt_deg
             ),
         );
+        // The excursion, like the tilt, from where the vehicle pointed before the onset: the
+        // heading error also holds SITL's own steady forward-flight error (0.5–1.1°, not the
+        // same in two runs), which once put motor 6 at 6 m/s at 1.4° against 2.8°.
         check(
-            e.yaw_deg <= 0.5 * b.yaw_deg,
-            format!("yaw {:.1}° against {:.1}°", e.yaw_deg, b.yaw_deg),
+            e.yaw_excursion_deg <= 0.5 * b.yaw_excursion_deg,
+            format!(
+                "yaw excursion {:.1}° against {:.1}°",
+                e.yaw_excursion_deg, b.yaw_excursion_deg
+            ),
         );
         check(
             e.cross_track_m <= 0.5 * b.cross_track_m,
@@ -223,7 +232,9 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
                 twin.tilt_deg, e.tilt_deg
             ),
         );
-        // Yaw: SITL itself does not repeat to 30 % at 1–4° (motor 3 at 6 m/s flew 3.9, 3.6,
+        // Yaw as the heading error: the twin flies with none before the onset, so its heading
+        // error is its excursion, and SITL's holds the steady error a user sees.
+        // SITL itself does not repeat to 30 % at 1–4° (motor 3 at 6 m/s flew 3.9, 3.6,
         // 3.9, 2.3 and 3.5° in five runs of this test on this machine), so one flight of the
         // six may be outside 30 % / 0.5°, and none more than 1.5° off.
         if !near(twin.yaw_deg, e.yaw_deg, 0.5) {

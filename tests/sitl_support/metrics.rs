@@ -11,6 +11,10 @@ pub struct Excursion {
     pub abs_tilt_deg: f64,
     /// Largest heading error from the commanded heading, deg.
     pub yaw_deg: f64,
+    /// Largest heading change from the mean heading error of the second before onset, deg: what
+    /// the failure did to yaw. SITL flies forward with a steady 0.5–1.1° heading error of its
+    /// own that differs from run to run, and it sits inside `yaw_deg`.
+    pub yaw_excursion_deg: f64,
     /// Largest horizontal distance from the path: from the hold point in hover, perpendicular
     /// to the line in forward flight, m.
     pub cross_track_m: f64,
@@ -60,9 +64,14 @@ pub fn excursion(truth: &Truth, sp: &Setpoint, from_ms: u64, to_ms: u64) -> Excu
         .attitude
         .iter()
         .filter(|a| a.t_ms + 1000 >= from_ms && a.t_ms < from_ms)
-        .map(|a| body_z_ned(a.roll, a.pitch, a.yaw))
         .collect();
     assert!(!before.is_empty(), "no attitude before {from_ms} ms");
+    let heading_error = |a: &super::gcs::Attitude| wrap_pi(a.yaw - sp.at(a.t_ms).2);
+    let heading_before = before.iter().map(|a| heading_error(a)).sum::<f64>() / before.len() as f64;
+    let before: Vec<_> = before
+        .iter()
+        .map(|a| body_z_ned(a.roll, a.pitch, a.yaw))
+        .collect();
     let mut reference = [0.0; 3];
     for z in &before {
         for i in 0..3 {
@@ -78,8 +87,11 @@ pub fn excursion(truth: &Truth, sp: &Setpoint, from_ms: u64, to_ms: u64) -> Excu
         let z = body_z_ned(a.roll, a.pitch, a.yaw);
         e.tilt_deg = e.tilt_deg.max(angle_deg(z, reference));
         e.abs_tilt_deg = e.abs_tilt_deg.max(angle_deg(z, [0.0, 0.0, 1.0]));
-        let (_, _, yaw_sp) = sp.at(a.t_ms);
-        e.yaw_deg = e.yaw_deg.max(wrap_pi(a.yaw - yaw_sp).abs().to_degrees());
+        let error = heading_error(a);
+        e.yaw_deg = e.yaw_deg.max(error.abs().to_degrees());
+        e.yaw_excursion_deg = e
+            .yaw_excursion_deg
+            .max(wrap_pi(error - heading_before).abs().to_degrees());
     }
     for p in truth
         .position
