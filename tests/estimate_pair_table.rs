@@ -22,7 +22,9 @@
 //! more, and this table shows it does not hold yet (docs/estimator.md, "Known limits"): by the
 //! raw criterion two rpm flights at 7.5 m/s fail (3+8 at 25 % missed, 3+4 at 50 % names motor
 //! 8); at 70 % the ceiling proves nothing and the pairs behave as without rpm; and without rpm
-//! the closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
+//! at 7.5 m/s the closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
+//! Also asserted: without rpm in hover, at most one of the eight mixed-spin pairs 135° apart
+//! at 70 % is named wrong, and none within 2 s (the doubt, estimate/effectiveness.rs).
 
 #![allow(clippy::needless_range_loop)]
 
@@ -273,6 +275,32 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         bad_reported.is_empty(),
         "with rpm, as the bridge reports it: {} flyable flights wrong or missed: {bad_reported:?}",
         bad_reported.len()
+    );
+    // Without rpm, in hover, the mixed-spin pairs 135° apart at 70 % kept fit the one rotor
+    // between them almost as well (docs/estimator.md, "Identifiability without rpm"): the
+    // doubt reports them ambiguous instead of naming that rotor, and the excitation then
+    // names some. Before the doubt all eight named the rotor between in 0.47–0.50 s.
+    let wide = [
+        (1, 4),
+        (1, 6),
+        (2, 3),
+        (2, 5),
+        (3, 7),
+        (4, 7),
+        (5, 8),
+        (6, 8),
+    ];
+    let wide_wrong: Vec<_> = cells
+        .iter()
+        .filter(|c| !c.rpm && !c.forward && c.fraction == 0.7 && wide.contains(&c.pair))
+        .filter_map(|c| match c.outcome {
+            Outcome::Wrong { motor, after_s } => Some((c.pair, motor, after_s)),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        wide_wrong.len() <= 1 && wide_wrong.iter().all(|w| w.2 >= 2.0),
+        "no rpm, hover, 135° pairs at 70 %: named wrong {wide_wrong:?}"
     );
     // Most pairs at these fractions are flyable: the filter above cannot hide the table.
     let flyable = cells

@@ -57,6 +57,18 @@ pub struct EtaEstimate {
 /// model does not have), and at 2 the search named them.
 const PAIR_OVER_SINGLE: f64 = 1.5;
 
+/// A named partial loss is doubted when another set of one or two motors fits this much better:
+/// the 135° pairs at 70 % against the rotor between them read 1.5–2.4; true single partial
+/// losses, twins at unequal losses left out, 1.00–1.04 in hover and at 7.5 m/s in wind.
+const PAIR_DOUBTS_SINGLE: f64 = 1.4;
+/// A suspect below this is a near complete loss and never doubted: a dead motor 8 at 7.5 m/s
+/// in wind reads up to 2.7 (the rotor drag moment the fault model lacks).
+const PARTIAL_ETA: f64 = 0.4;
+/// How long a doubt must hold: a complete loss passes through partial values in its first
+/// ~0.1 s, while its neighbours can fit the transient better (at 0.1 s, 1.25: four 50 %
+/// failures of the campaign were delayed by 0.1–1.3 s; at 0.15 s, 1.4: two).
+const DOUBT_HOLD_S: f64 = 0.15;
+
 /// Twins whose η̄ differ by more than this are a single and a thrust-and-yaw change.
 const TWIN_UNEQUAL: f64 = 0.15;
 
@@ -242,6 +254,10 @@ pub struct EffectivenessEstimator {
     /// The support the search chose over the ℓ1 solution (bit i = motor i+1), kept until the
     /// ℓ1 solution fits decisively better or the motors recover; 0: none.
     chosen: u16,
+    /// How long the named set (`doubt_set`) has been `doubted` in a row, s.
+    doubt_s: f64,
+    doubt_set: u16,
+    doubting: bool,
     /// An identification is under way (the onset hold, estimate/onset.rs): the thrust row's
     /// evidence since the onset may name another set of motors than the ℓ1 solution.
     identifying: bool,
@@ -275,6 +291,9 @@ impl EffectivenessEstimator {
             decisive_ratio: f64::INFINITY,
             chosen_by_thrust: false,
             chosen: 0,
+            doubt_s: 0.0,
+            doubt_set: 0,
+            doubting: false,
             identifying: true,
             twins: subset::twins(&b0[..m]),
             cfg,
@@ -365,6 +384,9 @@ impl EffectivenessEstimator {
         self.verdict = VerdictSums::default();
         self.chosen_by_thrust = false;
         self.chosen = 0;
+        self.doubt_s = 0.0;
+        self.doubt_set = 0;
+        self.doubting = false;
 
         self.eta_bar = [0.0; MAX_MOTORS];
         self.alternative = [0.0; MAX_MOTORS];
@@ -717,6 +739,7 @@ impl EffectivenessEstimator {
     /// alike (3 + 6 and 4 + 5) nothing is replaced and the ambiguity test's verdict stands.
     fn check_supports(&mut self) {
         let m = self.m;
+        let was_doubting = std::mem::take(&mut self.doubting);
         // rpm-proven motors are right by measurement; the search would not keep them.
         if self.rpm_flagged != 0 {
             self.chosen = 0;
@@ -750,12 +773,23 @@ impl EffectivenessEstimator {
         if lost == 0 || self.ambiguous || !self.identifying {
             return;
         }
-        let Some(choice) = self.unique_best(&q) else {
+        let choice = self.unique_best(&q).filter(|c| c.motors != lost);
+        let Some(choice) = choice else {
+            if let Some(candidates) = self.doubted(&q, lost) {
+                self.doubt_s = if was_doubting && lost == self.doubt_set {
+                    self.doubt_s + self.last_dt_s
+                } else {
+                    0.0
+                };
+                self.doubt_set = lost;
+                self.doubting = true;
+                if self.doubt_s >= DOUBT_HOLD_S {
+                    self.candidates = candidates;
+                    self.settle_ambiguity(true, false);
+                }
+            }
             return;
         };
-        if choice.motors == lost {
-            return;
-        }
         if current > r * choice.misfit.max(q.floor) {
             self.chosen = choice.motors;
             self.apply_choice(&choice, current);
@@ -793,6 +827,37 @@ impl EffectivenessEstimator {
         Some(q)
     }
 
+    /// A partial loss named on one or two motors that another set of one or two explains
+    /// `PAIR_DOUBTS_SINGLE` times better, where the search cannot say which (its best is not
+    /// unique): the 135° pairs at 30 % loss against the rotor between them (docs/estimator.md,
+    /// "Identifiability without rpm"). The candidates are the named motors and the two best
+    /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
+    /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
+    /// by the rotor drag the fault model does not have.
+    fn doubted(&self, q: &SearchSums, lost: u16) -> Option<u16> {
+        if lost.count_ones() > 2
+            || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < PARTIAL_ETA)
+        {
+            return None;
+        }
+        let named = subset::fit(self.m, &q.mm, &q.b, q.c, &self.hi, lost)?;
+        let ranking = subset::rank(self.m, &q.mm, &q.b, q.c, &self.hi);
+        let fl = |s: &subset::Support| s.misfit.max(q.floor);
+        let pairs = || {
+            ranking
+                .pair
+                .iter()
+                .flatten()
+                .filter(|p| !self.unequal_twins(p))
+        };
+        let better = pairs()
+            .chain(ranking.single.iter().flatten())
+            .filter(|s| s.motors != lost)
+            .map(fl)
+            .fold(f64::INFINITY, f64::min);
+        (fl(&named) > PAIR_DOUBTS_SINGLE * better).then(|| pairs().fold(lost, |c, p| c | p.motors))
+    }
+
     /// The best explanation by one or two motors if it is unique at its size (its runner-up
     /// fits √`decisive_ratio` worse) and no larger than it need be (a pair only if it fits
     /// `PAIR_OVER_SINGLE`·`decisive_ratio` better than the best single).
@@ -809,15 +874,7 @@ impl EffectivenessEstimator {
         // they beat are chosen (the campaign: motor 3 at 50 % at 3 m/s, the onset's thrust
         // transient read as 3 at 0.32 + 6 at 0.69, and motor 6 reported). At equal losses the
         // runner-up, the other twin pair, already tells.
-        let twin_pair = |p: &subset::Support| {
-            let i = p.motors.trailing_zeros() as usize;
-            if i >= MAX_MOTORS || self.twins[i] & p.motors == 0 {
-                return false;
-            }
-            let j = (p.motors & !(1 << i)).trailing_zeros() as usize;
-            j < MAX_MOTORS && (p.eta_bar[i] - p.eta_bar[j]).abs() > TWIN_UNEQUAL
-        };
-        if ranking.pair[0].is_some_and(|p| twin_pair(&p) && pair_wins(&p)) {
+        if ranking.pair[0].is_some_and(|p| self.unequal_twins(&p) && pair_wins(&p)) {
             return None;
         }
         match (unique(&ranking.single), unique(&ranking.pair)) {
@@ -825,6 +882,16 @@ impl EffectivenessEstimator {
             (Some(s), _) if ranking.pair[0].is_none_or(|p| !pair_wins(&p)) => Some(s),
             _ => None,
         }
+    }
+
+    /// Twins (subset::twins) at losses more than `TWIN_UNEQUAL` apart.
+    fn unequal_twins(&self, p: &subset::Support) -> bool {
+        let i = p.motors.trailing_zeros() as usize;
+        if i >= MAX_MOTORS || self.twins[i] & p.motors == 0 {
+            return false;
+        }
+        let j = (p.motors & !(1 << i)).trailing_zeros() as usize;
+        j < MAX_MOTORS && (p.eta_bar[i] - p.eta_bar[j]).abs() > TWIN_UNEQUAL
     }
 
     /// The verdict's alternative `x` stands: the search finds its motors (below

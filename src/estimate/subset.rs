@@ -131,10 +131,18 @@ pub fn fit(
     hi: &[f64; MAX_MOTORS],
     motors: u16,
 ) -> Option<Support> {
-    let idx: Vec<usize> = (0..m.min(MAX_MOTORS))
-        .filter(|&i| motors & (1 << i) != 0)
-        .collect();
-    let x = match idx.as_slice() {
+    // At most two motors: a fixed buffer, since the estimator's update allocates nothing.
+    let mut buf = [0usize; 3];
+    let mut n = 0;
+    for i in (0..m.min(MAX_MOTORS)).filter(|&i| motors & (1 << i) != 0) {
+        if n == buf.len() {
+            return None;
+        }
+        buf[n] = i;
+        n += 1;
+    }
+    let idx = &buf[..n];
+    let x = match idx {
         [i] => {
             let mut x = [0.0; MAX_MOTORS];
             if mm[*i][*i] > 0.0 {
@@ -146,9 +154,9 @@ pub fn fit(
         _ => return None,
     };
     let mut r = c;
-    for &i in &idx {
+    for &i in idx {
         r -= 2.0 * b[i] * x[i];
-        for &j in &idx {
+        for &j in idx {
             r += x[i] * mm[i][j] * x[j];
         }
     }
