@@ -23,8 +23,8 @@
 //! raw criterion two rpm flights at 7.5 m/s fail (3+8 at 25 % missed, 3+4 at 50 % names motor
 //! 8); at 70 % the ceiling proves nothing and the pairs behave as without rpm; and without rpm
 //! at 7.5 m/s the closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
-//! Also asserted: without rpm in hover, at most one of the eight mixed-spin pairs 135° apart
-//! at 70 % is named wrong, and none within 2 s (the doubt, estimate/effectiveness.rs).
+//! Also asserted: without rpm in hover, none of the eight mixed-spin pairs 135° apart at 70 %
+//! is named wrong (the doubt, estimate/effectiveness.rs).
 
 #![allow(clippy::needless_range_loop)]
 
@@ -299,7 +299,7 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         })
         .collect();
     assert!(
-        wide_wrong.len() <= 1 && wide_wrong.iter().all(|w| w.2 >= 2.0),
+        wide_wrong.is_empty(),
         "no rpm, hover, 135° pairs at 70 %: named wrong {wide_wrong:?}"
     );
     // Most pairs at these fractions are flyable: the filter above cannot hide the table.

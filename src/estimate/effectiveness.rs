@@ -61,6 +61,8 @@ const PAIR_OVER_SINGLE: f64 = 1.5;
 /// the 135° pairs at 70 % against the rotor between them read 1.5–2.4; true single partial
 /// losses, twins at unequal losses left out, 1.00–1.04 in hover and at 7.5 m/s in wind.
 const PAIR_DOUBTS_SINGLE: f64 = 1.4;
+/// Once held, a doubt stays while the other set fits this much better.
+const PAIR_DOUBT_STAYS: f64 = 1.2;
 /// A suspect below this is a near complete loss and never doubted: a dead motor 8 at 7.5 m/s
 /// in wind reads up to 2.7 (the rotor drag moment the fault model lacks).
 const PARTIAL_ETA: f64 = 0.4;
@@ -369,6 +371,12 @@ impl EffectivenessEstimator {
     /// failure badly alike, and would blur the verdict between them; it starts afresh.
     pub fn restart_verdict(&mut self) {
         self.verdict = VerdictSums::default();
+    }
+
+    /// The last update's search doubted the named motors (`doubted`): the identification is
+    /// still being decided.
+    pub fn doubting(&self) -> bool {
+        self.doubting
     }
 
     /// The last estimate is the alternative the thrust row chose over the ℓ1 solution.
@@ -775,7 +783,13 @@ impl EffectivenessEstimator {
         }
         let choice = self.unique_best(&q).filter(|c| c.motors != lost);
         let Some(choice) = choice else {
-            if let Some(candidates) = self.doubted(&q, lost) {
+            let held = was_doubting && self.doubt_s >= DOUBT_HOLD_S;
+            let ratio = if held {
+                PAIR_DOUBT_STAYS
+            } else {
+                PAIR_DOUBTS_SINGLE
+            };
+            if let Some(candidates) = self.doubted(&q, lost, ratio) {
                 self.doubt_s = if was_doubting && lost == self.doubt_set {
                     self.doubt_s + self.last_dt_s
                 } else {
@@ -834,7 +848,7 @@ impl EffectivenessEstimator {
     /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
     /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
     /// by the rotor drag the fault model does not have.
-    fn doubted(&self, q: &SearchSums, lost: u16) -> Option<u16> {
+    fn doubted(&self, q: &SearchSums, lost: u16, ratio: f64) -> Option<u16> {
         if lost.count_ones() > 2
             || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < PARTIAL_ETA)
         {
@@ -855,7 +869,7 @@ impl EffectivenessEstimator {
             .filter(|s| s.motors != lost)
             .map(fl)
             .fold(f64::INFINITY, f64::min);
-        (fl(&named) > PAIR_DOUBTS_SINGLE * better).then(|| pairs().fold(lost, |c, p| c | p.motors))
+        (fl(&named) > ratio * better).then(|| pairs().fold(lost, |c, p| c | p.motors))
     }
 
     /// The best explanation by one or two motors if it is unique at its size (its runner-up

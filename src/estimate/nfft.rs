@@ -384,6 +384,7 @@ impl Estimator {
             suspects,
             doubt,
             ambiguous: est.ambiguous,
+            doubting: self.effectiveness.doubting(),
         });
         // An onset from healthy flight: the data before it fits every explanation of the
         // failure alike badly. A hold that resumes because the suspects changed keeps them.

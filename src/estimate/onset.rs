@@ -38,6 +38,9 @@ pub struct OnsetInput {
     /// Some motor's raw η̂ is below `debias_candidate` (in doubt, if not yet suspected).
     pub doubt: bool,
     pub ambiguous: bool,
+    /// The search doubts the named motors and is timing it (effectiveness.rs `doubted`): the
+    /// identification is not settled, whatever the suspects do meanwhile.
+    pub doubting: bool,
 }
 
 impl OnsetHold {
@@ -89,9 +92,10 @@ impl OnsetHold {
         }
         let doubt = beyond || x.doubt || x.ambiguous || x.suspects != 0;
         self.doubt_s = if doubt { self.doubt_s + dt } else { 0.0 };
-        let settled = x.suspects != 0 && !x.ambiguous && self.unchanged_s >= self.cfg.settle_s;
+        let deciding = x.ambiguous || x.doubting;
+        let settled = x.suspects != 0 && !deciding && self.unchanged_s >= self.cfg.settle_s;
         // A manoeuvre moves the moments too; with no motor suspected the hold lapses.
-        let lapsed = x.suspects == 0 && !x.ambiguous && self.doubt_s > self.cfg.onset_max_s;
+        let lapsed = x.suspects == 0 && !deciding && self.doubt_s > self.cfg.onset_max_s;
         self.holding = x.ambiguous || (doubt && !settled && !lapsed);
         self.holding
     }
