@@ -842,8 +842,8 @@ impl EffectivenessEstimator {
     }
 
     /// A partial loss named on one or two motors that another set of one or two explains
-    /// `PAIR_DOUBTS_SINGLE` times better, where the search cannot say which (its best is not
-    /// unique): the 135° pairs at 30 % loss against the rotor between them (docs/estimator.md,
+    /// `ratio` times better (`PAIR_DOUBTS_SINGLE` to enter, `PAIR_DOUBT_STAYS` to stay), where
+    /// the search cannot say which (its best is not unique): the 135° pairs at 30 % loss against the rotor between them (docs/estimator.md,
     /// "Identifiability without rpm"). The candidates are the named motors and the two best
     /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
     /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
