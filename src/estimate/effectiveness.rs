@@ -781,7 +781,9 @@ impl EffectivenessEstimator {
         if lost == 0 || self.ambiguous || !self.identifying {
             return;
         }
-        let choice = self.unique_best(&q).filter(|c| c.motors != lost);
+        // One ranking of every support serves the choice and the doubt.
+        let ranking = subset::rank(m, &q.mm, &q.b, q.c, &self.hi);
+        let choice = self.unique_best(&q, &ranking).filter(|c| c.motors != lost);
         let Some(choice) = choice else {
             let held = was_doubting && self.doubt_s >= DOUBT_HOLD_S;
             let ratio = if held {
@@ -789,7 +791,7 @@ impl EffectivenessEstimator {
             } else {
                 PAIR_DOUBTS_SINGLE
             };
-            if let Some(candidates) = self.doubted(&q, lost, ratio) {
+            if let Some(candidates) = self.doubted(&q, &ranking, lost, ratio) {
                 self.doubt_s = if was_doubting && lost == self.doubt_set {
                     self.doubt_s + self.last_dt_s
                 } else {
@@ -848,14 +850,19 @@ impl EffectivenessEstimator {
     /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
     /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
     /// by the rotor drag the fault model does not have.
-    fn doubted(&self, q: &SearchSums, lost: u16, ratio: f64) -> Option<u16> {
+    fn doubted(
+        &self,
+        q: &SearchSums,
+        ranking: &subset::Ranking,
+        lost: u16,
+        ratio: f64,
+    ) -> Option<u16> {
         if lost.count_ones() > 2
             || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < PARTIAL_ETA)
         {
             return None;
         }
         let named = subset::fit(self.m, &q.mm, &q.b, q.c, &self.hi, lost)?;
-        let ranking = subset::rank(self.m, &q.mm, &q.b, q.c, &self.hi);
         let fl = |s: &subset::Support| s.misfit.max(q.floor);
         let pairs = || {
             ranking
@@ -875,8 +882,7 @@ impl EffectivenessEstimator {
     /// The best explanation by one or two motors if it is unique at its size (its runner-up
     /// fits √`decisive_ratio` worse) and no larger than it need be (a pair only if it fits
     /// `PAIR_OVER_SINGLE`·`decisive_ratio` better than the best single).
-    fn unique_best(&self, q: &SearchSums) -> Option<subset::Support> {
-        let ranking = subset::rank(self.m, &q.mm, &q.b, q.c, &self.hi);
+    fn unique_best(&self, q: &SearchSums, ranking: &subset::Ranking) -> Option<subset::Support> {
         let r = self.decisive_ratio;
         let fl = |s: &subset::Support| s.misfit.max(q.floor);
         let unique = |slot: &[Option<subset::Support>; 2]| {
@@ -914,7 +920,8 @@ impl EffectivenessEstimator {
         let Some(q) = self.search_sums() else {
             return false;
         };
-        self.unique_best(&q)
+        let ranking = subset::rank(self.m, &q.mm, &q.b, q.c, &self.hi);
+        self.unique_best(&q, &ranking)
             .is_some_and(|s| s.motors == self.lost(x))
     }
 

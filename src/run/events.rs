@@ -179,9 +179,8 @@ mod tests {
     const XI: f64 = 0.45;
 
     /// Motor 1 dies at 1000 ms (confirmed at 1050); from 1020 ms, while motor 1's crossing is
-    /// still pending, motor 2 reads `second` for `for_ms`; an estimate every 5 ms. Returns the
-    /// motors identified.
-    fn second_reading(second: f64, for_ms: u64) -> Vec<usize> {
+    /// still pending, motor 2 reads `second` for `for_ms`; an estimate every 5 ms for 3 s.
+    fn events_with_second(second: f64, for_ms: u64) -> Vec<IdentificationEvent> {
         let mut d = EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS);
         let mut out = Vec::new();
         for t in (0..3000).step_by(5) {
@@ -194,7 +193,13 @@ mod tests {
             }
             d.observe(t, &eta, &mut out);
         }
-        out.iter()
+        out
+    }
+
+    /// The motors `events_with_second` identifies.
+    fn second_reading(second: f64, for_ms: u64) -> Vec<usize> {
+        events_with_second(second, for_ms)
+            .iter()
             .filter(|e| e.kind == EventKind::Identified)
             .map(|e| e.motor)
             .collect()
@@ -215,18 +220,8 @@ mod tests {
 
     #[test]
     fn the_hold_counts_from_when_the_crossing_began() {
-        let mut d = EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS);
-        let mut out = Vec::new();
-        for t in (0..2000).step_by(5) {
-            let mut eta = [1.0; 8];
-            if t >= 1000 {
-                eta[0] = 0.0;
-            }
-            if t >= 1020 {
-                eta[1] = 0.5;
-            }
-            d.observe(t, &eta, &mut out);
-        }
+        // Motor 2 stays at 0.5 to the end.
+        let out = events_with_second(0.5, 3000);
         let second = out.iter().find(|e| e.motor == 2).expect("motor 2 named");
         assert_eq!(second.time_boot_ms, 1020);
         assert_eq!(second.confirmed_ms, 1020 + DEFAULT_SECOND_HOLD_MS);
