@@ -48,6 +48,7 @@ fn measured_envelope(a: &AllocationMatrix, dropped: Option<Axis>, hover_thrust_n
         thrust_max_n,
         hover_thrust_n,
         torque_nm,
+        yaw_one_sided_nm: None,
     }
 }
 

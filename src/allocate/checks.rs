@@ -83,6 +83,11 @@ fn kept(solved: &Solved, axis: Axis) -> bool {
     solved.dropped != Some(axis)
 }
 
+/// Whether `axis` has a column to check: kept, or yaw kept at the lowest priority.
+fn has_column(solved: &Solved, axis: Axis) -> bool {
+    kept(solved, axis) || (axis == Axis::Yaw && solved.envelope.yaw_one_sided_nm.is_some())
+}
+
 /// Runs every check on `a` for actuation `b`. `nominal`, when given, bounds the column gains.
 pub fn check(
     b: &ActuationMatrix,
@@ -116,7 +121,7 @@ pub fn check(
             }
         }
     }
-    if let Some(axis) = solved.dropped {
+    if let Some(axis) = solved.dropped.filter(|&d| !has_column(solved, d)) {
         if (0..m).any(|i| a[(i, axis.index())] != 0.0) {
             return Err(CheckFailure::DroppedAxisNotZero { axis });
         }
@@ -124,14 +129,16 @@ pub fn check(
 
     for row in Axis::ALL {
         for column in Axis::ALL {
-            if !kept(solved, column) {
+            if !has_column(solved, column) {
                 continue;
             }
             let mut ba = 0.0;
             for i in 0..m {
                 ba += b[(row.index(), i)] * a[(i, column.index())];
             }
-            if !kept(solved, row) {
+            // A lowest-priority yaw column must still be a right inverse: it moves yaw and
+            // nothing else, whatever the kept columns couple into yaw.
+            if !kept(solved, row) && row != column {
                 report.yaw_coupling = report.yaw_coupling.max(ba.abs());
                 continue;
             }
@@ -195,11 +202,20 @@ pub fn check(
             vertex(axis, env.hover_thrust_n, -t)?;
         }
     }
+    if let (false, Some([pos, neg])) = (kept(solved, Axis::Yaw), env.yaw_one_sided_nm) {
+        if !(pos.is_finite() && neg.is_finite() && pos >= 0.0 && neg >= 0.0) {
+            return Err(CheckFailure::Envelope {
+                detail: "a one-sided yaw bound is negative or not finite",
+            });
+        }
+        vertex(Axis::Yaw, env.hover_thrust_n, pos)?;
+        vertex(Axis::Yaw, env.hover_thrust_n, -neg)?;
+    }
 
     report.max_gain_ratio = 1.0;
     if let Some(a0) = nominal {
         for axis in Axis::ALL {
-            if !kept(solved, axis) {
+            if !has_column(solved, axis) {
                 continue;
             }
             let c = axis.index();

@@ -17,6 +17,10 @@ pub struct Envelope {
     /// Roll, pitch, yaw moment magnitude (N·m) reachable in both signs at `hover_thrust_n`.
     /// Zero for a dropped axis.
     pub torque_nm: [f64; 3],
+    /// Yaw given up as a two-sided axis but kept at the lowest priority (`MinimumNormYaw`):
+    /// the positive and the negative yaw moment (N·m) its column reaches at `hover_thrust_n`,
+    /// one of them near zero. None when yaw is two-sided or its column is zero.
+    pub yaw_one_sided_nm: Option<[f64; 2]>,
 }
 
 /// How much moment an allocation can command about each axis at one thrust.

@@ -465,6 +465,7 @@ impl Method for MaxAuthority {
                 self.last_authority[2],
                 self.last_authority[3],
             ],
+            yaw_one_sided_nm: None,
         };
         Ok(Solved { dropped, envelope })
     }

@@ -11,14 +11,27 @@
 //!
 //! The envelope's yaw extent is re-measured for the new column at the same hover thrust, so
 //! the allocator's bound checks cover exactly what is handed on.
+//!
+//! When the wrapped method gave yaw up for lack of two-sided authority while the healthy
+//! motors still span all four axes (a hexa-X PNPNPN after any single failure: holding zero yaw
+//! moment pins the opposite rotor at zero thrust, so yaw is left in one direction only), the
+//! same column is put in at the lowest priority instead of a zero one. The kept columns keep
+//! their yaw coupling (cancelling it would make roll one-sided instead), and ArduPilot's mixer
+//! already limits yaw to the headroom roll, pitch and thrust leave. The envelope records the
+//! two one-sided extents. With the four rows not independent (a quad-X on three rotors) the
+//! column stays zero.
 
 use super::baselines::right_pseudo_inverse;
+use super::controllability::{conditions, row_scales};
 use super::envelope::attainable;
 use super::{ActuationMatrix, AllocationMatrix, Axis, Method, ProgramError, Rejection, Solved};
 
 pub struct MinimumNormYaw<M: Method> {
     inner: M,
     scratch: AllocationMatrix,
+    /// Largest condition number of the row-scaled B·Bᵀ at which a given-up yaw still gets a
+    /// lowest-priority column; the program's own bound for dropping yaw by rank.
+    max_condition: f64,
 }
 
 impl<M: Method> MinimumNormYaw<M> {
@@ -27,6 +40,7 @@ impl<M: Method> MinimumNormYaw<M> {
         MinimumNormYaw {
             inner,
             scratch: AllocationMatrix::zeros(m),
+            max_condition: super::ProgramSettings::default().max_condition,
         }
     }
 
@@ -50,16 +64,23 @@ impl<M: Method> Method for MinimumNormYaw<M> {
         out: &mut AllocationMatrix,
     ) -> Result<Solved, Rejection> {
         let mut solved = self.inner.solve(b, out)?;
-        if solved.dropped == Some(Axis::Yaw) {
+        let lowest_priority = solved.dropped == Some(Axis::Yaw);
+        if lowest_priority && conditions(b, &row_scales(b)).0 > self.max_condition {
             return Ok(solved);
         }
-        right_pseudo_inverse(b, solved.dropped, &mut self.scratch)?;
+        // Only yaw is ever dropped, so the yaw column is computed on all four rows.
+        right_pseudo_inverse(b, None, &mut self.scratch)?;
         let yaw = Axis::Yaw.index();
         for i in 0..out.nrows() {
             out[(i, yaw)] = self.scratch[(i, yaw)];
         }
         let reach = attainable(out, solved.envelope.hover_thrust_n, 0.0);
-        solved.envelope.torque_nm[yaw - 1] = reach.symmetric_nm(Axis::Yaw);
+        if lowest_priority {
+            solved.envelope.yaw_one_sided_nm =
+                Some([reach.positive_nm[yaw - 1], reach.negative_nm[yaw - 1]]);
+        } else {
+            solved.envelope.torque_nm[yaw - 1] = reach.symmetric_nm(Axis::Yaw);
+        }
         Ok(solved)
     }
 

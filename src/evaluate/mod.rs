@@ -6,6 +6,7 @@
 
 pub mod controller;
 pub mod evaluation;
+pub mod excursion;
 pub mod feed;
 pub mod flight;
 pub mod metrics;
