@@ -5,12 +5,13 @@
 //! aircraft's response alone (no rpm) within 0.5 s, the Lua script acking a new mixer, and
 //! nfft's mean position error and peak yaw error each at most 0.6× the baseline's.
 
-#[test]
-fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
-    let out_dir = std::env::temp_dir().join(format!("nfft-demo-test-{}", std::process::id()));
+/// `nfft demo --json --speedup 8` with `extra` arguments, its files in `out_dir`.
+fn demo_json(extra: &[&str], out_dir: &std::path::Path) -> serde_json::Value {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfft"))
-        .args(["demo", "--json", "--speedup", "8", "--out"])
-        .arg(&out_dir)
+        .args(["demo", "--json", "--speedup", "8"])
+        .args(extra)
+        .arg("--out")
+        .arg(out_dir)
         .output()
         .unwrap();
     assert!(
@@ -20,6 +21,13 @@ fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{v}");
+    v
+}
+
+#[test]
+fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
+    let out_dir = std::env::temp_dir().join(format!("nfft-demo-test-{}", std::process::id()));
+    let v = demo_json(&[], &out_dir);
     assert_eq!(v["failed_motor"], 6);
     // The evaluation's outdoor day (docs/demo.md): both flights in wind.
     let wind = &v["wind_ned_mps"];
@@ -80,5 +88,47 @@ fn demo_identifies_the_failed_motor_and_the_lua_script_applies_a_new_mixer() {
     assert!(log
         .lines()
         .any(|l| l.contains(",applied,") || l.contains(",dropped_")));
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
+
+/// Issue #17: the hexa-X flies the same lap with its motor 6 (rear-left) dead. The failure
+/// leaves it yaw in one direction only, so yaw may drift; roll, pitch and position may not.
+#[test]
+fn the_hexa_demo_identifies_motor_6_and_holds_roll_pitch_and_position() {
+    let out_dir = std::env::temp_dir().join(format!("nfft-demo-hexa-{}", std::process::id()));
+    let v = demo_json(&["--vehicle", "params/hexa-x.toml"], &out_dir);
+    assert_eq!(v["frame"], "hexa X");
+    assert_eq!(v["failed_motor"], 6);
+    assert_eq!(v["identified_motor"], 6);
+    let iso = v["isolation_s"].as_f64().expect("isolated");
+    assert!(iso <= 0.3, "isolation took {iso} s");
+    assert!(
+        v["realloc_applied_s"]
+            .as_f64()
+            .expect("a new mixer was acked")
+            < 1.0
+    );
+    let get = |flight: &str, path: &[&str]| {
+        path.iter()
+            .fold(&v[flight], |x, k| &x[*k])
+            .as_f64()
+            .unwrap()
+    };
+    for axis in ["roll", "pitch"] {
+        let r = get("nfft", &["peak_error_deg", axis]) / get("baseline", &["peak_error_deg", axis]);
+        assert!(r <= 0.8, "peak {axis} error nfft/baseline = {r:.2}");
+    }
+    let pos = get("nfft", &["mean_position_error_m"]) / get("baseline", &["mean_position_error_m"]);
+    assert!(pos <= 0.6, "mean position error nfft/baseline = {pos:.2}");
+    let log = std::fs::read_to_string(out_dir.join("nfft_estimates.csv")).unwrap();
+    assert_eq!(
+        log.lines().next(),
+        Some(nfft::run::estimate_log::csv_header(6).as_str())
+    );
+    // The failure table gives yaw up as a two-sided axis and keeps it at the lowest priority.
+    assert!(
+        log.lines().any(|l| l.contains(",dropped_yaw,")),
+        "no failure table"
+    );
     let _ = std::fs::remove_dir_all(&out_dir);
 }

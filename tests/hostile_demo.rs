@@ -42,12 +42,12 @@ fn a_speedup_beyond_the_machine_fails_with_the_reason() {
 #[test]
 fn a_vehicle_the_scenario_cannot_fly_is_refused_before_flying() {
     let t0 = std::time::Instant::now();
-    let (ok, _, err) = demo(&["--vehicle", "params/hexa-x.toml", "--no-baseline"]);
+    let (ok, _, err) = demo(&["--vehicle", "params/quad-x.toml", "--no-baseline"]);
     assert!(!ok, "{err}");
     assert!(
-        err.contains("params/hexa-x.toml")
-            && err.contains("6 motors")
-            && err.contains("octocopter"),
+        err.contains("params/quad-x.toml")
+            && err.contains("quad X (4 motors)")
+            && err.contains("cannot hover"),
         "{err}"
     );
     assert!(t0.elapsed().as_secs() < 5, "refused only after flying");

@@ -142,7 +142,8 @@ fn the_parameters_served_are_the_vehicles() {
         ],
     );
     assert_eq!(got[0], Some(38.0), "{got:?}");
-    assert_eq!(got[1], None, "a hexa has no motor 7: {got:?}");
+    // As ArduPilot serves it: the parameter exists, disabled, on a hexa with no motor 7.
+    assert_eq!(got[1], Some(0.0), "a hexa has no motor 7: {got:?}");
     assert_eq!(got[2], Some(f32::from(frame.index)), "{got:?}");
     assert_eq!(
         got[3],

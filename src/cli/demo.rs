@@ -18,6 +18,7 @@ use crate::demo::verdict::{self, BridgeActivity, Pace};
 use crate::estimate::config::EstimatorConfig;
 use crate::evaluate::paper::PaperScenario;
 use crate::link::{LinkAddress, LinkConfig, VehicleRequirements};
+use crate::model::script_frame::script_frame_of;
 use crate::model::Vehicle;
 use crate::run::bridge::{run_bridge_logged, BridgeConfig, BridgeReport};
 use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogRow, EstimateLogger};
@@ -91,11 +92,47 @@ struct Flight {
     estimates: Vec<EstimateLogRow>,
 }
 
-fn sim_args(args: &DemoArgs) -> SimArgs {
+/// Where a motor sits, as a pilot names it: the eighth of the circle its arm points to.
+fn where_on_frame(vehicle: &Vehicle, motor: usize) -> &'static str {
+    const NAMES: [&str; 8] = [
+        "front",
+        "front-right",
+        "right",
+        "rear-right",
+        "rear",
+        "rear-left",
+        "left",
+        "front-left",
+    ];
+    match vehicle
+        .rotors()
+        .iter()
+        .find(|r| usize::from(r.motor) == motor)
+    {
+        Some(r) => {
+            let bearing = r.position_m.y.atan2(r.position_m.x).to_degrees();
+            NAMES[((bearing + 360.0 + 22.5) / 45.0) as usize % 8]
+        }
+        None => "not on this vehicle",
+    }
+}
+
+/// The shipped SITL .parm of the vehicle's frame: the embedded vehicle boots from the same
+/// file a SITL user loads, so its servo map and stream rates are the ones a user has.
+fn frame_parm(vehicle: &Vehicle) -> PathBuf {
+    let name = match script_frame_of(vehicle).map(|f| f.layout().len()) {
+        Some(6) => "params/sitl-hexa.parm",
+        Some(4) => "params/sitl-quad.parm",
+        _ => "params/sitl-octa.parm",
+    };
+    PathBuf::from(name)
+}
+
+fn sim_args(args: &DemoArgs, vehicle: &Vehicle) -> SimArgs {
     let wind = demo_wind(args.calm);
     SimArgs {
         vehicle: args.vehicle.clone(),
-        parm_files: vec![PathBuf::from("params/sitl-octa.parm")],
+        parm_files: vec![frame_parm(vehicle)],
         scripts: PathBuf::from("lua"),
         listen: "127.0.0.1:0".parse().expect("literal address"),
         speedup: args.speedup,
@@ -117,7 +154,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
     let port = std_socket.local_addr()?.port();
     let (stop_tx, stop_rx) = watch::channel(false);
     let (stats_tx, stats_rx) = watch::channel(RunnerStats::default());
-    let sargs = sim_args(args);
+    let sargs = sim_args(args, &Vehicle::load(resolve(&args.vehicle))?);
     let speedup = args.speedup;
     // The Lua VM is not Send: the simulated vehicle lives on a thread of its own.
     let sim_thread = std::thread::spawn(move || -> anyhow::Result<SimResult> {
@@ -395,6 +432,8 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             .map(|a| (a.time_boot_ms - t0) as f64 / 1000.0)
     });
     let out = serde_json::json!({
+        "vehicle": args.vehicle.display().to_string(),
+        "frame": script_frame_of(&vehicle).map(|f| f.name),
         "failed_motor": cfg.failed_motor,
         "identified_motor": identified,
         "isolation_s": isolation_s,
@@ -413,8 +452,10 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     } else {
         let wind = demo_wind(args.calm);
         println!(
-            "NFFT demo: motor {} (rear-left outboard) fails for {:.0} s at {:.1} m/s, wind {:.1} m/s + {:.1} m/s gusts{}",
+            "NFFT demo: motor {} ({}) of the {} fails for {:.0} s at {:.1} m/s, wind {:.1} m/s + {:.1} m/s gusts{}",
             cfg.failed_motor,
+            where_on_frame(&vehicle, cfg.failed_motor),
+            script_frame_of(&vehicle).map_or("vehicle", |f| f.name),
             cfg.failure_duration_s,
             cfg.speed_mps,
             wind.steady_ned_mps.norm(),

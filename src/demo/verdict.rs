@@ -5,28 +5,33 @@
 use crate::model::script_frame::script_frame_of;
 use crate::model::Vehicle;
 
-/// The script layout (NFFT_FRAME) the demo's vehicle must have: the scenario fails motor 6, a
-/// rear-left outboard motor of the paper's plus octocopter, and the simulator boots the mixer
-/// script with its default NFFT_FRAME 0.
-const DEMO_FRAME_INDEX: u8 = 0;
+/// The script layout (NFFT_FRAME) of a quad-X: it cannot hover on three rotors, so the demo's
+/// lap with a motor failed is not a flight it can show.
+const QUAD_X_FRAME_INDEX: u8 = 2;
+
+/// Refuses a vehicle file the demo's scenario does not fly: one that is none of the mixer
+/// script's layouts (the simulator could not install its nominal mixer), or a quad-X.
+pub fn flyable(vehicle: &Vehicle, path: &str) -> Result<(), String> {
+    let n = vehicle.motor_count();
+    match script_frame_of(vehicle) {
+        Some(f) if f.index != QUAD_X_FRAME_INDEX => Ok(()),
+        Some(f) => Err(format!(
+            "{path}: the demo fails a motor on its lap, and a {} ({n} motors) cannot hover on \
+             the three left (docs/allocation.md); fly the octocopter or the hexa-X, or the quad \
+             with `nfft sim --vehicle {path}` and `nfft run --vehicle {path}`",
+            f.name
+        )),
+        None => Err(format!(
+            "{path}: this vehicle ({n} motors) is none of the mixer script's layouts (NFFT_FRAME: \
+             octa plus, octa X, quad X, hexa X, with ArduPilot's motor order and spins), so the \
+             simulator cannot install its nominal mixer"
+        )),
+    }
+}
 
 /// The simulator must reach this share of the requested speed-up; below it the bridge sees a
 /// vehicle slower than the one the timings assume, and the run is not the one asked for.
 pub const MIN_PACE_SHARE: f64 = 0.7;
-
-/// Refuses a vehicle file the demo's scenario does not fly.
-pub fn flyable(vehicle: &Vehicle, path: &str) -> Result<(), String> {
-    let n = vehicle.motor_count();
-    match script_frame_of(vehicle) {
-        Some(f) if f.index == DEMO_FRAME_INDEX => Ok(()),
-        found => Err(format!(
-            "{path}: the demo flies only the paper's plus octocopter (8 motors, the mixer \
-             script's NFFT_FRAME {DEMO_FRAME_INDEX}), whose motor 6 it fails; this vehicle has {n} \
-             motors{}. Fly it with `nfft sim --vehicle {path}` and `nfft run --vehicle {path}`",
-            found.map_or(String::new(), |f| format!(" ({})", f.name))
-        )),
-    }
-}
 
 /// Simulated and wall seconds of one flight, counted by the simulator from when it began
 /// serving (building the vehicle and loading its scripts is not falling behind).

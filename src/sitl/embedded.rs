@@ -285,6 +285,13 @@ fn default_params(v: &Vehicle) -> Vec<(String, f32)> {
         };
         p.push((format!("SERVO{}_FUNCTION", r.motor), function));
     }
+    // ArduPilot has all sixteen SERVOn_FUNCTIONs, 0 (disabled) where nothing is assigned: a
+    // ground station or a bridge asking for them gets an answer, not a time-out.
+    for n in 1..=16u8 {
+        if !v.rotors().iter().any(|r| r.motor == n) {
+            p.push((format!("SERVO{n}_FUNCTION"), 0.0));
+        }
+    }
     // As stored by whoever set the vehicle up: the mixer script reads its nominal layout at
     // boot, so a .parm line (ignored for script parameters on a fresh start) cannot set it.
     if let Some(f) = crate::model::script_frame::script_frame_of(v) {
