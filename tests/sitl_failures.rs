@@ -10,11 +10,10 @@ mod sitl_support;
 
 use nfft::evaluate::controller::Controller;
 use sitl_support::bridge::Bridge;
-use sitl_support::channel_log::ChannelLog;
 use sitl_support::flight::{fly_failure_program, FailureRecord, Regime, Vehicle, FORWARD_MPS};
 use sitl_support::gcs::AUTOPILOT;
 use sitl_support::metrics::Excursion;
-use sitl_support::report::{bridge_response, failure_excursion, ms, BridgeResponse};
+use sitl_support::report::{flight_figures, ms, BridgeResponse};
 
 const PLAN: [(u8, Regime); 6] = [
     (1, Regime::Hover),
@@ -53,21 +52,7 @@ fn fly(label: &str, with_bridge: bool) -> Option<Flown> {
     let records = fly_failure_program(&v.gcs, hold, &PLAN, FAIL_S, RECOVER_S);
     v.gcs.save(&v.sitl.dir);
     assert!(v.gcs.truth().armed, "[{label}] disarmed during the program");
-    let excursions = records
-        .iter()
-        .map(|f| failure_excursion(&v.gcs, f))
-        .collect();
-    let responses = match &bridge {
-        Some(b) => {
-            std::thread::sleep(std::time::Duration::from_millis(300));
-            let log = ChannelLog::read(&b.tlog, 8);
-            records
-                .iter()
-                .map(|f| bridge_response(&v.gcs, b, &log, f))
-                .collect()
-        }
-        None => Vec::new(),
-    };
+    let (excursions, responses) = flight_figures(&v.gcs, bridge.as_ref(), &records, 8);
     let thrust_loss_texts = v
         .gcs
         .truth()

@@ -38,6 +38,11 @@ pub fn fit_trim(
     out: &mut AllocationMatrix,
 ) -> Option<Vector3<f64>> {
     let mut d = bounded_moment(d, &limits.max_nm);
+    // A lowest-priority yaw column reaches one way only: the trim commands −d, so only the
+    // part of the yaw disturbance that side can answer is trimmed (else no trim at all fits).
+    if let Some([pos, neg]) = envelope.yaw_one_sided_nm {
+        d[2] = d[2].clamp(-pos, neg);
+    }
     for _ in 0..5 {
         if !trim_thrust_column(a, &d, thrust_ref_n, out) {
             return None;
@@ -183,5 +188,58 @@ mod tests {
         // The thrust column makes exactly the trim at the reference thrust.
         let ba = &with_effectiveness(&b0, &eta) * &out;
         assert!((ba[(3, 0)] * thrust - made.z).abs() < 1e-9);
+    }
+
+    /// A hexa-X with motor 1 out keeps yaw one way (positive here): a yaw disturbance that
+    /// side can answer is trimmed, the other is left to the FC, and the roll trim fits either way.
+    #[test]
+    fn a_one_sided_yaw_is_trimmed_only_towards_the_side_it_has() {
+        use crate::allocate::reference_frames::with_effectiveness;
+        use crate::allocate::{Method, MinimumNormYaw, ProgramSettings};
+        let v = Vehicle::load("params/hexa-x.toml").unwrap();
+        let b0 = v.b0();
+        let mut eta = [1.0; 6];
+        eta[0] = 0.0;
+        let b = with_effectiveness(&b0, &eta);
+        let settings = ProgramSettings {
+            hover_throttle: v.hover_thrust_fraction(),
+            ..ProgramSettings::default()
+        };
+        let mut method =
+            MinimumNormYaw::new(super::super::MaxAuthority::new(&b0, settings).unwrap());
+        let mut a = AllocationMatrix::zeros(6);
+        let solved = method.solve(&b, &mut a).unwrap();
+        let [pos, neg] = solved.envelope.yaw_one_sided_nm.unwrap();
+        assert!(pos > 0.1 && neg < 1e-6, "{pos} / {neg}");
+        let thrust = v.mass_kg() * 9.80665;
+        let limits = TrimLimits {
+            max_nm: [1.0; 3],
+            min_room_fraction: 0.25,
+        };
+        let mut out = a.clone();
+        // The trim commands −d: a disturbance of −0.05 N·m needs +0.05, which exists.
+        let made = fit_trim(
+            &a,
+            &solved.envelope,
+            &Vector3::new(0.2, 0.0, -0.05),
+            thrust,
+            &limits,
+            &mut out,
+        )
+        .expect("a trim fits");
+        assert!(
+            (made.z - 0.05).abs() < 1e-9 && (made.x + 0.2).abs() < 1e-9,
+            "{made}"
+        );
+        let made = fit_trim(
+            &a,
+            &solved.envelope,
+            &Vector3::new(0.2, 0.0, 0.05),
+            thrust,
+            &limits,
+            &mut out,
+        )
+        .expect("the roll trim still fits");
+        assert!(made.z.abs() < 1e-6 && (made.x + 0.2).abs() < 1e-9, "{made}");
     }
 }

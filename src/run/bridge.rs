@@ -707,10 +707,12 @@ async fn estimator_task(
             if let (false, crate::allocate::Decision::DroppedAxis(axis)) =
                 (cmd.trim_only, cmd.decision)
             {
-                let _ = link.try_send(statustext(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    &format!("NFFT: {axis} no longer controllable, dropped"),
-                ));
+                let text = if cmd.yaw_one_sided {
+                    format!("NFFT: {axis} one-sided now, lowest priority")
+                } else {
+                    format!("NFFT: {axis} no longer controllable, dropped")
+                };
+                let _ = link.try_send(statustext(MavSeverity::MAV_SEVERITY_CRITICAL, &text));
             }
             let _ = mixer_tx.send(Some(cmd));
         }

@@ -151,6 +151,9 @@ pub struct MixerCommand {
     pub trim_nm: Vector3<f64>,
     /// Only the trim moved: the allocation (and `decision`) are the previous solve's.
     pub trim_only: bool,
+    /// Yaw has no two-sided authority but keeps a column at the lowest priority (a hexa-X
+    /// after a failure: allocate/yaw_column.rs), so the heading may drift one way.
+    pub yaw_one_sided: bool,
 }
 
 /// The estimator's view of one telemetry sample; `None` for what it does not take (heartbeats,
@@ -539,6 +542,7 @@ impl Pipeline {
                 nominal: true,
                 trim_nm: Vector3::zeros(),
                 trim_only: false,
+                yaw_one_sided: false,
             });
         }
         // A trim alone re-uses the checked allocation; only a new η̂ re-solves.
@@ -597,6 +601,7 @@ impl Pipeline {
             nominal: false,
             trim_nm: trim,
             trim_only: !changed,
+            yaw_one_sided: current.envelope.yaw_one_sided_nm.is_some(),
         })
     }
 }

@@ -39,6 +39,11 @@ impl Bridge {
 
     /// As [`Bridge::start`], connected to `connect` (e.g. a MAVProxy output) instead of SERIAL1.
     pub fn start_on(sitl: &Sitl, name: &str, connect: &str) -> Bridge {
+        Bridge::start_for(sitl, name, connect, "params/sitl-octa.toml")
+    }
+
+    /// As [`Bridge::start_on`], for the vehicle file `vehicle` (relative to the checkout).
+    pub fn start_for(sitl: &Sitl, name: &str, connect: &str, vehicle: &str) -> Bridge {
         let tlog = sitl.dir.join(format!("{name}.tlog"));
         let estimates = sitl.dir.join(format!("{name}-estimates.csv"));
         let mut child = Command::new(env!("CARGO_BIN_EXE_nfft"))
@@ -47,7 +52,7 @@ impl Bridge {
             .arg("--connect")
             .arg(connect)
             .arg("--vehicle")
-            .arg(repo().join("params/sitl-octa.toml"))
+            .arg(repo().join(vehicle))
             .arg("--estimator")
             .arg(no_rpm_estimator(&sitl.dir))
             .arg("--tlog")

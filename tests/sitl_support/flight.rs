@@ -3,7 +3,7 @@
 
 use super::bridge::Bridge;
 use super::gcs::{Gcs, ParamEcho, Setpoint};
-use super::sitl::{locate, Sitl};
+use super::sitl::{locate, Frame, Sitl, OCTA};
 
 pub const ALTITUDE_M: f64 = 10.0;
 pub const FORWARD_MPS: f64 = 6.0;
@@ -19,9 +19,31 @@ pub struct Vehicle {
 impl Vehicle {
     /// A fresh SITL recording its truth; `None` when the test is skipped (no SITL outside CI).
     pub fn boot(label: &str) -> Option<Vehicle> {
+        Vehicle::boot_frame(label, &OCTA)
+    }
+
+    /// As [`Vehicle::boot`], for `frame`. A layout other than the script's default is set as
+    /// a user sets it: NFFT_FRAME by PARAM_SET once the script has made it, then a reboot.
+    pub fn boot_frame(label: &str, frame: &Frame) -> Option<Vehicle> {
         let bin = locate(label)?;
-        let sitl = Sitl::start(&bin, label);
-        let gcs = Gcs::connect(sitl.gcs_port(), sitl.speedup, label);
+        let mut sitl = Sitl::start_frame(&bin, label, frame);
+        let mut gcs = Gcs::connect(sitl.gcs_port(), sitl.speedup, label);
+        if frame.nfft_frame != 0 {
+            gcs.wait_for(30.0, "the mixer script's parameters", |t| {
+                !t.texts_from(super::gcs::AUTOPILOT, "NFFT:", 0).is_empty()
+            });
+            let echo = gcs.param_set("NFFT_FRAME", f32::from(frame.nfft_frame));
+            assert_eq!(
+                echo.value,
+                f32::from(frame.nfft_frame),
+                "[{label}] NFFT_FRAME"
+            );
+            // AP_Param writes eeprom.bin from its I/O thread: give it a moment of vehicle time.
+            gcs.fly_for(2.0);
+            drop(gcs);
+            sitl.restart();
+            gcs = Gcs::connect(sitl.gcs_port(), sitl.speedup, label);
+        }
         gcs.record_truth();
         Some(Vehicle {
             gcs,
@@ -140,13 +162,26 @@ pub fn fail_motor(gcs: &Gcs, motor: u8, fail_s: f64, recover_s: f64) -> (ParamEc
 }
 
 /// Hover failures at the hold point, then forward-flight failures on straight legs flown
-/// alternately north and south, each leg long enough to be at speed before the failure.
+/// alternately north and south at [`FORWARD_MPS`], each leg long enough to be at speed before
+/// the failure.
 pub fn fly_failure_program(
     gcs: &Gcs,
     hold: [f64; 3],
     plan: &[(u8, Regime)],
     fail_s: f64,
     recover_s: f64,
+) -> Vec<FailureRecord> {
+    fly_failure_program_at(gcs, hold, plan, fail_s, recover_s, FORWARD_MPS)
+}
+
+/// As [`fly_failure_program`], with the forward legs at `forward_mps`.
+pub fn fly_failure_program_at(
+    gcs: &Gcs,
+    hold: [f64; 3],
+    plan: &[(u8, Regime)],
+    fail_s: f64,
+    recover_s: f64,
+    forward_mps: f64,
 ) -> Vec<FailureRecord> {
     // SIM_ENGINE_MUL 0 before any SIM_ENGINE_FAIL: a complete failure, not a weak motor.
     gcs.param_set("SIM_ENGINE_MUL", 0.0);
@@ -170,7 +205,7 @@ pub fn fly_failure_program(
                 gcs.fly_for(4.0);
                 let sp = Setpoint::Line {
                     ned: hold,
-                    vel: [dir * FORWARD_MPS, 0.0, 0.0],
+                    vel: [dir * forward_mps, 0.0, 0.0],
                     t0_ms: gcs.now_ms(),
                     yaw,
                 };

@@ -22,6 +22,8 @@ pub struct Excursion {
     pub altitude_m: f64,
     /// Ground speed at onset, m/s.
     pub speed_mps: f64,
+    /// Fastest heading change between consecutive ATTITUDE samples, deg/s.
+    pub worst_yaw_rate_dps: f64,
 }
 
 fn body_z(roll: f64, pitch: f64) -> [f64; 3] {
@@ -79,11 +81,18 @@ pub fn excursion(truth: &Truth, sp: &Setpoint, from_ms: u64, to_ms: u64) -> Excu
         }
     }
     let mut e = Excursion::default();
+    let mut previous: Option<&super::gcs::Attitude> = None;
     for a in truth
         .attitude
         .iter()
         .filter(|a| a.t_ms >= from_ms && a.t_ms <= to_ms)
     {
+        if let Some(p) = previous.filter(|p| a.t_ms > p.t_ms) {
+            let rate =
+                wrap_pi(a.yaw - p.yaw).abs().to_degrees() / ((a.t_ms - p.t_ms) as f64 * 1e-3);
+            e.worst_yaw_rate_dps = e.worst_yaw_rate_dps.max(rate);
+        }
+        previous = Some(a);
         let z = body_z_ned(a.roll, a.pitch, a.yaw);
         e.tilt_deg = e.tilt_deg.max(angle_deg(z, reference));
         e.abs_tilt_deg = e.abs_tilt_deg.max(angle_deg(z, [0.0, 0.0, 1.0]));

@@ -113,6 +113,30 @@ pub fn failure_excursion(gcs: &Gcs, f: &FailureRecord) -> Excursion {
     excursion(&gcs.truth(), &f.setpoint, f.onset_ms(), f.clear_ms())
 }
 
+/// Each failure's excursion, and with a bridge its response (read from its tlog, whose frames
+/// carry `motors` rows).
+pub fn flight_figures(
+    gcs: &Gcs,
+    bridge: Option<&Bridge>,
+    records: &[FailureRecord],
+    motors: usize,
+) -> (Vec<Excursion>, Vec<BridgeResponse>) {
+    let excursions = records.iter().map(|f| failure_excursion(gcs, f)).collect();
+    let responses = match bridge {
+        Some(b) => {
+            // The bridge's last tlog writes land before the file is read.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            let log = ChannelLog::read(&b.tlog, motors);
+            records
+                .iter()
+                .map(|f| bridge_response(gcs, b, &log, f))
+                .collect()
+        }
+        None => Vec::new(),
+    };
+    (excursions, responses)
+}
+
 pub fn ms(v: Option<u64>) -> String {
     v.map_or("—".into(), |v| format!("{:.3}", v as f64 / 1000.0))
 }

@@ -105,16 +105,60 @@ fn claim_instance() -> InstanceLock {
 }
 
 pub struct Sitl {
-    child: Child,
+    child: Option<Child>,
     lock: InstanceLock,
     pub dir: PathBuf,
     pub speedup: f64,
+    args: Vec<String>,
+    bin: PathBuf,
 }
+
+/// A SITL airframe as the tests fly it: SITL's model, its defaults, the shipped .parm and
+/// vehicle file, and the mixer script's layout (NFFT_FRAME) for it.
+pub struct Frame {
+    pub model: &'static str,
+    /// Defaults beside the binary, after copter.parm.
+    pub defaults: &'static [&'static str],
+    pub parm: &'static str,
+    pub vehicle: &'static str,
+    pub nfft_frame: u8,
+}
+
+pub const OCTA: Frame = Frame {
+    model: "octa",
+    defaults: &["copter-octa.parm"],
+    parm: "params/sitl-octa.parm",
+    vehicle: "params/sitl-octa.toml",
+    nfft_frame: 0,
+};
+
+/// SITL's `hexax` is the hexa-X of ArduPilot's HEXA/X motor order (`hexa` is the plus hexa).
+pub const HEXA_X: Frame = Frame {
+    model: "hexax",
+    defaults: &["copter-hexa.parm"],
+    parm: "params/sitl-hexa.parm",
+    vehicle: "params/sitl-hexa.toml",
+    nfft_frame: 3,
+};
+
+/// SITL's `x` is the quad-X of ArduPilot's QUAD/X motor order (`quad` is the plus quad).
+pub const QUAD_X: Frame = Frame {
+    model: "x",
+    defaults: &[],
+    parm: "params/sitl-quad.parm",
+    vehicle: "params/sitl-quad.toml",
+    nfft_frame: 2,
+};
 
 impl Sitl {
     /// A fresh vehicle (-w) in its own directory, with lua/ copied in and the shipped .parm on
     /// top of SITL's own octa defaults, exactly as README's SITL section has a user do it.
     pub fn start(bin: &SitlBinary, label: &str) -> Sitl {
+        Sitl::start_frame(bin, label, &OCTA)
+    }
+
+    /// As [`Sitl::start`], for `frame`.
+    pub fn start_frame(bin: &SitlBinary, label: &str, frame: &Frame) -> Sitl {
         let lock = claim_instance();
         let i = lock.instance;
         let dir = std::env::temp_dir().join(format!("nfft-sitl-{label}-{}", std::process::id()));
@@ -126,42 +170,69 @@ impl Sitl {
                 fs::copy(&p, dir.join("scripts").join(p.file_name().unwrap())).unwrap();
             }
         }
-        let defaults = [
-            bin.defaults_dir.join("copter.parm"),
-            bin.defaults_dir.join("copter-octa.parm"),
-            repo().join("params/sitl-octa.parm"),
-        ];
+        let mut defaults = vec![bin.defaults_dir.join("copter.parm")];
+        defaults.extend(frame.defaults.iter().map(|d| bin.defaults_dir.join(d)));
+        defaults.push(repo().join(frame.parm));
         let defaults = defaults
             .iter()
             .map(|p| p.display().to_string())
             .collect::<Vec<_>>()
             .join(",");
         let speedup = speedup();
-        let out = File::create(dir.join("sitl.log")).unwrap();
-        let child = Command::new(&bin.bin)
-            .current_dir(&dir)
-            .args(["--model", "octa", "-w", "--serial0", "tcp:0"])
-            .arg(format!("-I{i}"))
-            .arg("--speedup")
-            .arg(speedup.to_string())
-            .arg("--defaults")
-            .arg(&defaults)
+        let mut sitl = Sitl {
+            child: None,
+            lock,
+            dir,
+            speedup,
+            args: vec![
+                "--model".into(),
+                frame.model.into(),
+                "--serial0".into(),
+                "tcp:0".into(),
+                format!("-I{i}"),
+                "--speedup".into(),
+                speedup.to_string(),
+                "--defaults".into(),
+                defaults,
+            ],
+            bin: bin.bin.clone(),
+        };
+        sitl.spawn(true);
+        eprintln!(
+            "[{label}] SITL {} instance {i} at {}x in {}",
+            frame.model,
+            speedup,
+            sitl.dir.display()
+        );
+        sitl
+    }
+
+    fn spawn(&mut self, wipe: bool) {
+        let out = fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.dir.join("sitl.log"))
+            .unwrap();
+        let child = Command::new(&self.bin)
+            .current_dir(&self.dir)
+            .args(&self.args)
+            .args(if wipe { &["-w"][..] } else { &[][..] })
             .stdin(Stdio::null())
             .stdout(out.try_clone().unwrap())
             .stderr(out)
             .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {}: {e}", bin.bin.display()));
-        eprintln!(
-            "[{label}] SITL instance {i} at {}x in {}",
-            speedup,
-            dir.display()
-        );
-        Sitl {
-            child,
-            lock,
-            dir,
-            speedup,
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", self.bin.display()));
+        self.child = Some(child);
+    }
+
+    /// Stops the autopilot and starts it again on its own eeprom.bin (no -w): what a reboot
+    /// keeps, such as a script parameter set after the script first ran, it keeps.
+    pub fn restart(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
         }
+        self.spawn(false);
     }
 
     pub fn instance(&self) -> u16 {
@@ -186,8 +257,10 @@ impl Sitl {
 
 impl Drop for Sitl {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
         if std::thread::panicking() || std::env::var_os("NFFT_SITL_KEEP").is_some() {
             eprintln!("SITL files kept for inspection: {}", self.dir.display());
         } else {
