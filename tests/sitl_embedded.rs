@@ -153,3 +153,49 @@ fn a_mixer_script_over_its_budget_at_load_leaves_a_vehicle_that_boots_but_cannot
     let err = ev.arm().unwrap_err();
     assert_eq!(err, "Arm: Motors: Check frame class and type");
 }
+
+/// MAV_CMD_DO_PARACHUTE's release, as Copter::parachute_manual_release checks it: nothing
+/// with CHUTE_ENABLED 0, "Too low" under CHUTE_ALT_MIN, else released: the motors stop and the
+/// quad comes down under the canopy at a few m/s instead of falling.
+#[test]
+fn the_parachute_releases_only_when_enabled_and_high_enough_then_the_quad_descends_under_it() {
+    let v = Vehicle::load("params/quad-x.toml").unwrap();
+    let mut ev = EmbeddedVehicle::new(
+        v,
+        SimVehicleConfig::default(),
+        Some(Path::new("lua")),
+        &[Path::new("params/sitl-quad.parm")],
+        Some(0),
+    )
+    .unwrap();
+    run(&mut ev, 1.0);
+    ev.arm().unwrap();
+    ev.takeoff(20.0).unwrap();
+    run(&mut ev, 15.0);
+    ev.release_parachute().unwrap();
+    assert!(ev.armed(), "CHUTE_ENABLED 0: nothing happens");
+    assert!(ev.param_set("CHUTE_ENABLED", 1.0) && ev.param_set("CHUTE_ALT_MIN", 30.0));
+    assert_eq!(
+        ev.release_parachute(),
+        Err("Parachute: Too low".to_string())
+    );
+    assert!(ev.armed());
+    assert!(ev.param_set("CHUTE_ALT_MIN", 10.0));
+    ev.release_parachute().unwrap();
+    assert!(!ev.armed(), "the release disarms");
+    run(&mut ev, 3.0);
+    let s = ev.snapshot();
+    assert!(
+        s.servo_pwm_us.iter().all(|&p| p == 1000),
+        "{:?}",
+        s.servo_pwm_us
+    );
+    let sink = s.velocity_ned_mps.z;
+    assert!(
+        sink > 2.0 && sink < 6.0,
+        "descent under the canopy {sink:.1} m/s"
+    );
+    assert!(-s.position_ned_m.z > 2.0, "still coming down");
+    run(&mut ev, 10.0);
+    assert!(-ev.snapshot().position_ned_m.z < 0.5, "landed");
+}

@@ -241,6 +241,9 @@ impl Autopilot for Scenario {
     fn disarm(&mut self) -> Result<(), String> {
         self.vehicle.disarm()
     }
+    fn release_parachute(&mut self) -> Result<(), String> {
+        self.vehicle.release_parachute()
+    }
     fn armed(&self) -> bool {
         self.vehicle.armed()
     }

@@ -281,7 +281,31 @@ pub struct EstimatorConfig {
     pub thrust_row: ThrustRowConfig,
     pub neural_fly: NeuralFlyConfig,
     pub excitation: ExcitationConfig,
+    pub on_uncontrollable: OnUncontrollableConfig,
 }
+
+/// What the bridge does when a confirmed failure cannot be flown (run/uncontrollable.rs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnUncontrollableConfig {
+    /// "none" (report only), "land" or "parachute".
+    pub action: crate::run::uncontrollable::UncontrollableAction,
+    /// The refused allocation and the identification must both hold this long first, s.
+    pub confirm_s: f64,
+}
+
+impl Default for OnUncontrollableConfig {
+    fn default() -> Self {
+        OnUncontrollableConfig {
+            action: crate::run::uncontrollable::UncontrollableAction::None,
+            confirm_s: 0.05,
+        }
+    }
+}
+
+/// The longest confirmation accepted: the issue asks for the action within 0.3 s of the
+/// failure, and identification alone takes about 0.13 s.
+pub const MAX_UNCONTROLLABLE_CONFIRM_S: f64 = 0.15;
 
 impl EstimatorConfig {
     /// Fills an unset (all-zero) drag prior of the analytic basis from the vehicle file's aero
@@ -352,6 +376,13 @@ impl EstimatorConfig {
             } else {
                 Err((field, format!("expected a finite number >= 0, got {v}")))
             }
+        }
+        let c = self.on_uncontrollable.confirm_s;
+        if !(c.is_finite() && (0.0..=MAX_UNCONTROLLABLE_CONFIRM_S).contains(&c)) {
+            return Err((
+                "on_uncontrollable.confirm_s",
+                format!("expected 0..={MAX_UNCONTROLLABLE_CONFIRM_S} s, got {c}"),
+            ));
         }
         let r = &self.residual;
         positive("residual.prefilter_hz", r.prefilter_hz)?;

@@ -144,6 +144,9 @@ pub struct FlightRecord {
     pub events: Vec<ReportedEvent>,
     /// Every mixer table loaded: simulated µs, whether it was the nominal one, the table.
     pub mixers_applied: Vec<(u64, bool, FactorTable)>,
+    /// Confirmed failures the allocation could not fly (run/uncontrollable.rs), as the bridge
+    /// would act on them; the in-process flight records them and flies on.
+    pub uncontrollable: Vec<crate::run::uncontrollable::Uncontrollable>,
 }
 
 impl FlightRecord {
@@ -255,6 +258,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
         bridge: Vec::with_capacity(rows),
         events: Vec::new(),
         mixers_applied: Vec::new(),
+        uncontrollable: Vec::new(),
     };
     let mut samples = Vec::with_capacity(16);
     let mut new_events = Vec::new();
@@ -289,6 +293,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
                         event,
                     }));
                 let cmd = p.allocate(&est);
+                rec.uncontrollable.extend(p.uncontrollable(&est));
                 if let Some(cmd) = &cmd {
                     if c.applies_mixer() {
                         script.send_table(now, &cmd.table, cmd.nominal);

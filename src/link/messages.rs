@@ -71,3 +71,48 @@ pub fn param_name(id: &mavlink::types::CharArray<16>) -> String {
     let end = bytes.iter().position(|b| *b == 0).unwrap_or(bytes.len());
     String::from_utf8_lossy(&bytes[..end]).into_owned()
 }
+
+/// MAV_CMD_DO_PARACHUTE with PARACHUTE_RELEASE: ArduPilot's AP_Parachute releases at once
+/// (with CHUTE_ENABLED 1) and stops the motors.
+pub fn parachute_release(target_system: u8, target_component: u8) -> MavMessage {
+    command_long(
+        target_system,
+        target_component,
+        MavCmd::MAV_CMD_DO_PARACHUTE,
+        [ParachuteAction::PARACHUTE_RELEASE as u32 as f32, 0.0],
+    )
+}
+
+/// MAV_CMD_DO_SET_MODE to ArduCopter's LAND (custom mode 9).
+pub fn set_mode_land(target_system: u8, target_component: u8) -> MavMessage {
+    command_long(
+        target_system,
+        target_component,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [
+            MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+            crate::sitl::autopilot::CopterMode::Land.custom_mode() as f32,
+        ],
+    )
+}
+
+fn command_long(
+    target_system: u8,
+    target_component: u8,
+    command: MavCmd,
+    [param1, param2]: [f32; 2],
+) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1,
+        param2,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command,
+        target_system,
+        target_component,
+        confirmation: 0,
+    })
+}

@@ -35,9 +35,10 @@ use crate::channel::uplink::{kind_name, Uplink, UplinkConfig, UplinkStats};
 use crate::channel::{decode, tunnel, EtaReport};
 use crate::estimate::config::EstimatorConfig;
 use crate::estimate::nfft::Estimate;
-use crate::link::messages::statustext;
+use crate::link::messages::{parachute_release, set_mode_land, statustext};
 use crate::link::{self, LinkConfig, LinkHandle, LinkState, LinkStatus, VehicleRequirements};
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
+use crate::run::uncontrollable::{Uncontrollable, UncontrollableAction};
 use crate::telemetry::{
     spawn_telemetry, IngestCounters, Sample, SampleData, TelemetryConfig, TelemetryHealth,
 };
@@ -371,6 +372,8 @@ async fn run_session(
         est_report_tx,
         estimate_log,
         nominal,
+        // Only the companion's own flights act: --shadow changes nothing on the vehicle.
+        (!cfg.shadow).then_some((target, set_up.vehicle_component)),
     ));
     let (session_over_tx, session_over_rx) = watch::channel(false);
     let (up_report_tx, mut up_report_rx) = watch::channel(carried.uplink.report.clone());
@@ -587,6 +590,44 @@ struct EstimatorReport {
     allocation_timeouts: u64,
     /// Timed samples far behind the vehicle's clock, dropped (`run::reboot_watch`).
     stale_samples: u64,
+    /// Confirmed failures the allocation could not fly, and what was done.
+    uncontrollable: Vec<Uncontrollable>,
+}
+
+/// Takes the configured action on a confirmed uncontrollable failure (the command first, it is
+/// what saves the vehicle), and says so.
+async fn act_on_uncontrollable(link: &LinkHandle, act_on: Option<(u8, u8)>, u: &Uncontrollable) {
+    let motors = (0..16)
+        .filter(|i| u.motors & (1 << i) != 0)
+        .map(|i| (i + 1).to_string())
+        .collect::<Vec<_>>()
+        .join("+");
+    let (text, command) = match (u.action, act_on) {
+        (UncontrollableAction::None, _) => {
+            (format!("NFFT: motor {motors} lost, cannot fly it"), None)
+        }
+        (a, None) => (
+            format!(
+                "NFFT: motor {motors} lost, cannot fly it (shadow: no {})",
+                a.name()
+            ),
+            None,
+        ),
+        (UncontrollableAction::Parachute, Some((s, c))) => (
+            format!("NFFT: motor {motors} lost, cannot fly it: parachute"),
+            Some(parachute_release(s, c)),
+        ),
+        (UncontrollableAction::Land, Some((s, c))) => (
+            format!("NFFT: motor {motors} lost, cannot fly it: LAND"),
+            Some(set_mode_land(s, c)),
+        ),
+    };
+    if let Some(m) = command {
+        let _ = link.send(m).await;
+    }
+    let _ = link
+        .send(statustext(MavSeverity::MAV_SEVERITY_EMERGENCY, &text))
+        .await;
 }
 
 fn isolated_motor(e: &Estimate) -> Option<usize> {
@@ -608,6 +649,7 @@ async fn estimator_task(
     report_tx: watch::Sender<EstimatorReport>,
     log: Option<EstimateLogHandle>,
     nominal: FactorTable,
+    act_on: Option<(u8, u8)>,
 ) -> EstimatorReport {
     // The session's counts and events add to the bridge's so far.
     let mut report = report_tx.borrow().clone();
@@ -692,6 +734,10 @@ async fn estimator_task(
         }
         let alloc_started = Instant::now();
         let command = pipeline.allocate(&e);
+        if let Some(u) = pipeline.uncontrollable(&e) {
+            act_on_uncontrollable(&link, act_on, &u).await;
+            report.uncontrollable.push(u);
+        }
         report.allocation_timeouts = pipeline.allocation_timeouts();
         if let Some(log) = &log {
             let allocation = command.as_ref().map(|c| (c, micros(alloc_started)));

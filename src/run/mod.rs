@@ -12,6 +12,7 @@ pub mod pipeline;
 pub mod reboot_watch;
 pub mod replay;
 pub mod startup;
+pub mod uncontrollable;
 pub mod uplink_clock;
 pub mod washout;
 

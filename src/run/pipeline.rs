@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 
+use super::uncontrollable::{Uncontrollable, UncontrollableWatch};
 use super::washout::Washout;
 use crate::allocate::attainable;
 use crate::allocate::factors::{keep_failed_rows_nominal, table_for, AxisGains};
@@ -220,6 +221,9 @@ pub struct Pipeline {
     allocated_trim: Vector3<f64>,
     /// The last solve's decision, which a trim-only update carries on.
     last_decision: Decision,
+    /// The motors the last solve was for, when it refused them as uncontrollable.
+    refused_uncontrollable: Option<u16>,
+    uncontrollable: UncontrollableWatch,
     trimmed: AllocationMatrix,
     trim_limits: TrimLimits,
     /// ξ of eq. 24: a failed motor whose raw η̂ is back above it is coming back.
@@ -251,11 +255,13 @@ impl Pipeline {
         let m = vehicle.motor_count();
         // The estimator's prior on the drag basis comes from the vehicle file's aero model.
         let est = est.with_vehicle_drag_prior(vehicle);
+        let est_action = est.on_uncontrollable.clone();
         let excitation = Excitation::new(est.excitation.clone());
         let v = vehicle.clone();
         let make_estimator =
             Box::new(move || Estimator::new(VehicleParams::from_vehicle(&v), est.clone()));
         let estimator = make_estimator()?;
+        let uncontrollable = UncontrollableWatch::new(est_action.action, est_action.confirm_s);
         let settings = ProgramSettings {
             hover_throttle: vehicle.hover_thrust_fraction(),
             ..ProgramSettings::default()
@@ -311,6 +317,8 @@ impl Pipeline {
             allocated_eta: [1.0; MAX_MOTORS],
             allocated_trim: Vector3::zeros(),
             last_decision: Decision::Applied,
+            refused_uncontrollable: None,
+            uncontrollable,
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
@@ -390,6 +398,7 @@ impl Pipeline {
                 w.reset();
             }
             self.allocated_eta = [1.0; MAX_MOTORS];
+            self.refused_uncontrollable = None;
         }
         self.flying = flying;
     }
@@ -481,6 +490,20 @@ impl Pipeline {
         })
     }
 
+    /// A confirmed failure the allocation cannot fly, once, when it is due (run/uncontrollable.rs):
+    /// call after [`Pipeline::allocate`] with the same estimate.
+    pub fn uncontrollable(&mut self, est: &Estimate) -> Option<Uncontrollable> {
+        let confirmed = (0..self.motor_count)
+            .filter(|&i| self.detector.is_degraded(i))
+            .fold(0u16, |mask, i| mask | 1 << i);
+        self.uncontrollable.step(
+            est.time_us,
+            est.ambiguous,
+            confirmed,
+            self.refused_uncontrollable,
+        )
+    }
+
     /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
     /// A solve that ran out of `solve_budget` gives the table in force (`KeptLastGood`), or
     /// `None` before the first, and is retried at the next estimate the rate limit lets through.
@@ -534,6 +557,7 @@ impl Pipeline {
         let previous_eta = std::mem::replace(&mut self.allocated_eta, est.eta);
         if healthy {
             self.allocated_trim = Vector3::zeros();
+            self.refused_uncontrollable = None;
             return Some(MixerCommand {
                 time_us: est.time_us,
                 table: self.nominal,
@@ -560,6 +584,11 @@ impl Pipeline {
                 self.allocated_eta = previous_eta;
             } else {
                 self.last_decision = decision;
+                self.refused_uncontrollable = uncontrollable_refusal(&decision).then(|| {
+                    (0..m)
+                        .filter(|&i| est.eta[i] < 1.0)
+                        .fold(0u16, |mask, i| mask | 1 << i)
+                });
             }
             decision
         } else {
@@ -604,6 +633,16 @@ impl Pipeline {
             yaw_one_sided: current.envelope.yaw_one_sided_nm.is_some(),
         })
     }
+}
+
+/// Whether a solve was refused because the motors left cannot control the vehicle (not for a
+/// solver's or a check's reason, which the last good table answers).
+fn uncontrollable_refusal(decision: &Decision) -> bool {
+    matches!(
+        decision,
+        Decision::KeptLastGood(Rejection::Uncontrollable { .. })
+            | Decision::NoAllocation(Rejection::Uncontrollable { .. })
+    )
 }
 
 fn budget_s(budget: Option<Duration>) -> f64 {

@@ -250,6 +250,14 @@ impl Sim {
         }
     }
 
+    /// A released parachute: its drag area joins the body's on every axis. A stand-in for
+    /// SITL's own parachute model (the canopy's pull on the attitude is not modelled).
+    pub fn deploy_parachute(&mut self, drag_area_m2: f64) {
+        if drag_area_m2.is_finite() && drag_area_m2 > 0.0 {
+            self.aero.body_drag_area_m2 += drag_area_m2;
+        }
+    }
+
     /// True while the body rests on the ground.
     pub fn on_ground(&self) -> bool {
         self.on_ground

@@ -390,6 +390,18 @@ impl SimVehicle {
         }
     }
 
+    /// A parachute release: the motors stop, as AP_Parachute stops them, and the canopy's
+    /// drag (`drag_area_m2`, Cd·A) joins the body's.
+    pub fn release_parachute(&mut self, drag_area_m2: f64) {
+        let t = self.sim.time_s();
+        for motor in 1..=self.vehicle.motor_count() {
+            self.sim
+                .failures_mut()
+                .push(super::failure::FailureEvent::complete(motor as u8, t, None));
+        }
+        self.sim.deploy_parachute(drag_area_m2);
+    }
+
     /// The failure script, to end or add events while flying (SIM_ENGINE_* changes).
     pub fn failures_mut(&mut self) -> &mut super::failure::FailureScript {
         self.sim.failures_mut()

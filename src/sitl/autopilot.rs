@@ -82,6 +82,9 @@ pub trait Autopilot {
     fn armed(&self) -> bool;
     fn set_mode(&mut self, mode: CopterMode) -> Result<(), String>;
     fn mode(&self) -> CopterMode;
+    /// MAV_CMD_DO_PARACHUTE PARACHUTE_RELEASE, as Copter::parachute_manual_release checks it:
+    /// nothing without CHUTE_ENABLED, refused when landed or below CHUTE_ALT_MIN.
+    fn release_parachute(&mut self) -> Result<(), String>;
     fn takeoff(&mut self, altitude_m: f64) -> Result<(), String>;
     fn guided_target(&mut self, target: GuidedTarget) -> Result<(), String>;
     fn snapshot(&self) -> VehicleSnapshot;

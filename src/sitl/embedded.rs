@@ -27,6 +27,8 @@ pub const FRAME_CLASS_SCRIPTING_DYNAMIC: f32 = 17.0;
 pub const SERVO_FUNCTION_MOTOR1: f32 = 33.0;
 /// LAND descends at this rate (ArduCopter LAND_SPEED default, 50 cm/s), and disarms on touchdown.
 const LAND_SPEED_MPS: f64 = 0.5;
+/// Cd·A of the stand-in canopy, m²: about 4 m/s of descent for a 1.5 kg quad.
+const PARACHUTE_DRAG_AREA_M2: f64 = 1.5;
 const TOUCHDOWN_ALT_M: f64 = 0.05;
 
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +42,8 @@ pub struct EmbeddedVehicle {
     host: ScriptHost,
     motor_count: usize,
     armed: bool,
+    /// A released parachute: disarmed, but falling under the canopy until it lands.
+    parachute: bool,
     mode: CopterMode,
     /// Simulated time spent disarmed, while the physics is frozen on the ground.
     idle_us: u64,
@@ -98,6 +102,7 @@ impl EmbeddedVehicle {
             outgoing: Vec::new(),
             texts: Vec::new(),
             landing: false,
+            parachute: false,
         };
         if let Some(dir) = scripts_dir {
             ev.host.load_dir(dir)?;
@@ -134,6 +139,11 @@ impl EmbeddedVehicle {
 
     fn time_us_total(&self) -> u64 {
         self.sim.time_us() + self.idle_us
+    }
+
+    /// The physics runs while armed, and after a parachute release until the ground.
+    fn in_air(&self) -> bool {
+        self.armed || (self.parachute && !self.sim.sim().on_ground())
     }
 
     fn param(&self, name: &str) -> Option<f32> {
@@ -272,6 +282,9 @@ fn default_params(v: &Vehicle) -> Vec<(String, f32)> {
         ("SCR_ENABLE".into(), 1.0),
         ("SCR_HEAP_SIZE".into(), 204_800.0),
         ("SIM_ENGINE_FAIL".into(), 0.0),
+        // AP_Parachute's defaults: off, and no release below 10 m.
+        ("CHUTE_ENABLED".into(), 0.0),
+        ("CHUTE_ALT_MIN".into(), 10.0),
         ("SIM_ENGINE_MUL".into(), 0.0),
         ("SIM_VIB_MOT_MAX".into(), 250.0),
         ("MAV_SYSID".into(), 1.0),
@@ -329,6 +342,26 @@ impl Autopilot for EmbeddedVehicle {
 
     fn armed(&self) -> bool {
         self.armed
+    }
+
+    fn release_parachute(&mut self) -> Result<(), String> {
+        if self.param("CHUTE_ENABLED").unwrap_or(0.0) != 1.0 {
+            return Ok(());
+        }
+        let height_m = -self.sim.telemetry().position_ned_m.z;
+        if !self.armed || self.sim.sim().on_ground() {
+            return Err("Parachute: Landed".into());
+        }
+        let alt_min = f64::from(self.param("CHUTE_ALT_MIN").unwrap_or(10.0));
+        if alt_min != 0.0 && height_m < alt_min {
+            return Err("Parachute: Too low".into());
+        }
+        self.sim.release_parachute(PARACHUTE_DRAG_AREA_M2);
+        self.armed = false;
+        self.parachute = true;
+        self.texts
+            .push((MavSeverity::MAV_SEVERITY_INFO, "Parachute: Released".into()));
+        Ok(())
     }
 
     fn set_mode(&mut self, mode: CopterMode) -> Result<(), String> {
@@ -418,7 +451,8 @@ impl Autopilot for EmbeddedVehicle {
                 }
             })
             .collect();
-        let (specific_force, gyro) = if self.armed {
+        let in_air = self.in_air();
+        let (specific_force, gyro) = if in_air {
             (t.specific_force_body_mps2, t.gyro_body_radps)
         } else {
             // At rest on the ground the accelerometer reads the ground's push, 1 g up.
@@ -433,7 +467,7 @@ impl Autopilot for EmbeddedVehicle {
             gyro_body_radps: gyro,
             attitude: t.attitude,
             position_ned_m: t.position_ned_m,
-            velocity_ned_mps: if self.armed {
+            velocity_ned_mps: if in_air {
                 t.velocity_ned_mps
             } else {
                 Vector3::zeros()
@@ -483,7 +517,7 @@ impl SimulatedAutopilot for EmbeddedVehicle {
     }
 
     fn step(&mut self) {
-        if self.armed {
+        if self.in_air() {
             self.sim.step();
             if self.landing && self.sim.telemetry().position_ned_m.z > -TOUCHDOWN_ALT_M {
                 let _ = self.disarm();

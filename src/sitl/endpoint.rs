@@ -249,6 +249,13 @@ impl SitlEndpoint {
                 report(self, r)
             }
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_mode(cmd.param2 as u32, ap),
+            MavCmd::MAV_CMD_DO_PARACHUTE if cmd.param1 == 2.0 => {
+                // ArduCopter accepts the command whatever the checks then say.
+                if let Err(e) = ap.release_parachute() {
+                    self.status_text(MavSeverity::MAV_SEVERITY_ALERT, e);
+                }
+                MavResult::MAV_RESULT_ACCEPTED
+            }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 self.set_interval(cmd.param1 as u32, cmd.param2)
             }
