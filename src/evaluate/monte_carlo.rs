@@ -177,6 +177,9 @@ pub struct RunOutcome {
     pub first_false_identification: Option<(usize, f64)>,
     /// Simulated seconds flown.
     pub flown_s: f64,
+    /// Onset to the pipeline calling the failure uncontrollable (run/uncontrollable.rs: the
+    /// time to a parachute or a landing), s; in a nominal flight, the route's start to a call.
+    pub uncontrollable_s: Option<f64>,
 }
 
 pub fn fly_run(
@@ -204,6 +207,10 @@ pub fn fly_run(
             )
         }),
         flown_s: spec.settle_s + spec.route_s,
+        uncontrollable_s: rec
+            .uncontrollable
+            .first()
+            .map(|u| (u.time_us as f64 - reference_us as f64) * 1e-6),
     })
 }
 
@@ -256,6 +263,12 @@ pub struct CampaignSummary {
     pub nominal_runs: usize,
     pub nominal_flight_s: f64,
     pub complete_isolation_s: Distribution,
+    /// Failure flights the pipeline called uncontrollable (a quad-X: every one), and onset to
+    /// the call, s: the time to the configured action.
+    pub uncontrollable: usize,
+    pub uncontrollable_s: Distribution,
+    /// Nominal flights it called uncontrollable: each one a false alarm.
+    pub nominal_uncontrollable: usize,
 }
 
 impl CampaignSummary {
@@ -288,6 +301,17 @@ impl CampaignSummary {
                 .map(|o| o.flown_s)
                 .sum(),
             complete_isolation_s: Distribution::of(&iso(Some(FailureKind::Complete))),
+            uncontrollable: count(&|o| o.run.failure.is_some() && o.uncontrollable_s.is_some()),
+            uncontrollable_s: Distribution::of(
+                &outcomes
+                    .iter()
+                    .filter(|o| o.run.failure.is_some())
+                    .filter_map(|o| o.uncontrollable_s)
+                    .collect::<Vec<_>>(),
+            ),
+            nominal_uncontrollable: count(&|o| {
+                o.run.failure.is_none() && o.uncontrollable_s.is_some()
+            }),
         }
     }
 

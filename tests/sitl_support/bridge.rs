@@ -44,6 +44,17 @@ impl Bridge {
 
     /// As [`Bridge::start_on`], for the vehicle file `vehicle` (relative to the checkout).
     pub fn start_for(sitl: &Sitl, name: &str, connect: &str, vehicle: &str) -> Bridge {
+        Bridge::start_for_with(sitl, name, connect, vehicle, &no_rpm_estimator(&sitl.dir))
+    }
+
+    /// As [`Bridge::start_for`], with the estimator configuration `estimator`.
+    pub fn start_for_with(
+        sitl: &Sitl,
+        name: &str,
+        connect: &str,
+        vehicle: &str,
+        estimator: &Path,
+    ) -> Bridge {
         let tlog = sitl.dir.join(format!("{name}.tlog"));
         let estimates = sitl.dir.join(format!("{name}-estimates.csv"));
         let mut child = Command::new(env!("CARGO_BIN_EXE_nfft"))
@@ -54,7 +65,7 @@ impl Bridge {
             .arg("--vehicle")
             .arg(repo().join(vehicle))
             .arg("--estimator")
-            .arg(no_rpm_estimator(&sitl.dir))
+            .arg(estimator)
             .arg("--tlog")
             .arg(&tlog)
             .arg("--estimates-csv")
