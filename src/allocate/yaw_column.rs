@@ -29,9 +29,6 @@ use super::{ActuationMatrix, AllocationMatrix, Axis, Method, ProgramError, Rejec
 pub struct MinimumNormYaw<M: Method> {
     inner: M,
     scratch: AllocationMatrix,
-    /// Largest condition number of the row-scaled B·Bᵀ at which a given-up yaw still gets a
-    /// lowest-priority column; the program's own bound for dropping yaw by rank.
-    max_condition: f64,
 }
 
 impl<M: Method> MinimumNormYaw<M> {
@@ -40,7 +37,6 @@ impl<M: Method> MinimumNormYaw<M> {
         MinimumNormYaw {
             inner,
             scratch: AllocationMatrix::zeros(m),
-            max_condition: super::ProgramSettings::default().max_condition,
         }
     }
 
@@ -65,7 +61,10 @@ impl<M: Method> Method for MinimumNormYaw<M> {
     ) -> Result<Solved, Rejection> {
         let mut solved = self.inner.solve(b, out)?;
         let lowest_priority = solved.dropped == Some(Axis::Yaw);
-        if lowest_priority && conditions(b, &row_scales(b)).0 > self.max_condition {
+        // The program's own bound for giving yaw up by rank: past it the four rows are not
+        // independent and no yaw column exists.
+        let max_condition = super::ProgramSettings::default().max_condition;
+        if lowest_priority && conditions(b, &row_scales(b)).0 > max_condition {
             return Ok(solved);
         }
         // Only yaw is ever dropped, so the yaw column is computed on all four rows.

@@ -145,7 +145,13 @@ fn sim_args(args: &DemoArgs, vehicle: &Vehicle) -> SimArgs {
     }
 }
 
-fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::Result<Flight> {
+fn fly(
+    args: &DemoArgs,
+    vehicle: &Vehicle,
+    with_bridge: bool,
+    label: &str,
+    quiet: bool,
+) -> anyhow::Result<Flight> {
     let scenario_cfg = ScenarioConfig::default();
     let total_s = 13.0 + scenario_cfg.lap_s() + 1.0;
     let std_socket =
@@ -154,7 +160,7 @@ fn fly(args: &DemoArgs, with_bridge: bool, label: &str, quiet: bool) -> anyhow::
     let port = std_socket.local_addr()?.port();
     let (stop_tx, stop_rx) = watch::channel(false);
     let (stats_tx, stats_rx) = watch::channel(RunnerStats::default());
-    let sargs = sim_args(args, &Vehicle::load(resolve(&args.vehicle))?);
+    let sargs = sim_args(args, vehicle);
     let speedup = args.speedup;
     // The Lua VM is not Send: the simulated vehicle lives on a thread of its own.
     let sim_thread = std::thread::spawn(move || -> anyhow::Result<SimResult> {
@@ -380,12 +386,12 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     let wall = Instant::now();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let with = fly(&args, true, "nfft", args.json)?;
+    let with = fly(&args, &vehicle, true, "nfft", args.json)?;
     judge(&args, &with, "nfft")?;
     let base = if args.no_baseline {
         None
     } else {
-        let b = fly(&args, false, "baseline", args.json)?;
+        let b = fly(&args, &vehicle, false, "baseline", args.json)?;
         judge(&args, &b, "baseline")?;
         Some(b)
     };

@@ -23,20 +23,13 @@ pub fn set_message_interval(
     message_id: u32,
     interval_us: f32,
 ) -> MavMessage {
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: message_id as f32,
-        param2: interval_us,
-        param3: 0.0,
-        param4: 0.0,
-        param5: 0.0,
-        param6: 0.0,
-        // 0: send on the link that asked (ArduPilot's GCS_MAVLINK::set_message_interval).
-        param7: 0.0,
-        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+    // param7 0: send on the link that asked (ArduPilot's GCS_MAVLINK::set_message_interval).
+    command_long(
         target_system,
         target_component,
-        confirmation: 0,
-    })
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [message_id as f32, interval_us],
+    )
 }
 
 pub fn param_request_read(target_system: u8, target_component: u8, name: &str) -> MavMessage {
@@ -96,6 +89,7 @@ pub fn set_mode_land(target_system: u8, target_component: u8) -> MavMessage {
     )
 }
 
+/// COMMAND_LONG with `param1` and `param2`, the other parameters 0.
 fn command_long(
     target_system: u8,
     target_component: u8,

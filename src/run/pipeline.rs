@@ -221,8 +221,6 @@ pub struct Pipeline {
     allocated_trim: Vector3<f64>,
     /// The last solve's decision, which a trim-only update carries on.
     last_decision: Decision,
-    /// The motors the last solve was for, when it refused them as uncontrollable.
-    refused_uncontrollable: Option<u16>,
     uncontrollable: UncontrollableWatch,
     trimmed: AllocationMatrix,
     trim_limits: TrimLimits,
@@ -317,7 +315,6 @@ impl Pipeline {
             allocated_eta: [1.0; MAX_MOTORS],
             allocated_trim: Vector3::zeros(),
             last_decision: Decision::Applied,
-            refused_uncontrollable: None,
             uncontrollable,
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
@@ -398,7 +395,6 @@ impl Pipeline {
                 w.reset();
             }
             self.allocated_eta = [1.0; MAX_MOTORS];
-            self.refused_uncontrollable = None;
         }
         self.flying = flying;
     }
@@ -493,15 +489,17 @@ impl Pipeline {
     /// A confirmed failure the allocation cannot fly, once, when it is due (run/uncontrollable.rs):
     /// call after [`Pipeline::allocate`] with the same estimate.
     pub fn uncontrollable(&mut self, est: &Estimate) -> Option<Uncontrollable> {
-        let confirmed = (0..self.motor_count)
-            .filter(|&i| self.detector.is_degraded(i))
-            .fold(0u16, |mask, i| mask | 1 << i);
-        self.uncontrollable.step(
-            est.time_us,
-            est.ambiguous,
-            confirmed,
-            self.refused_uncontrollable,
-        )
+        let mask = |f: &dyn Fn(usize) -> bool| {
+            (0..self.motor_count)
+                .filter(|&i| f(i))
+                .fold(0u16, |m, i| m | 1 << i)
+        };
+        let confirmed = mask(&|i| self.detector.is_degraded(i));
+        // The motors the last solve was for: the η̂ it allocated, healthy ones shaped to 1.
+        let refused = uncontrollable_refusal(&self.last_decision)
+            .then(|| mask(&|i| self.allocated_eta[i] < 1.0));
+        self.uncontrollable
+            .step(est.time_us, est.ambiguous, confirmed, refused)
     }
 
     /// A new mixer when the estimate changed enough and the rate limit allows; `None` otherwise.
@@ -557,7 +555,6 @@ impl Pipeline {
         let previous_eta = std::mem::replace(&mut self.allocated_eta, est.eta);
         if healthy {
             self.allocated_trim = Vector3::zeros();
-            self.refused_uncontrollable = None;
             return Some(MixerCommand {
                 time_us: est.time_us,
                 table: self.nominal,
@@ -584,11 +581,6 @@ impl Pipeline {
                 self.allocated_eta = previous_eta;
             } else {
                 self.last_decision = decision;
-                self.refused_uncontrollable = uncontrollable_refusal(&decision).then(|| {
-                    (0..m)
-                        .filter(|&i| est.eta[i] < 1.0)
-                        .fold(0u16, |mask, i| mask | 1 << i)
-                });
             }
             decision
         } else {

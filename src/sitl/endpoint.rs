@@ -249,7 +249,9 @@ impl SitlEndpoint {
                 report(self, r)
             }
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_mode(cmd.param2 as u32, ap),
-            MavCmd::MAV_CMD_DO_PARACHUTE if cmd.param1 == 2.0 => {
+            MavCmd::MAV_CMD_DO_PARACHUTE
+                if cmd.param1 == ParachuteAction::PARACHUTE_RELEASE as u32 as f32 =>
+            {
                 // ArduCopter accepts the command whatever the checks then say.
                 if let Err(e) = ap.release_parachute() {
                     self.status_text(MavSeverity::MAV_SEVERITY_ALERT, e);
