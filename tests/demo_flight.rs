@@ -132,3 +132,55 @@ fn the_hexa_demo_identifies_motor_6_and_holds_roll_pitch_and_position() {
     );
     let _ = std::fs::remove_dir_all(&out_dir);
 }
+
+/// The quad-X cannot fly on three rotors: its demo is the parachute lap, 30 m up, the
+/// parachute released by the bridge (`[on_uncontrollable] action = "parachute"`) against
+/// ArduCopter's own crash check in the flight without it.
+#[test]
+fn the_quad_demo_releases_the_parachute_long_before_arducopters_crash_check() {
+    let out_dir = std::env::temp_dir().join(format!("nfft-demo-quad-{}", std::process::id()));
+    let v = demo_json(&["--vehicle", "params/quad-x.toml"], &out_dir);
+    let _ = std::fs::remove_dir_all(&out_dir);
+    assert_eq!(v["scenario"], "parachute lap");
+    assert_eq!(v["on_uncontrollable"], "parachute");
+    assert_eq!(v["failed_motor"], 1);
+    assert_eq!(v["identified_motor"], 1);
+    let called = v["uncontrollable_s"].as_f64().unwrap();
+    let (n, b) = (&v["fall"]["nfft"], &v["fall"]["baseline"]);
+    let f = |x: &serde_json::Value, k: &str| x[k].as_f64().unwrap();
+    let released = f(n, "release_s");
+    assert!(called <= released && released <= 0.3, "{n}");
+    // crash_check.cpp: a second of 30° attitude error before its release, if it comes at all.
+    assert!(b["release_s"].as_f64().is_none_or(|t| t >= 1.0), "{b}");
+    assert!(f(n, "altitude_lost_m") < 0.5, "{n}");
+    assert!(f(n, "altitude_lost_m") < f(b, "altitude_lost_m"), "{n} {b}");
+    assert!(f(n, "tilt_deg") < f(b, "tilt_deg"), "{n} {b}");
+    // Under the canopy to the ground.
+    assert!(f(n, "impact_mps") < 7.0, "{n}");
+}
+
+/// `--shadow` on the quad: the bridge still calls the loss uncontrollable, and sends nothing:
+/// the only release is ArduCopter's own crash check, a second or more after the loss.
+#[test]
+fn the_quad_demo_in_shadow_calls_the_loss_and_releases_nothing() {
+    let out_dir =
+        std::env::temp_dir().join(format!("nfft-demo-quad-shadow-{}", std::process::id()));
+    let v = demo_json(
+        &[
+            "--vehicle",
+            "params/quad-x.toml",
+            "--shadow",
+            "--no-baseline",
+        ],
+        &out_dir,
+    );
+    let _ = std::fs::remove_dir_all(&out_dir);
+    assert_eq!(v["shadow"], true);
+    assert!(
+        v["uncontrollable_s"].as_f64().is_some_and(|t| t <= 0.3),
+        "{v}"
+    );
+    let n = &v["fall"]["nfft"];
+    assert!(n["release_s"].as_f64().is_none_or(|t| t >= 1.0), "{n}");
+    assert!(v["realloc_applied_s"].is_null(), "{v}");
+}

@@ -1,7 +1,7 @@
 //! Issue #17 on the embedded vehicle: a quad-X that loses a motor cannot be flown, and the
 //! bridge's pipeline says so once the identification is confirmed (run/uncontrollable.rs), in
-//! time for a parachute: every motor in hover, within 0.3 s of the failure. In nominal
-//! aggressive flight (figure-8s in gusts) it never does. In-process, in simulated time
+//! time for a parachute: every motor in hover, within 0.3 s of the failure. In ten minutes of
+//! nominal aggressive flight (figure-8s in gusts) it never does. In-process, in simulated time
 //! (evaluate::fly), with `[on_uncontrollable] action = "parachute"`.
 
 use nalgebra::Vector3;
@@ -62,7 +62,8 @@ fn every_quad_motor_loss_is_called_uncontrollable_within_0_3_s() {
 fn aggressive_nominal_quad_flight_never_calls_for_the_parachute() {
     let setup = setup("params/quad-x.toml");
     let mut flown_s = 0.0;
-    for seed in 0..4u64 {
+    // Ten minutes, as on SITL (tests/sitl_quad_nominal.rs).
+    for seed in 0..10u64 {
         let spec = FlightSpec {
             seed,
             controller: Controller::Nfft,

@@ -1,5 +1,5 @@
 //! `nfft demo` fails, saying why, when its flight proves nothing: a simulator that fell behind
-//! the speed-up, a bridge that never took part, a vehicle the scenario cannot fly. Its summary
+//! the speed-up, a bridge that never took part, a vehicle that is none of the mixer script's layouts. Its summary
 //! reads as words.
 
 use std::process::Command;
@@ -41,13 +41,22 @@ fn a_speedup_beyond_the_machine_fails_with_the_reason() {
 
 #[test]
 fn a_vehicle_the_scenario_cannot_fly_is_refused_before_flying() {
+    // The quad-X with one rotor's spin reversed: a valid vehicle file, but none of the mixer
+    // script's layouts, so the simulator has no nominal mixer to fly it with.
+    let quad = std::fs::read_to_string("params/quad-x.toml").unwrap();
+    let spin = quad.find("spin = \"ccw\"").unwrap();
+    let odd = format!("{}spin = \"cw\"{}", &quad[..spin], &quad[spin + 12..]);
+    let path = std::env::temp_dir().join(format!("nfft-odd-quad-{}.toml", std::process::id()));
+    std::fs::write(&path, odd).unwrap();
+    let path = path.display().to_string();
     let t0 = std::time::Instant::now();
-    let (ok, _, err) = demo(&["--vehicle", "params/quad-x.toml", "--no-baseline"]);
+    let (ok, _, err) = demo(&["--vehicle", &path, "--no-baseline"]);
+    let _ = std::fs::remove_file(&path);
     assert!(!ok, "{err}");
     assert!(
-        err.contains("params/quad-x.toml")
-            && err.contains("quad X (4 motors)")
-            && err.contains("cannot hover"),
+        err.contains(&path)
+            && err.contains("(4 motors)")
+            && err.contains("none of the mixer script's layouts"),
         "{err}"
     );
     assert!(t0.elapsed().as_secs() < 5, "refused only after flying");

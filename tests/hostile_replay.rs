@@ -183,3 +183,62 @@ fn a_log_of_another_frame_is_refused_unless_forced() {
         "{v}"
     );
 }
+
+/// What the logger's side sent is in a log too: `nfft run --tlog` holds the companion's own
+/// HEARTBEATs (never armed), MAVProxy's the ground station's. Interleaved every half second into
+/// a real SITL flight, they are counted and left out, and the replay is the clean log's: before,
+/// each one read as a disarm and restarted the estimator.
+#[test]
+fn the_companions_and_ground_stations_own_messages_are_not_replayed() {
+    use mavlink::dialects::ardupilotmega::{
+        MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+    };
+    let heartbeat = |system_id: u32, component_id: u8, mavtype: MavType| {
+        let mut frame = Vec::new();
+        let header = mavlink::MavHeader {
+            system_id,
+            component_id,
+            sequence: 0,
+        };
+        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        mavlink::write_versioned_msg(&mut frame, mavlink::MavlinkVersion::V2, header, &msg)
+            .unwrap();
+        frame
+    };
+    let log = Tlog::open(LOG).unwrap();
+    let mut out = Vec::new();
+    let mut next_us = None;
+    let mut injected = 0u64;
+    for r in log.raw_records() {
+        out.extend_from_slice(&r.to_bytes());
+        let due = next_us.get_or_insert(r.time_us + 500_000);
+        if r.time_us >= *due {
+            *due += 500_000;
+            for (s, c, t) in [
+                (1, 191, MavType::MAV_TYPE_ONBOARD_CONTROLLER),
+                (255, 190, MavType::MAV_TYPE_GCS),
+            ] {
+                out.extend_from_slice(&r.time_us.to_be_bytes());
+                out.extend_from_slice(&heartbeat(s, c, t));
+                injected += 1;
+            }
+        }
+    }
+    let path = scratch("companion.tlog");
+    std::fs::write(&path, out).unwrap();
+    let clean = json(Path::new(LOG));
+    let mixed = json(&path);
+    let _ = std::fs::remove_file(&path);
+    assert!(injected > 50, "{injected}");
+    assert_eq!(mixed["other_sources"], injected);
+    assert_eq!(clean["other_sources"], 0);
+    assert_eq!(mixed["events"], clean["events"]);
+    assert_eq!(mixed["failures"], clean["failures"]);
+}

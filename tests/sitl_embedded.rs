@@ -20,6 +20,18 @@ fn octa() -> EmbeddedVehicle {
     .unwrap()
 }
 
+fn quad() -> EmbeddedVehicle {
+    let v = Vehicle::load("params/quad-x.toml").unwrap();
+    EmbeddedVehicle::new(
+        v,
+        SimVehicleConfig::default(),
+        Some(Path::new("lua")),
+        &[Path::new("params/sitl-quad.parm")],
+        Some(0),
+    )
+    .unwrap()
+}
+
 fn run(ev: &mut EmbeddedVehicle, seconds: f64) {
     let n = (seconds / ev.dt_s()).round() as usize;
     for _ in 0..n {
@@ -159,15 +171,7 @@ fn a_mixer_script_over_its_budget_at_load_leaves_a_vehicle_that_boots_but_cannot
 /// quad comes down under the canopy at a few m/s instead of falling.
 #[test]
 fn the_parachute_releases_only_when_enabled_and_high_enough_then_the_quad_descends_under_it() {
-    let v = Vehicle::load("params/quad-x.toml").unwrap();
-    let mut ev = EmbeddedVehicle::new(
-        v,
-        SimVehicleConfig::default(),
-        Some(Path::new("lua")),
-        &[Path::new("params/sitl-quad.parm")],
-        Some(0),
-    )
-    .unwrap();
+    let mut ev = quad();
     run(&mut ev, 1.0);
     ev.arm().unwrap();
     ev.takeoff(20.0).unwrap();
@@ -198,4 +202,40 @@ fn the_parachute_releases_only_when_enabled_and_high_enough_then_the_quad_descen
     assert!(-s.position_ned_m.z > 2.0, "still coming down");
     run(&mut ev, 10.0);
     assert!(-ev.snapshot().position_ned_m.z < 0.5, "landed");
+}
+
+/// ArduCopter's own release on loss of control (crash_check.cpp, fc/parachute_check.rs): the
+/// quad-X that loses a motor at 30 m tumbles, and with CHUTE_ENABLED the crash check releases
+/// once 30° of attitude error has lasted a second while falling; without it, never.
+#[test]
+fn the_crash_check_releases_the_parachute_a_second_into_a_quads_tumble() {
+    let released_after = |chute: bool| -> Option<f64> {
+        let mut ev = quad();
+        run(&mut ev, 1.0);
+        assert!(ev.param_set("CHUTE_ENABLED", if chute { 1.0 } else { 0.0 }));
+        ev.arm().unwrap();
+        ev.takeoff(30.0).unwrap();
+        run(&mut ev, 20.0);
+        assert!(-ev.snapshot().position_ned_m.z > 29.0);
+        let (mut msgs, mut texts) = (Vec::new(), Vec::new());
+        ev.drain(&mut msgs, &mut texts);
+        assert!(ev.param_set("SIM_ENGINE_MUL", 0.0) && ev.param_set("SIM_ENGINE_FAIL", 1.0));
+        let onset = ev.time_us();
+        let n = (4.0 / ev.dt_s()).round() as usize;
+        for _ in 0..n {
+            ev.step();
+            texts.clear();
+            ev.drain(&mut msgs, &mut texts);
+            if texts.iter().any(|(_, t)| t == "Parachute: Released") {
+                assert!(!ev.armed(), "the release disarms");
+                return Some((ev.time_us() - onset) as f64 * 1e-6);
+            }
+        }
+        None
+    };
+    let with = released_after(true);
+    eprintln!("crash-check release {with:?} s after the motor loss");
+    let t = with.expect("no release in 4 s of tumbling");
+    assert!(t > 1.0 && t < 2.0, "released {t:.3} s after the onset");
+    assert_eq!(released_after(false), None);
 }

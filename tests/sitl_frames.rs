@@ -8,7 +8,7 @@
 
 mod sitl_support;
 
-use sitl_support::bridge::Bridge;
+use sitl_support::bridge::{no_rpm_estimator, Bridge};
 use sitl_support::flight::{fly_failure_program_at, FailureRecord, Regime, Vehicle};
 use sitl_support::metrics::Excursion;
 use sitl_support::report::{flight_figures, ms, BridgeResponse};
@@ -32,12 +32,14 @@ struct Flown {
     records: Vec<FailureRecord>,
     excursions: Vec<Excursion>,
     responses: Vec<BridgeResponse>,
+    /// `nfft replay --json` of the bridge's own link log, when it flew.
+    replay: Option<serde_json::Value>,
 }
 
 fn fly(label: &str, plan: &[(u8, Regime)], with_bridge: bool) -> Option<Flown> {
     let v = Vehicle::boot_frame(label, &HEXA_X)?;
     v.wait_scripts();
-    let bridge = with_bridge.then(|| {
+    let mut bridge = with_bridge.then(|| {
         let b = Bridge::start_for(
             &v.sitl,
             "bridge",
@@ -55,11 +57,31 @@ fn fly(label: &str, plan: &[(u8, Regime)], with_bridge: bool) -> Option<Flown> {
     v.gcs.save(&v.sitl.dir);
     let (excursions, responses) =
         flight_figures(&v.gcs, bridge.as_ref(), &records, usize::from(MOTORS));
+    let replay = bridge
+        .as_mut()
+        .map(|b| b.replay(HEXA_X.vehicle, &no_rpm_estimator(&v.sitl.dir)));
     Some(Flown {
         records,
         excursions,
         responses,
+        replay,
     })
+}
+
+/// The replay's identifications confirmed between a failure's onset and its clear: (motor, ms
+/// after the onset's lower bound).
+fn replay_identified(replay: &Option<serde_json::Value>, f: &FailureRecord) -> Vec<(usize, u64)> {
+    let events = replay
+        .as_ref()
+        .and_then(|r| r["events"].as_array().cloned())
+        .unwrap_or_default();
+    events
+        .iter()
+        .filter(|e| e["kind"] == "identified")
+        .filter_map(|e| Some((e["motor"].as_u64()? as usize, e["confirmed_ms"].as_u64()?)))
+        .filter(|&(_, t)| t >= f.onset_ms() && t <= f.clear_ms())
+        .map(|(m, t)| (m, t.saturating_sub(f.onset_ms())))
+        .collect()
 }
 
 /// The stock vehicle, one flight per failure, `STOCK_AT_ONCE` at a time.
@@ -146,6 +168,15 @@ fn every_hexa_single_failure_flown_on_sitl_against_the_stock_vehicle() {
             ratio("tilt deg", e.tilt_deg, b.tilt_deg, 0.8),
             ratio("cross-track m", e.cross_track_m, b.cross_track_m, 0.6),
         ];
+        // `nfft replay` of the bridge's link log finds the same failure in the same time.
+        let replayed = replay_identified(&with.replay, f);
+        checks.push((
+            replayed
+                .iter()
+                .any(|&(m, t)| m == usize::from(f.motor) && t <= 300)
+                && replayed.iter().all(|&(m, _)| m == usize::from(f.motor)),
+            format!("nfft replay identified {replayed:?} (motor, ms after onset)"),
+        ));
         if f.regime == Regime::Forward {
             checks.push((
                 e.speed_mps >= FORWARD_MPS - 1.0,

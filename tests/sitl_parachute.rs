@@ -5,20 +5,19 @@
 //! `[on_uncontrollable] action = "parachute"`, and without it, where ArduCopter's own crash
 //! check releases (crash_check.cpp: 30° of attitude error for 1 s). Asserted: with the bridge
 //! the release comes within 0.3 s of the failure, and before the vehicle has lost the altitude
-//! and tilt it lost without it. Both figures are printed.
+//! and tilt it lost without it. Both figures are printed. `nfft replay` of the bridge's own
+//! link log makes the same call from the log alone.
 
 mod sitl_support;
 
-use sitl_support::bridge::Bridge;
-use sitl_support::flight::Vehicle;
+use sitl_support::bridge::{parachute_estimator, Bridge};
+use sitl_support::flight::{fit_parachute, Vehicle};
 use sitl_support::gcs::{AUTOPILOT, COMPANION};
 use sitl_support::metrics::excursion;
 use sitl_support::sitl::QUAD_X;
 
 const HOVER_M: f64 = 30.0;
 const MOTOR: u8 = 1;
-
-const ESTIMATOR: &str = "[rpm]\nenabled = false\n\n[on_uncontrollable]\naction = \"parachute\"\n";
 
 struct Fall {
     /// Failure (the SIM_ENGINE_FAIL echo's lower bound) to the release text's upper bound, ms.
@@ -28,14 +27,16 @@ struct Fall {
     /// Largest tilt from before the onset to the release, deg.
     tilt_deg: f64,
     bridge_text_ms: Option<u64>,
+    /// `nfft replay` of the bridge's link log: its uncontrollable call (motors, ms after the
+    /// failure) with the action named.
+    replayed: Option<(Vec<u64>, u64, String)>,
 }
 
 fn fly(label: &str, with_bridge: bool) -> Option<Fall> {
     let v = Vehicle::boot_frame(label, &QUAD_X)?;
     v.wait_scripts();
-    let _bridge = with_bridge.then(|| {
-        let est = v.sitl.dir.join("estimator-parachute.toml");
-        std::fs::write(&est, ESTIMATOR).unwrap();
+    let mut bridge = with_bridge.then(|| {
+        let est = parachute_estimator(&v.sitl.dir);
         let b = Bridge::start_for_with(
             &v.sitl,
             "bridge",
@@ -48,18 +49,7 @@ fn fly(label: &str, with_bridge: bool) -> Option<Fall> {
         });
         b
     });
-    for (name, value) in [
-        ("CHUTE_ENABLED", 1.0),
-        ("CHUTE_TYPE", 10.0),
-        ("SERVO9_FUNCTION", 27.0),
-    ] {
-        v.gcs.param_set(name, value);
-    }
-    // The release servo reaches its off position before the simulation watches the pin, else
-    // SITL counts the start-up as a release (ArduPilot's plane autotest does the same).
-    v.gcs.fly_for(2.0);
-    v.gcs.param_set("SIM_PARA_PIN", 9.0);
-    v.gcs.param_set("SIM_PARA_ENABLE", 1.0);
+    fit_parachute(&v.gcs);
     v.gcs.wait_gps(120.0);
     v.gcs.guided();
     v.gcs.arm_when_ready(120.0);
@@ -109,11 +99,29 @@ fn fly(label: &str, with_bridge: bool) -> Option<Fall> {
         .texts_from(COMPANION, "cannot fly it", onset.after_ms)
         .first()
         .map(|x| x.before_ms.unwrap_or(x.after_ms) - onset.after_ms);
+    let replayed = bridge.as_mut().and_then(|b| {
+        let r = b.replay(QUAD_X.vehicle, &parachute_estimator(&v.sitl.dir));
+        let call = r["uncontrollable"].as_array()?.iter().find(|u| {
+            u["time_boot_ms"]
+                .as_u64()
+                .is_some_and(|t| t >= onset.after_ms)
+        })?;
+        Some((
+            call["motors"]
+                .as_array()?
+                .iter()
+                .filter_map(|m| m.as_u64())
+                .collect(),
+            call["time_boot_ms"].as_u64()? - onset.after_ms,
+            call["action"].as_str()?.to_string(),
+        ))
+    });
     Some(Fall {
         release_ms,
         altitude_lost_m: alt_at(onset.after_ms) - lowest,
         tilt_deg: e.abs_tilt_deg,
         bridge_text_ms,
+        replayed,
     })
 }
 
@@ -148,6 +156,14 @@ fn the_bridge_releases_the_parachute_within_0_3_s_of_a_quad_motor_loss() {
         ms(with.release_ms)
     );
     assert!(with.bridge_text_ms.is_some(), "the bridge never said why");
+    eprintln!("nfft replay of the bridge's log: {:?}", with.replayed);
+    assert!(
+        with.replayed
+            .as_ref()
+            .is_some_and(|(m, t, a)| m == &[u64::from(MOTOR)] && *t <= 300 && a == "parachute"),
+        "nfft replay's uncontrollable call: {:?}",
+        with.replayed
+    );
     assert!(
         with.altitude_lost_m < without.altitude_lost_m && with.tilt_deg < without.tilt_deg,
         "nfft lost {:.2} m and tilted {:.0} deg; ArduCopter alone {:.2} m and {:.0} deg",

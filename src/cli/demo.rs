@@ -11,6 +11,7 @@ use tokio::sync::watch;
 
 use super::assets::resolve;
 use super::sim::{build_vehicle, SimArgs};
+use crate::demo::fall::{fall_metrics, FallMetrics};
 use crate::demo::figures::save_demo_pngs;
 use crate::demo::metrics::{attitude_error_deg, flight_metrics, FlightMetrics};
 use crate::demo::scenario::{Scenario, ScenarioConfig, TruthRow};
@@ -22,6 +23,7 @@ use crate::model::script_frame::script_frame_of;
 use crate::model::Vehicle;
 use crate::run::bridge::{run_bridge_logged, BridgeConfig, BridgeReport};
 use crate::run::estimate_log::{self, EstimateLogConfig, EstimateLogRow, EstimateLogger};
+use crate::run::uncontrollable::UncontrollableAction;
 use crate::run::PipelineConfig;
 use crate::sim::WindConfig;
 use crate::sitl::runner::{serve, RunnerConfig, RunnerStats};
@@ -56,6 +58,10 @@ pub struct DemoArgs {
     /// Fly only the flight with the bridge.
     #[arg(long)]
     pub no_baseline: bool,
+    /// Run the bridge as `nfft run --shadow`: it estimates and reports what it would do, and
+    /// sends the vehicle nothing that changes its flight (no mixer, no parachute, no LAND).
+    #[arg(long)]
+    pub shadow: bool,
 }
 
 /// The air the demo flies in: the evaluation's outdoor day (evaluate/paper.rs, a steady
@@ -76,12 +82,20 @@ pub fn apply_phi(cfg: &mut EstimatorConfig, phi: Option<&std::path::Path>) {
     }
 }
 
-/// What the simulator thread hands back: the truth and the failure onset.
-type SimResult = (Vec<TruthRow>, Option<u64>);
+/// What the simulator thread hands back: the truth, the failure onset, and the parachute's
+/// release and the ground contact after it.
+struct SimResult {
+    truth: Vec<TruthRow>,
+    onset_us: Option<u64>,
+    released_us: Option<u64>,
+    landed: Option<(u64, f64)>,
+}
 
 struct Flight {
     truth: Vec<TruthRow>,
     onset_us: Option<u64>,
+    released_us: Option<u64>,
+    landed: Option<(u64, f64)>,
     report: Option<BridgeReport>,
     /// How fast the simulator really ran.
     pace: Pace,
@@ -147,13 +161,12 @@ fn sim_args(args: &DemoArgs, vehicle: &Vehicle) -> SimArgs {
 
 fn fly(
     args: &DemoArgs,
-    vehicle: &Vehicle,
+    (vehicle, scenario_cfg): (&Vehicle, ScenarioConfig),
     with_bridge: bool,
     label: &str,
     quiet: bool,
 ) -> anyhow::Result<Flight> {
-    let scenario_cfg = ScenarioConfig::default();
-    let total_s = 13.0 + scenario_cfg.lap_s() + 1.0;
+    let total_s = scenario_cfg.flight_s();
     let std_socket =
         std::net::UdpSocket::bind("127.0.0.1:0").context("binding a loopback UDP port")?;
     std_socket.set_nonblocking(true)?;
@@ -186,7 +199,12 @@ fn fly(
                 Some(total_s),
             )
             .await;
-            Ok((s.truth, s.onset_us))
+            Ok(SimResult {
+                truth: s.truth,
+                onset_us: s.onset_us,
+                released_us: s.released_us,
+                landed: s.landed,
+            })
         })
     });
 
@@ -195,7 +213,7 @@ fn fly(
         .enable_all()
         .build()?;
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
-    let est = estimator_config(args)?;
+    let est = estimator_config(args, &scenario_cfg)?;
     let (report_tx, report_rx) = watch::channel(BridgeReport::default());
     let motor_count = vehicle.motor_count();
     let (report, estimates) = rt.block_on(async {
@@ -226,7 +244,7 @@ fn fly(
                 estimator: est,
                 pipeline: PipelineConfig::default(),
                 uplink: Default::default(),
-                shadow: false,
+                shadow: args.shadow,
                 requirements,
                 ready_timeout: Some(crate::run::bridge::DEFAULT_READY_TIMEOUT),
             };
@@ -280,7 +298,7 @@ fn fly(
         anyhow::Ok((report, estimates))
     })?;
     let _ = stop_tx.send(true);
-    let (truth, onset_us) = sim_thread
+    let sim = sim_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the simulator thread panicked"))??;
     let st = *stats_rx.borrow();
@@ -292,8 +310,10 @@ fn fly(
         eprintln!();
     }
     Ok(Flight {
-        truth,
-        onset_us,
+        truth: sim.truth,
+        onset_us: sim.onset_us,
+        released_us: sim.released_us,
+        landed: sim.landed,
         report,
         pace,
         reached_s: st.sim_time_s,
@@ -317,6 +337,7 @@ fn judge(args: &DemoArgs, flight: &Flight, label: &str) -> anyhow::Result<()> {
             estimates: r.estimates,
             frames_sent: r.uplink.frames_sent,
             first_estimate_us: flight.estimates.first().map(|e| e.time_us),
+            shadow: args.shadow,
         };
         verdict::bridge_ran(activity, flight.onset_us, args.speedup, flight.pace.wall_s)
             .map_err(|e| anyhow::anyhow!("nfft demo: {e}"))?;
@@ -324,7 +345,7 @@ fn judge(args: &DemoArgs, flight: &Flight, label: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
+fn estimator_config(args: &DemoArgs, scenario: &ScenarioConfig) -> anyhow::Result<EstimatorConfig> {
     let mut cfg = match &args.estimator {
         Some(p) => EstimatorConfig::load(&resolve(p))?,
         None => {
@@ -332,6 +353,9 @@ fn estimator_config(args: &DemoArgs) -> anyhow::Result<EstimatorConfig> {
             // bridge ignores the simulated ESC rpm.
             let mut c = EstimatorConfig::default();
             c.rpm.enabled = false;
+            if scenario.parachute {
+                c.on_uncontrollable.action = UncontrollableAction::Parachute;
+            }
             c
         }
     };
@@ -370,28 +394,31 @@ fn write_truth_csv(path: &std::path::Path, truth: &[TruthRow]) -> anyhow::Result
 }
 
 pub fn main(args: DemoArgs) -> anyhow::Result<()> {
-    let cfg = ScenarioConfig::default();
-    // Table I's peaks are over the failure event; the recovery is reported on its own.
-    let window_s = cfg.failure_duration_s;
     // A bad tuning or weights file is refused here, naming the file, not found out by a bridge
     // that never starts while the vehicle flies on alone.
     let vehicle = Vehicle::load(resolve(&args.vehicle))?;
-    verdict::flyable(&vehicle, &args.vehicle.display().to_string()).map_err(anyhow::Error::msg)?;
+    let cfg = verdict::scenario_for(&vehicle, &args.vehicle.display().to_string())
+        .map_err(anyhow::Error::msg)?;
+    // Table I's peaks are over the failure event; the recovery is reported on its own. A
+    // failure that stays is watched for as long as the paper's lasts.
+    let window_s = cfg
+        .failure_duration_s
+        .min(ScenarioConfig::default().failure_duration_s);
     crate::run::Pipeline::new(
         &vehicle,
-        estimator_config(&args)?,
+        estimator_config(&args, &cfg)?,
         PipelineConfig::default(),
     )
     .context("the demo's estimator")?;
     let wall = Instant::now();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let with = fly(&args, &vehicle, true, "nfft", args.json)?;
+    let with = fly(&args, (&vehicle, cfg), true, "nfft", args.json)?;
     judge(&args, &with, "nfft")?;
     let base = if args.no_baseline {
         None
     } else {
-        let b = fly(&args, &vehicle, false, "baseline", args.json)?;
+        let b = fly(&args, (&vehicle, cfg), false, "baseline", args.json)?;
         judge(&args, &b, "baseline")?;
         Some(b)
     };
@@ -399,7 +426,7 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
     if let Some(b) = &base {
         write_truth_csv(&args.out.join("baseline_truth.csv"), &b.truth)?;
     }
-    let est = estimator_config(&args)?;
+    let est = estimator_config(&args, &cfg)?;
     let pngs = save_demo_pngs(
         &args.out,
         &with.estimates,
@@ -437,8 +464,24 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             .find(|a| !a.nominal && a.time_boot_ms >= t0)
             .map(|a| (a.time_boot_ms - t0) as f64 / 1000.0)
     });
+    let uncontrollable_s = with.onset_us.and_then(|t0| {
+        report
+            .uncontrollable
+            .iter()
+            .find(|u| u.time_us >= t0)
+            .map(|u| (u.time_us - t0) as f64 * 1e-6)
+    });
+    let falls = cfg.parachute.then(|| {
+        let of = |f: &Flight| fall_metrics(&f.truth, f.onset_us, f.released_us, f.landed);
+        (of(&with), base.as_ref().map(of))
+    });
     let out = serde_json::json!({
         "vehicle": args.vehicle.display().to_string(),
+        "scenario": if cfg.parachute { "parachute lap" } else { "lap" },
+        "on_uncontrollable": est.on_uncontrollable.action.name(),
+        "shadow": args.shadow,
+        "uncontrollable_s": uncontrollable_s,
+        "fall": falls.map(|(n, b)| serde_json::json!({"nfft": n, "baseline": b})),
         "frame": script_frame_of(&vehicle).map(|f| f.name),
         "failed_motor": cfg.failed_motor,
         "identified_motor": identified,
@@ -457,12 +500,16 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
         println!("{out}");
     } else {
         let wind = demo_wind(args.calm);
+        let how_long = if cfg.parachute {
+            format!("for good {:.0} m up, parachute fitted,", cfg.altitude_m)
+        } else {
+            format!("for {:.0} s", cfg.failure_duration_s)
+        };
         println!(
-            "NFFT demo: motor {} ({}) of the {} fails for {:.0} s at {:.1} m/s, wind {:.1} m/s + {:.1} m/s gusts{}",
+            "NFFT demo: motor {} ({}) of the {} fails {how_long} at {:.1} m/s, wind {:.1} m/s + {:.1} m/s gusts{}",
             cfg.failed_motor,
             where_on_frame(&vehicle, cfg.failed_motor),
             script_frame_of(&vehicle).map_or("vehicle", |f| f.name),
-            cfg.failure_duration_s,
             cfg.speed_mps,
             wind.steady_ned_mps.norm(),
             wind.turbulence_std_mps,
@@ -475,23 +522,16 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
             "  {}",
             verdict::outcome_words(identified, isolation_s, realloc_s)
         );
-        println!(
-            "  {:<10} {:>10} {:>10} {:>10} {:>14}",
-            "", "roll °", "pitch °", "yaw °", "mean pos err m"
-        );
-        let row = |name: &str, m: &FlightMetrics| {
-            println!(
-                "  {:<10} {:>10.2} {:>10.2} {:>10.2} {:>14.2}",
-                name,
-                m.peak_error_deg.roll,
-                m.peak_error_deg.pitch,
-                m.peak_error_deg.yaw,
-                m.mean_position_error_m
-            )
-        };
-        row("nfft", &m_nfft);
-        if let Some(b) = &m_base {
-            row("baseline", b);
+        if let Some((n, b)) = &falls {
+            let action = est.on_uncontrollable.action.name();
+            let action = if args.shadow {
+                format!("{action}, not sent (--shadow)")
+            } else {
+                action.to_string()
+            };
+            print_falls(uncontrollable_s, &action, n, b.as_ref());
+        } else {
+            print_peaks(&m_nfft, m_base.as_ref());
         }
         println!(
             "  uplink: {} frames, {} applied, {} rejected; wall time {:.1} s; files in {}",
@@ -508,4 +548,58 @@ pub fn main(args: DemoArgs) -> anyhow::Result<()> {
         println!("  plots: {}", names.join(", "));
     }
     Ok(())
+}
+
+fn print_peaks(nfft: &FlightMetrics, base: Option<&FlightMetrics>) {
+    println!(
+        "  {:<10} {:>10} {:>10} {:>10} {:>14}",
+        "", "roll °", "pitch °", "yaw °", "mean pos err m"
+    );
+    let row = |name: &str, m: &FlightMetrics| {
+        println!(
+            "  {:<10} {:>10.2} {:>10.2} {:>10.2} {:>14.2}",
+            name,
+            m.peak_error_deg.roll,
+            m.peak_error_deg.pitch,
+            m.peak_error_deg.yaw,
+            m.mean_position_error_m
+        )
+    };
+    row("nfft", nfft);
+    if let Some(b) = base {
+        row("baseline", b);
+    }
+}
+
+/// The parachute lap: the baseline's release is ArduCopter's own crash check.
+fn print_falls(
+    uncontrollable_s: Option<f64>,
+    action: &str,
+    nfft: &FallMetrics,
+    base: Option<&FallMetrics>,
+) {
+    match uncontrollable_s {
+        Some(t) => println!("  nfft called it uncontrollable {t:.3} s after onset: {action}"),
+        None => println!("  nfft never called it uncontrollable"),
+    }
+    println!(
+        "  {:<10} {:>11} {:>12} {:>8} {:>13}",
+        "", "released s", "alt lost m", "tilt °", "impact m/s"
+    );
+    let or = |v: Option<f64>, none: &str| v.map_or(none.to_string(), |v| format!("{v:.3}"));
+    let row = |name: &str, f: &FallMetrics| {
+        println!(
+            "  {:<10} {:>11} {:>12.2} {:>8.0} {:>13}",
+            name,
+            or(f.release_s, "never"),
+            f.altitude_lost_m,
+            f.tilt_deg,
+            f.impact_mps
+                .map_or("in the air".to_string(), |v| format!("{v:.1}"))
+        )
+    };
+    row("nfft", nfft);
+    if let Some(b) = base {
+        row("ArduCopter", b);
+    }
 }

@@ -75,12 +75,14 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             "events": out.events,
             "records": out.records,
             "undecodable": out.undecodable,
+            "other_sources": out.other_sources,
             "skipped_bytes": out.skipped_bytes,
             "gaps": out.gaps,
             "vehicle_mismatches": out.vehicle_mismatches,
             "mixer_updates": out.mixer_updates,
             "failures": out.failures,
             "ambiguities": out.ambiguities,
+            "uncontrollable": out.uncontrollable,
         });
         println!("{v}");
     } else {
@@ -120,6 +122,14 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
                 f.identified_ms as f64 / 1000.0
             );
         }
+        for u in &out.uncontrollable {
+            println!(
+                "{:>10.3} s  motors {:?} lost: the allocation cannot fly it (on_uncontrollable: {})",
+                u.time_boot_ms as f64 / 1000.0,
+                u.motors,
+                u.action
+            );
+        }
         for a in &out.ambiguities {
             println!(
                 "{:>10.3} s to {:.3} s: ambiguous between motors {:?}",
@@ -129,8 +139,9 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             );
         }
         println!(
-            "read {} records: {} undecodable, {} bytes skipped between records",
-            out.records, out.undecodable, out.skipped_bytes
+            "read {} records: {} undecodable, {} bytes skipped between records, {} from other \
+             sources than the vehicle (companion, ground station) not replayed",
+            out.records, out.undecodable, out.skipped_bytes, out.other_sources
         );
         for g in &out.gaps {
             println!("{}", gap_words(g));

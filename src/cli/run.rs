@@ -120,6 +120,7 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         None => (None, None),
     };
+    let shadow = args.shadow;
     let bridge = tokio::spawn(run_bridge_logged(cfg, log_handle, stop_rx, report_tx));
     // On a terminal one status line rewritten in place; elsewhere (a file, journalctl) no
     // carriage returns: one line per event and a status line every STATUS_EVERY of wall time.
@@ -132,6 +133,7 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
     let mut last_status: Option<Instant> = None;
     let mut status_shown = false;
     let mut seen_events = 0;
+    let mut seen_uncontrollable = 0;
     let mut seen_notes = 0;
     let mut seen_applied = 0;
     // The vehicle starts on its nominal mixer.
@@ -152,14 +154,30 @@ async fn run(args: RunArgs) -> anyhow::Result<()> {
                 status_shown = false;
             }
             eprintln!(
-                "nfft run: {:>9.3} s motor {} {:?} (η̂ {:.2})",
+                "nfft run: {:>9.3} s motor {} {:?} (η̂ {:.2}), confirmed at {:.3} s",
                 e.time_boot_ms as f64 / 1000.0,
                 e.motor,
                 e.kind,
-                e.effectiveness
+                e.effectiveness,
+                e.confirmed_ms as f64 / 1000.0
             );
         }
         seen_events = r.events.len();
+        for u in r.uncontrollable.iter().skip(seen_uncontrollable) {
+            if terminal && status_shown {
+                eprint!("\r\x1b[2K");
+                status_shown = false;
+            }
+            let motors: Vec<String> = u.motor_numbers().iter().map(|m| m.to_string()).collect();
+            eprintln!(
+                "nfft run: {:>9.3} s motor {} lost, cannot fly it: {}{}",
+                u.time_us as f64 * 1e-6,
+                motors.join("+"),
+                u.action.name(),
+                if shadow { " (shadow: not sent)" } else { "" }
+            );
+        }
+        seen_uncontrollable = r.uncontrollable.len();
         // Trim updates re-send the failure table often; the switches are what an operator reads.
         for a in r.applied.iter().skip(seen_applied) {
             if last_nominal.replace(a.nominal) == Some(a.nominal) {

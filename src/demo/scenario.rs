@@ -36,6 +36,8 @@ pub struct ScenarioConfig {
     pub failure_duration_s: f64,
     /// Recording rate of the truth, Hz.
     pub record_hz: f64,
+    /// Fit the parachute (CHUTE_ENABLED 1) before take-off.
+    pub parachute: bool,
 }
 
 impl Default for ScenarioConfig {
@@ -52,11 +54,37 @@ impl Default for ScenarioConfig {
             failure_at_s: 4.0,
             failure_duration_s: 5.0,
             record_hz: 50.0,
+            parachute: false,
         }
     }
 }
 
 impl ScenarioConfig {
+    /// A vehicle that cannot fly on after losing a motor (a quad-X): the same lap 30 m up
+    /// with a parachute fitted, so that a release above CHUTE_ALT_MIN (10 m) has room to open,
+    /// and the front-right motor lost for good.
+    pub fn parachute_lap() -> ScenarioConfig {
+        ScenarioConfig {
+            failed_motor: 1,
+            altitude_m: 30.0,
+            // Longer than the flight: the failure stays.
+            failure_duration_s: 60.0,
+            parachute: true,
+            ..ScenarioConfig::default()
+        }
+    }
+
+    /// From take-off to the lap's start: the climb at ArduCopter's 2.5 m/s (WPNAV_SPEED_UP)
+    /// and time to settle, s of vehicle time.
+    pub fn climb_s(&self) -> f64 {
+        8.0 + self.altitude_m / 2.5
+    }
+
+    /// The whole flight: the pad, the climb, the lap and a second after it.
+    pub fn flight_s(&self) -> f64 {
+        1.0 + self.climb_s() + self.lap_s() + 1.0
+    }
+
     pub fn lap_s(&self) -> f64 {
         self.ramp_s
             + rounded_rectangle_perimeter(self.north_m, self.east_m, self.corner_radius_m)
@@ -132,6 +160,11 @@ pub struct Scenario {
     failure_done: bool,
     pub onset_us: Option<u64>,
     pub cleared_us: Option<u64>,
+    /// The parachute's release and the ground contact after the onset, vehicle µs, with the
+    /// speed at contact.
+    pub released_us: Option<u64>,
+    pub landed: Option<(u64, f64)>,
+    last_speed_mps: f64,
     next_record_us: u64,
     pub truth: Vec<TruthRow>,
 }
@@ -149,6 +182,9 @@ impl Scenario {
             failure_done: false,
             onset_us: None,
             cleared_us: None,
+            released_us: None,
+            landed: None,
+            last_speed_mps: 0.0,
             next_record_us: 0,
             truth: Vec::new(),
         }
@@ -171,6 +207,9 @@ impl Scenario {
         match self.phase {
             // Give the scripts a second to set up the mixer, as a vehicle on the pad would.
             Phase::Ground if self.t_s() >= 1.0 => {
+                if self.cfg.parachute {
+                    self.vehicle.param_set("CHUTE_ENABLED", 1.0);
+                }
                 let ok =
                     self.vehicle.set_mode(CopterMode::Guided).is_ok() && self.vehicle.arm().is_ok();
                 if ok && self.vehicle.takeoff(self.cfg.altitude_m).is_ok() {
@@ -179,7 +218,7 @@ impl Scenario {
             }
             Phase::Climb => {
                 let alt = -self.vehicle.snapshot().position_ned_m.z;
-                if (alt - self.cfg.altitude_m).abs() < 0.3 && self.t_s() >= 12.0 {
+                if (alt - self.cfg.altitude_m).abs() < 0.3 && self.t_s() >= self.cfg.climb_s() {
                     self.vehicle.fly_trajectory(self.trajectory);
                     self.rect_start_us = Some(now);
                     self.phase = Phase::Rectangle;
@@ -209,9 +248,28 @@ impl Scenario {
         }
     }
 
+    /// The release and the ground contact, once the failure has begun.
+    fn watch_fall(&mut self) {
+        if self.onset_us.is_none() {
+            return;
+        }
+        let now = self.vehicle.time_us();
+        if self.released_us.is_none() && self.vehicle.parachute_released() {
+            self.released_us = Some(now);
+        }
+        let sim = self.vehicle.sim().sim();
+        if self.landed.is_none() {
+            if sim.on_ground() {
+                self.landed = Some((now, self.last_speed_mps));
+            } else {
+                self.last_speed_mps = sim.truth().state.velocity_ned_mps.norm();
+            }
+        }
+    }
+
     fn record(&mut self) {
         let now = self.vehicle.time_us();
-        if now < self.next_record_us || !self.vehicle.armed() {
+        if now < self.next_record_us || !self.vehicle.in_air() {
             return;
         }
         self.next_record_us = now + (1e6 / self.cfg.record_hz) as u64;
@@ -283,6 +341,7 @@ impl SimulatedAutopilot for Scenario {
     fn step(&mut self) {
         self.advance_script();
         self.vehicle.step();
+        self.watch_fall();
         self.record();
     }
     fn time_us(&self) -> u64 {

@@ -2,29 +2,26 @@
 //! and fails, saying why, when the simulator fell behind its speed-up or the bridge never took
 //! part, rather than print a table in which "nfft" is the baseline flown twice.
 
+use super::scenario::ScenarioConfig;
 use crate::model::script_frame::script_frame_of;
 use crate::model::Vehicle;
 
-/// The script layout (NFFT_FRAME) of a quad-X: it cannot hover on three rotors, so the demo's
-/// lap with a motor failed is not a flight it can show.
+/// The script layout (NFFT_FRAME) of a quad-X: it cannot hover on three rotors, so its demo is
+/// the parachute lap.
 const QUAD_X_FRAME_INDEX: u8 = 2;
 
-/// Refuses a vehicle file the demo's scenario does not fly: one that is none of the mixer
-/// script's layouts (the simulator could not install its nominal mixer), or a quad-X.
-pub fn flyable(vehicle: &Vehicle, path: &str) -> Result<(), String> {
-    let n = vehicle.motor_count();
+/// The demo's flight for a vehicle file: the paper's lap for a frame that flies on after a
+/// motor loss, the parachute lap for a quad-X; refused for a vehicle that is none of the
+/// mixer script's layouts (the simulator could not install its nominal mixer).
+pub fn scenario_for(vehicle: &Vehicle, path: &str) -> Result<ScenarioConfig, String> {
     match script_frame_of(vehicle) {
-        Some(f) if f.index != QUAD_X_FRAME_INDEX => Ok(()),
-        Some(f) => Err(format!(
-            "{path}: the demo fails a motor on its lap, and a {} ({n} motors) cannot hover on \
-             the three left (docs/allocation.md); fly the octocopter or the hexa-X, or the quad \
-             with `nfft sim --vehicle {path}` and `nfft run --vehicle {path}`",
-            f.name
-        )),
+        Some(f) if f.index == QUAD_X_FRAME_INDEX => Ok(ScenarioConfig::parachute_lap()),
+        Some(_) => Ok(ScenarioConfig::default()),
         None => Err(format!(
-            "{path}: this vehicle ({n} motors) is none of the mixer script's layouts (NFFT_FRAME: \
+            "{path}: this vehicle ({} motors) is none of the mixer script's layouts (NFFT_FRAME: \
              octa plus, octa X, quad X, hexa X, with ArduPilot's motor order and spins), so the \
-             simulator cannot install its nominal mixer"
+             simulator cannot install its nominal mixer",
+            vehicle.motor_count()
         )),
     }
 }
@@ -86,10 +83,12 @@ pub struct BridgeActivity {
     pub frames_sent: u64,
     /// Vehicle time of its first estimate, µs.
     pub first_estimate_us: Option<u64>,
+    /// `--shadow`: it was to send the vehicle's script nothing.
+    pub shadow: bool,
 }
 
-/// Fails when the bridge took no part in the failure: it never estimated, never sent a frame,
-/// or started only after the motor had failed.
+/// Fails when the bridge took no part in the failure: it never estimated, never sent a frame
+/// (in shadow: sent one), or started only after the motor had failed.
 pub fn bridge_ran(
     b: BridgeActivity,
     onset_us: Option<u64>,
@@ -100,7 +99,13 @@ pub fn bridge_ran(
         "at --speedup {speedup} the flight took {wall_s:.1} s of wall time, which may be less \
          than the bridge needs to connect and read the vehicle's parameters; try a lower --speedup"
     );
-    if b.estimates == 0 || b.frames_sent == 0 {
+    if b.shadow && b.frames_sent > 0 {
+        return Err(format!(
+            "the bridge in shadow sent {} frames to the vehicle's script",
+            b.frames_sent
+        ));
+    }
+    if b.estimates == 0 || (b.frames_sent == 0 && !b.shadow) {
         return Err(format!(
             "the bridge never ran during the flight ({} estimates, {} frames sent to the \
              vehicle's script): {hint}",
@@ -173,6 +178,7 @@ mod tests {
             estimates: 10,
             frames_sent: 5,
             first_estimate_us: Some(30_000_000),
+            shadow: false,
         };
         assert!(bridge_ran(late, Some(20_000_000), 40.0, 1.2)
             .unwrap_err()
@@ -182,6 +188,19 @@ mod tests {
             ..late
         };
         assert!(bridge_ran(fine, Some(20_000_000), 8.0, 6.0).is_ok());
+        let quiet = BridgeActivity {
+            frames_sent: 0,
+            shadow: true,
+            ..fine
+        };
+        assert!(bridge_ran(quiet, Some(20_000_000), 8.0, 6.0).is_ok());
+        let loud = BridgeActivity {
+            shadow: true,
+            ..fine
+        };
+        assert!(bridge_ran(loud, Some(20_000_000), 8.0, 6.0)
+            .unwrap_err()
+            .contains("in shadow sent 5 frames"));
     }
 
     #[test]

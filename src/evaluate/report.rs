@@ -380,7 +380,7 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
         f5.push_str(&String::from_utf8_lossy(&buf));
         write(dir, &format!("fig5_nfft_{}.csv", r.set.key()), &f5)?;
     }
-    let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,first_false_motor,first_false_s,flown_s\n");
+    let mut mc = String::from("speed_mps,wind_seed,motor,kind,isolation_s,false_identifications,first_false_motor,first_false_s,flown_s,uncontrollable_s\n");
     for o in &ev.campaign {
         let (motor, kind) = o
             .run
@@ -392,9 +392,12 @@ pub fn write_csv(ev: &Evaluation, dir: &Path) -> Result<(), EvaluateError> {
             .map_or((String::new(), String::new()), |(m, t)| {
                 (m.to_string(), format!("{t:.3}"))
             });
+        let unc = o
+            .uncontrollable_s
+            .map_or(String::new(), |t| format!("{t:.4}"));
         let _ = writeln!(
             mc,
-            "{},{},{motor},{kind},{iso},{},{fm},{ft},{:.1}",
+            "{},{},{motor},{kind},{iso},{},{fm},{ft},{:.1},{unc}",
             o.run.speed_mps, o.run.wind_seed, o.false_identifications, o.flown_s
         );
     }

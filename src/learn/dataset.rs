@@ -190,10 +190,15 @@ pub fn load(
             let log = Tlog::open(path)?;
             let mut ingest = TelemetryIngest::new(StreamMonitor::new(&ALL_STREAMS, 0, 1_000_000));
             let mut c = Collector::new(vehicle, opts)?;
+            // The vehicle's telemetry only: a companion's HEARTBEAT would read as a disarm.
+            let vehicle_source = log.vehicle_source();
             for rec in log.raw_records() {
-                let Some((_, message)) = rec.decode() else {
+                let Some((header, message)) = rec.decode() else {
                     continue;
                 };
+                if vehicle_source.is_some_and(|v| v != (header.system_id, header.component_id)) {
+                    continue;
+                }
                 if let Some(sample) = ingest.step(rec.time_us, &message) {
                     c.push(&sample);
                 }

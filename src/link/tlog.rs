@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage};
 use mavlink::{MavHeader, MavlinkReader};
 
 const V1_MAGIC: u8 = 0xFE;
@@ -112,6 +112,21 @@ impl Tlog {
             resync_bytes: 0,
             last_time_us: None,
         }
+    }
+
+    /// (system, component) of the log's first HEARTBEAT from a real autopilot: the vehicle.
+    /// A log also holds what the logger's side sent (`nfft run --tlog`: the companion's own
+    /// HEARTBEATs, never armed; MAVProxy: the ground station's), which is not the vehicle's
+    /// telemetry.
+    pub fn vehicle_source(&self) -> Option<(u32, u8)> {
+        self.raw_records().find_map(|rec| match rec.decode()? {
+            (h, MavMessage::HEARTBEAT(hb))
+                if hb.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID =>
+            {
+                Some((h.system_id, h.component_id))
+            }
+            _ => None,
+        })
     }
 
     /// Every record that decodes, in file order, with what had to be skipped.

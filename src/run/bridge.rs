@@ -106,6 +106,8 @@ pub struct Ready {
 pub struct BridgeReport {
     pub events: Vec<IdentificationEvent>,
     pub isolations: Vec<Isolation>,
+    /// Confirmed failures the allocation could not fly, each with the action taken.
+    pub uncontrollable: Vec<Uncontrollable>,
     pub applied: Vec<AppliedMixer>,
     pub latest: Option<Estimate>,
     pub estimates: u64,
@@ -302,6 +304,7 @@ fn build_report(
     BridgeReport {
         events: e.events.clone(),
         isolations: e.isolations.clone(),
+        uncontrollable: e.uncontrollable.clone(),
         applied: u.applied.clone(),
         latest: e.latest,
         estimates: e.estimates,
@@ -597,9 +600,10 @@ struct EstimatorReport {
 /// Takes the configured action on a confirmed uncontrollable failure (the command first, it is
 /// what saves the vehicle), and says so.
 async fn act_on_uncontrollable(link: &LinkHandle, act_on: Option<(u8, u8)>, u: &Uncontrollable) {
-    let motors = (0..16)
-        .filter(|i| u.motors & (1 << i) != 0)
-        .map(|i| (i + 1).to_string())
+    let motors = u
+        .motor_numbers()
+        .iter()
+        .map(|m| m.to_string())
         .collect::<Vec<_>>()
         .join("+");
     let (text, command) = match (u.action, act_on) {

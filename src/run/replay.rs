@@ -24,6 +24,7 @@ use crate::telemetry::{MotorPwmRange, SampleLimits, StreamMonitor, TelemetryInge
 use super::estimate_log::{EstimateLogRow, RowRecorder};
 use super::events::IdentificationEvent;
 use super::pipeline::{Pipeline, PipelineConfig, PipelineError};
+use super::uncontrollable::UncontrollableCall;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -101,6 +102,9 @@ pub struct ReplayOutcome {
     pub motor_count: usize,
     pub records: u64,
     pub undecodable: u64,
+    /// Records from other sources than the vehicle (its first real autopilot's HEARTBEAT):
+    /// the companion's or a ground station's own messages, not replayed.
+    pub other_sources: u64,
     /// Bytes thrown away between records (damage, a truncated tail).
     pub skipped_bytes: u64,
     pub gaps: Vec<ClockGap>,
@@ -115,6 +119,9 @@ pub struct ReplayOutcome {
     pub failures: Vec<summary::FailureSummary>,
     /// The stretches in which the estimate was ambiguous, with their candidate motors.
     pub ambiguities: Vec<summary::AmbiguitySummary>,
+    /// Confirmed failures the allocation refused (run/uncontrollable.rs), with the action the
+    /// estimator configuration names: what `nfft run` would have done.
+    pub uncontrollable: Vec<UncontrollableCall>,
 }
 
 /// Replays `tlog` through the pipeline for `vehicle`, refusing a log whose parameters
@@ -138,6 +145,8 @@ struct Survey {
     good_bytes: u64,
     frames: u64,
     params: BTreeMap<String, f32>,
+    /// (system, component) of the first HEARTBEAT from a real autopilot: the vehicle.
+    vehicle: Option<(u32, u8)>,
 }
 
 fn survey(log: &Tlog) -> Survey {
@@ -145,17 +154,28 @@ fn survey(log: &Tlog) -> Survey {
         good_bytes: 0,
         frames: 0,
         params: BTreeMap::new(),
+        vehicle: None,
     };
     for rec in log.raw_records() {
-        let Some((_, message)) = rec.decode() else {
+        if rec.decode().is_none() {
             continue;
-        };
+        }
         s.frames += 1;
         s.good_bytes += rec.to_bytes().len() as u64;
-        if let MavMessage::PARAM_VALUE(p) = &message {
-            if let Ok(name) = p.param_id.to_str() {
-                s.params.insert(name.to_string(), p.param_value);
-            }
+    }
+    s.vehicle = log.vehicle_source();
+    // The vehicle's parameters only: a companion or ground station may log its own.
+    for rec in log.raw_records() {
+        let Some((header, MavMessage::PARAM_VALUE(p))) = rec.decode() else {
+            continue;
+        };
+        if s.vehicle
+            .is_some_and(|v| v != (header.system_id, header.component_id))
+        {
+            continue;
+        }
+        if let Ok(name) = p.param_id.to_str() {
+            s.params.insert(name.to_string(), p.param_value);
         }
     }
     s
@@ -218,10 +238,20 @@ pub fn replay_with(
             out.gaps.push(gap);
         }
         last_host_us = Some(rec.time_us);
-        let Some((_, message)) = rec.decode() else {
+        let Some((header, message)) = rec.decode() else {
             out.undecodable += 1;
             continue;
         };
+        // What the companion or a ground station sent is in the log too (`nfft run --tlog`,
+        // MAVProxy): the bridge estimates from the vehicle's messages alone, and a companion's
+        // HEARTBEAT (never armed) would read as a disarm and restart the estimator.
+        if found
+            .vehicle
+            .is_some_and(|v| v != (header.system_id, header.component_id))
+        {
+            out.other_sources += 1;
+            continue;
+        }
         let Some(sample) = ingest.step(rec.time_us, &message) else {
             continue;
         };
@@ -267,6 +297,9 @@ pub fn replay_with(
         let allocation_us = alloc_started.elapsed().as_secs_f64() * 1e6;
         if command.is_some() {
             out.mixer_updates += 1;
+        }
+        if let Some(u) = armed.then(|| pipeline.uncontrollable(&e)).flatten() {
+            out.uncontrollable.push(UncontrollableCall::from(&u));
         }
         out.log.push(recorder.row(
             &e,

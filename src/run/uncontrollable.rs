@@ -46,6 +46,35 @@ pub struct Uncontrollable {
     pub time_us: u64,
 }
 
+impl Uncontrollable {
+    /// The motors, numbered from 1.
+    pub fn motor_numbers(&self) -> Vec<usize> {
+        (0..16)
+            .filter(|i| self.motors & (1 << i) != 0)
+            .map(|i| i + 1)
+            .collect()
+    }
+}
+
+/// An uncontrollable call as `nfft replay --json` reports it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct UncontrollableCall {
+    pub time_boot_ms: u64,
+    pub motors: Vec<usize>,
+    /// What the bridge would have done: "none", "land" or "parachute".
+    pub action: &'static str,
+}
+
+impl From<&Uncontrollable> for UncontrollableCall {
+    fn from(u: &Uncontrollable) -> Self {
+        UncontrollableCall {
+            time_boot_ms: u.time_us / 1000,
+            motors: u.motor_numbers(),
+            action: u.action.name(),
+        }
+    }
+}
+
 /// Confirms an uncontrollable failure from the pipeline's state, estimate by estimate.
 #[derive(Clone, Debug)]
 pub struct UncontrollableWatch {

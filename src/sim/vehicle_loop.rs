@@ -390,15 +390,18 @@ impl SimVehicle {
         }
     }
 
-    /// A parachute release: the motors stop, as AP_Parachute stops them, and the canopy's
-    /// drag (`drag_area_m2`, Cd·A) joins the body's.
-    pub fn release_parachute(&mut self, drag_area_m2: f64) {
+    /// Every motor stopped at once, as AP_Parachute's release disarms them.
+    pub fn stop_motors(&mut self) {
         let t = self.sim.time_s();
         for motor in 1..=self.vehicle.motor_count() {
             self.sim
                 .failures_mut()
                 .push(super::failure::FailureEvent::complete(motor as u8, t, None));
         }
+    }
+
+    /// The canopy open: its drag (`drag_area_m2`, Cd·A) joins the body's.
+    pub fn open_canopy(&mut self, drag_area_m2: f64) {
         self.sim.deploy_parachute(drag_area_m2);
     }
 

@@ -18,6 +18,7 @@ use super::runner::SimulatedAutopilot;
 use crate::model::{FactorTable, Vehicle};
 use crate::scripting::{HostError, ScriptHost};
 use crate::sim::failure::{FailureEvent, FailureKind};
+use crate::sim::fc::parachute_check::{ParachuteCheck, ParachuteCheckInput};
 use crate::sim::fc::GuidedCommand;
 use crate::sim::{SimVehicle, SimVehicleConfig};
 
@@ -44,6 +45,10 @@ pub struct EmbeddedVehicle {
     armed: bool,
     /// A released parachute: disarmed, but falling under the canopy until it lands.
     parachute: bool,
+    /// When the released canopy opens (AP_Parachute moves its servo CHUTE_DELAY_MS after the
+    /// release), vehicle ms.
+    canopy_due_ms: Option<u64>,
+    parachute_check: ParachuteCheck,
     mode: CopterMode,
     /// Simulated time spent disarmed, while the physics is frozen on the ground.
     idle_us: u64,
@@ -103,6 +108,8 @@ impl EmbeddedVehicle {
             texts: Vec::new(),
             landing: false,
             parachute: false,
+            canopy_due_ms: None,
+            parachute_check: ParachuteCheck::default(),
         };
         if let Some(dir) = scripts_dir {
             ev.host.load_dir(dir)?;
@@ -141,9 +148,46 @@ impl EmbeddedVehicle {
         self.sim.time_us() + self.idle_us
     }
 
+    /// Whether a parachute has been released (by command or by the crash check).
+    pub fn parachute_released(&self) -> bool {
+        self.parachute
+    }
+
     /// The physics runs while armed, and after a parachute release until the ground.
-    fn in_air(&self) -> bool {
+    pub fn in_air(&self) -> bool {
         self.armed || (self.parachute && !self.sim.sim().on_ground())
+    }
+
+    /// Copter::parachute_release: announced, motors disarmed now, the canopy after
+    /// CHUTE_DELAY_MS.
+    fn parachute_release(&mut self) {
+        self.texts
+            .push((MavSeverity::MAV_SEVERITY_INFO, "Parachute: Released".into()));
+        self.sim.stop_motors();
+        self.armed = false;
+        self.parachute = true;
+        let delay = self
+            .param("CHUTE_DELAY_MS")
+            .unwrap_or(500.0)
+            .clamp(0.0, 5000.0);
+        self.canopy_due_ms = Some(self.now_ms() + delay as u64);
+    }
+
+    /// ArduCopter's own release on loss of control, each loop (fc/parachute_check.rs).
+    fn check_parachute(&mut self) {
+        let t = self.sim.telemetry();
+        let input = ParachuteCheckInput {
+            enabled: self.param("CHUTE_ENABLED").unwrap_or(0.0) == 1.0,
+            armed: self.armed,
+            acro_or_flip: false,
+            landed: self.sim.sim().on_ground(),
+            altitude_m: -t.position_ned_m.z,
+            alt_min_m: f64::from(self.param("CHUTE_ALT_MIN").unwrap_or(10.0)),
+            att_error_rad: self.sim.fc().attitude.att_error_angle_rad(),
+        };
+        if self.parachute_check.update(&input, 1.0 / self.sim.dt_s()) {
+            self.parachute_release();
+        }
     }
 
     fn param(&self, name: &str) -> Option<f32> {
@@ -285,6 +329,7 @@ fn default_params(v: &Vehicle) -> Vec<(String, f32)> {
         // AP_Parachute's defaults: off, and no release below 10 m.
         ("CHUTE_ENABLED".into(), 0.0),
         ("CHUTE_ALT_MIN".into(), 10.0),
+        ("CHUTE_DELAY_MS".into(), 500.0),
         ("SIM_ENGINE_MUL".into(), 0.0),
         ("SIM_VIB_MOT_MAX".into(), 250.0),
         ("MAV_SYSID".into(), 1.0),
@@ -356,11 +401,7 @@ impl Autopilot for EmbeddedVehicle {
         if alt_min != 0.0 && height_m < alt_min {
             return Err("Parachute: Too low".into());
         }
-        self.sim.release_parachute(PARACHUTE_DRAG_AREA_M2);
-        self.armed = false;
-        self.parachute = true;
-        self.texts
-            .push((MavSeverity::MAV_SEVERITY_INFO, "Parachute: Released".into()));
+        self.parachute_release();
         Ok(())
     }
 
@@ -519,6 +560,13 @@ impl SimulatedAutopilot for EmbeddedVehicle {
     fn step(&mut self) {
         if self.in_air() {
             self.sim.step();
+            if self.armed {
+                self.check_parachute();
+            }
+            if self.canopy_due_ms.is_some_and(|t| self.now_ms() >= t) {
+                self.canopy_due_ms = None;
+                self.sim.open_canopy(PARACHUTE_DRAG_AREA_M2);
+            }
             if self.landing && self.sim.telemetry().position_ned_m.z > -TOUCHDOWN_ALT_M {
                 let _ = self.disarm();
                 self.texts

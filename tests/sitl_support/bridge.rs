@@ -32,6 +32,17 @@ pub fn no_rpm_estimator(dir: &Path) -> PathBuf {
     p
 }
 
+/// As [`no_rpm_estimator`], with `[on_uncontrollable] action = "parachute"`.
+pub fn parachute_estimator(dir: &Path) -> PathBuf {
+    let p = dir.join("estimator-parachute.toml");
+    std::fs::write(
+        &p,
+        "[rpm]\nenabled = false\n\n[on_uncontrollable]\naction = \"parachute\"\n",
+    )
+    .unwrap();
+    p
+}
+
 impl Bridge {
     pub fn start(sitl: &Sitl, name: &str) -> Bridge {
         Bridge::start_on(sitl, name, &sitl.companion_connect())
@@ -143,6 +154,47 @@ impl Bridge {
         self.child
             .as_mut()
             .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+
+    /// SIGTERM, as a service manager stops it, and waits up to 10 s for the exit (its logs
+    /// flushed); SIGKILL after that.
+    pub fn stop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            // SAFETY: a signal to the child we spawned and have not yet reaped.
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+            while std::time::Instant::now() < deadline {
+                if c.try_wait().ok().flatten().is_some() {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+        }
+        self.kill();
+    }
+
+    /// `nfft replay --json` of the link log this bridge wrote, stopped first so the log is
+    /// whole: the same vehicle file and estimator configuration, rpm ignored as it flew.
+    pub fn replay(&mut self, vehicle: &str, estimator: &Path) -> serde_json::Value {
+        self.stop();
+        let out = nfft_command(&[
+            "replay",
+            "--json",
+            "--no-rpm",
+            "--tlog",
+            &self.tlog.display().to_string(),
+            "--vehicle",
+            vehicle,
+            "--estimator",
+            &estimator.display().to_string(),
+        ]);
+        assert!(
+            out.status.success(),
+            "nfft replay {}: {}",
+            self.tlog.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).expect("nfft replay --json printed no JSON")
     }
 
     /// SIGKILL: no shutdown path runs, the vehicle is on its own.

@@ -233,6 +233,23 @@ pub fn fly_failure_program_at(
 }
 
 /// A straight leg at steady speed: (from_ms, to_ms, commanded speed m/s).
+/// A parachute as ArduPilot's own autotest fits one: CHUTE_ENABLED 1, CHUTE_TYPE 10 (a servo)
+/// on SERVO9, then SITL's parachute model watching pin 9.
+pub fn fit_parachute(gcs: &Gcs) {
+    for (name, value) in [
+        ("CHUTE_ENABLED", 1.0),
+        ("CHUTE_TYPE", 10.0),
+        ("SERVO9_FUNCTION", 27.0),
+    ] {
+        gcs.param_set(name, value);
+    }
+    // The release servo reaches its off position before the simulation watches the pin, else
+    // SITL counts the start-up as a release (ArduPilot's plane autotest does the same).
+    gcs.fly_for(2.0);
+    gcs.param_set("SIM_PARA_PIN", 9.0);
+    gcs.param_set("SIM_PARA_ENABLE", 1.0);
+}
+
 pub type Leg = (u64, u64, f64);
 
 /// Flies from `at` along `dir` (unit, horizontal) for `dist_m` at `speed` with the nose along

@@ -6,6 +6,7 @@ pub mod attitude;
 pub mod filters;
 pub mod mixer;
 pub mod offsets;
+pub mod parachute_check;
 pub mod params;
 pub mod pid;
 pub mod position;
