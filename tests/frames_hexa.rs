@@ -112,3 +112,73 @@ fn every_hexa_single_failure_is_flown_better_than_the_stock_mixer() {
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// A double failure the allocation refuses is the other failure that cannot be flown: the
+/// hexa-X loses every pair of motors in hover, with `[on_uncontrollable] action = "parachute"`.
+/// Two neighbours (60° apart) leave no hover the allocation accepts, and must be called within
+/// 0.3 s, naming exactly that pair; a pair 120° or 180° apart leaves a flyable vehicle, is
+/// never called, and is flown (altitude within 1.5 m).
+#[test]
+fn hexa_double_failures_the_allocation_refuses_are_called_uncontrollable() {
+    let vehicle = Vehicle::load("params/hexa-x.toml").unwrap();
+    let bearing_deg: Vec<f64> = {
+        let mut r = vehicle.rotors().to_vec();
+        r.sort_by_key(|r| r.motor);
+        r.iter()
+            .map(|r| r.position_m.y.atan2(r.position_m.x).to_degrees())
+            .collect()
+    };
+    let mut est = EstimatorConfig::load(std::path::Path::new("params/estimator.toml")).unwrap();
+    est.on_uncontrollable.action = nfft::run::uncontrollable::UncontrollableAction::Parachute;
+    let setup = EvalSetup::new(vehicle, est);
+    let mut problems = Vec::new();
+    println!("| pair | apart ° | called s | motors called | altitude m |");
+    println!("|---|---|---|---|---|");
+    for a in 1..=6u8 {
+        for b in a + 1..=6u8 {
+            let spec = FlightSpec {
+                seed: u64::from(a) * 10 + u64::from(b),
+                controller: Controller::Nfft,
+                route: Route::Hover,
+                settle_s: 5.0,
+                route_s: FAIL_AT_S + 3.0,
+                failures: vec![
+                    FailureEvent::complete(a, FAIL_AT_S, None),
+                    FailureEvent::complete(b, FAIL_AT_S, None),
+                ],
+                wind: WindConfig::default(),
+                rpm: false,
+            };
+            let r = fly(&setup, &spec).unwrap();
+            let onset = r.at_us(FAIL_AT_S);
+            let pair = (1u16 << (a - 1)) | (1u16 << (b - 1));
+            let call = r.uncontrollable.first();
+            let called_s = call.map(|u| u.time_us.saturating_sub(onset) as f64 * 1e-6);
+            let d = (bearing_deg[usize::from(a - 1)] - bearing_deg[usize::from(b - 1)]).abs();
+            let apart = d.min(360.0 - d).round();
+            let alt = Excursion::of(&r.truth, onset, 3.0)
+                .unwrap()
+                .peak_altitude_error_m;
+            println!(
+                "| {a}+{b} | {apart:.0} | {} | {:?} | {alt:.2} |",
+                called_s.map_or("–".into(), |t| format!("{t:.3}")),
+                call.map(|u| u.motor_numbers())
+            );
+            if let Some(u) = call {
+                if u.motors != pair {
+                    problems.push(format!("{a}+{b}: called {:?}", u.motor_numbers()));
+                }
+            }
+            if apart < 90.0 {
+                if !called_s.is_some_and(|t| t <= 0.3) {
+                    problems.push(format!("{a}+{b} (neighbours): called {called_s:?}"));
+                }
+            } else if call.is_some() || alt > 1.5 {
+                problems.push(format!(
+                    "{a}+{b} ({apart:.0}° apart): called {called_s:?}, altitude {alt:.2} m"
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{problems:#?}");
+}
