@@ -6,7 +6,9 @@
 //! - quad-X with CHUTE_ENABLED, motor 1, `[on_uncontrollable] action = "parachute"`: the
 //!   autopilot's "Parachute: Released" within 0.3 s of the onset, and the bridge's call;
 //! - the same quad with `nfft run --shadow`: the call is made and nothing is sent, so no
-//!   release comes before ArduCopter's own crash check (a second of tumbling).
+//!   release comes before ArduCopter's own crash check (a second of tumbling);
+//! - the quad with `action = "land"`: called within 0.3 s, and the autopilot's next HEARTBEAT
+//!   (1 Hz) says LAND.
 
 mod pymavlink_support;
 
@@ -176,6 +178,7 @@ fn bridge_identified(r: &Run) -> Vec<(u8, i64)> {
 }
 
 const NO_RPM: &str = "[rpm]\nenabled = false\n";
+const LAND: &str = "[rpm]\nenabled = false\n\n[on_uncontrollable]\naction = \"land\"\n";
 const PARACHUTE: &str = "[rpm]\nenabled = false\n\n[on_uncontrollable]\naction = \"parachute\"\n";
 
 #[test]
@@ -277,4 +280,46 @@ fn the_quad_x_in_shadow_is_called_and_nothing_is_sent() {
         "{}",
         r.bridge
     );
+}
+
+#[test]
+fn the_quad_x_is_called_and_switched_to_land_through_nfft_sim_and_nfft_run() {
+    let Some(r) = fly(
+        3,
+        ("params/quad-x.toml", "params/sitl-quad.parm"),
+        (1, 30.0),
+        LAND,
+        &[],
+    ) else {
+        return;
+    };
+    eprintln!("{}\n{}", r.gcs, r.bridge);
+    const COPTER_LAND: u64 = 9;
+    let onset = r.gcs["onset_ms"].as_i64().unwrap();
+    // The call, on the vehicle's clock, as `nfft run` prints it; the command goes with it.
+    let called = r.bridge.split("nfft run:").find_map(|l| {
+        let (t, rest) = l.trim_start().split_once(" s motor ")?;
+        if !rest.contains("cannot fly it: land") {
+            return None;
+        }
+        Some((t.trim().parse::<f64>().ok()? * 1000.0).round() as i64 - onset)
+    });
+    // ArduCopter's HEARTBEAT, 1 Hz, is where a ground station sees the mode.
+    let land = r.gcs["modes"].as_array().unwrap().iter().find_map(|m| {
+        let at = m[0].as_i64()?;
+        (m[1].as_u64()? == COPTER_LAND && at >= onset).then_some(at - onset)
+    });
+    eprintln!(
+        "quad-X: called {called:?} ms, LAND in the next HEARTBEAT {land:?} ms after the onset"
+    );
+    assert!(
+        called.is_some_and(|t| (0..=300).contains(&t)),
+        "{}",
+        r.bridge
+    );
+    assert!(
+        land.is_some_and(|t| t <= called.unwrap_or(0) + 1100),
+        "LAND {land:?} ms after the onset"
+    );
+    assert!(text_after(&r, "Parachute").is_none(), "{}", r.gcs);
 }

@@ -1,7 +1,8 @@
 """A pymavlink ground station that flies one motor failure on `nfft sim` (or SITL): optionally
 fits the parachute (CHUTE_ENABLED 1), takes off in GUIDED to ALT, hovers, kills MOTOR by
-SIM_ENGINE_FAIL, and records for SECONDS what follows. Prints one JSON report, in vehicle time
-(the last ATTITUDE's time_boot_ms before each message).
+SIM_ENGINE_FAIL, and records for SECONDS what follows (texts, altitude, the autopilot's mode
+changes). Prints one JSON report, in vehicle time (the last ATTITUDE's time_boot_ms before each
+message).
 
 usage: frame_gcs.py HOST:PORT ALT MOTOR SECONDS [--chute] [--wait-text TEXT]
 """
@@ -15,7 +16,7 @@ addr, alt, motor, seconds = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), f
 chute = "--chute" in sys.argv
 wait_text = sys.argv[sys.argv.index("--wait-text") + 1] if "--wait-text" in sys.argv else None
 m = mavutil.mavlink_connection(f"udpout:{addr}", source_system=255, source_component=190)
-report = {"texts": [], "altitude": []}
+report = {"texts": [], "altitude": [], "modes": []}
 now_ms = 0
 
 
@@ -32,6 +33,9 @@ def pump(timeout=0.5):
         report["texts"].append([now_ms, msg.get_srcComponent(), msg.text])
     elif t == "LOCAL_POSITION_NED":
         report["altitude"].append([now_ms, -msg.z])
+    elif t == "HEARTBEAT" and msg.get_srcComponent() == 1:
+        if not report["modes"] or report["modes"][-1][1] != msg.custom_mode:
+            report["modes"].append([now_ms, msg.custom_mode])
     return msg
 
 
