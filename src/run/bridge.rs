@@ -830,7 +830,13 @@ async fn uplink_task(
 ) -> UplinkState {
     // The Lua mixer script listens on the autopilot's component.
     const TARGET_COMPONENT: u8 = 1;
-    let vehicle_ms = |rx: &watch::Receiver<u64>| Some(*rx.borrow()).filter(|t| *t > 0);
+    // The latest telemetry's stamp, not only the latest estimate's: before take-off there are
+    // no estimates, and a clock run on by the wall alone paced the heartbeats at 100 ms of wall
+    // time, 400 ms of vehicle time at SITL's --speedup 4, the script's NFFT_TIMEOUT: it
+    // reported the companion link silent and back every second or so.
+    let vehicle_ms = |estimate: &watch::Receiver<u64>, seen: &watch::Receiver<u64>| {
+        Some((*estimate.borrow()).max(*seen.borrow())).filter(|t| *t > 0)
+    };
     let mut inbound = link.subscribe();
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -869,7 +875,7 @@ async fn uplink_task(
                     if let MavMessage::TUNNEL(t) = &frame.message {
                         if let Ok(bytes) = tunnel::unwrap(t) {
                             if let Ok((_, msg)) = decode(bytes) {
-                                uplink.on_reply(clock.now_ms(vehicle_ms(&clock_rx), Instant::now()), &msg);
+                                uplink.on_reply(clock.now_ms(vehicle_ms(&clock_rx, &seen_rx), Instant::now()), &msg);
                             }
                         }
                     }
@@ -887,7 +893,7 @@ async fn uplink_task(
                 }
             }
         }
-        let now = clock.now_ms(vehicle_ms(&clock_rx), Instant::now());
+        let now = clock.now_ms(vehicle_ms(&clock_rx, &seen_rx), Instant::now());
         while let Some(frame) = uplink.poll(now) {
             if let Ok(msg) = tunnel::wrap(frame, target_system, TARGET_COMPONENT) {
                 let _ = link.try_send(msg);

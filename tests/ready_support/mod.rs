@@ -27,6 +27,11 @@ pub struct Sim(Child);
 
 impl Sim {
     pub fn start(port: u16) -> Sim {
+        Sim::with_args(port, &[])
+    }
+
+    /// With more of `nfft sim`'s options (`--speedup`, `--vehicle`).
+    pub fn with_args(port: u16, extra: &[&str]) -> Sim {
         Sim(Command::new(NFFT)
             .current_dir(ROOT)
             .args([
@@ -36,6 +41,7 @@ impl Sim {
                 "--duration",
                 "600",
             ])
+            .args(extra)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
