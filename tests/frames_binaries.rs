@@ -11,67 +11,14 @@
 //!   (1 Hz) says LAND.
 
 mod pymavlink_support;
+mod ready_support;
 
-use std::io::Read;
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
-struct Proc {
-    child: Child,
-    output: Arc<Mutex<String>>,
-}
+use ready_support::Run as Nfft;
 
-impl Proc {
-    fn start(args: &[&str]) -> Proc {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nfft"))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("cannot start nfft");
-        let output = Arc::new(Mutex::new(String::new()));
-        let mut err = child.stderr.take().unwrap();
-        let sink = output.clone();
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 4096];
-            while let Ok(n) = err.read(&mut buf) {
-                if n == 0 {
-                    break;
-                }
-                sink.lock()
-                    .unwrap()
-                    .push_str(&String::from_utf8_lossy(&buf[..n]));
-            }
-        });
-        Proc { child, output }
-    }
-
-    fn output(&self) -> String {
-        self.output.lock().unwrap().clone()
-    }
-
-    fn wait_for(&self, text: &str, limit: Duration) -> bool {
-        let t0 = Instant::now();
-        while t0.elapsed() < limit {
-            if self.output().contains(text) {
-                return true;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        false
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-struct Run {
+struct Flight {
     gcs: serde_json::Value,
     bridge: String,
 }
@@ -83,11 +30,11 @@ fn fly(
     (motor, alt): (u8, f64),
     estimator: &str,
     extra: &[&str],
-) -> Option<Run> {
+) -> Option<Flight> {
     let python = pymavlink_support::python()?;
     let port = 16000 + (std::process::id() % 1000) as u16 * 4 + slot;
     let addr = format!("127.0.0.1:{port}");
-    let sim = Proc::start(&[
+    let sim = Nfft::nfft(&[
         "sim",
         "--vehicle",
         vehicle,
@@ -108,7 +55,6 @@ fn fly(
     let connect = format!("udpout:{addr}");
     let est_arg = est.display().to_string();
     let mut args = vec![
-        "run",
         "--connect",
         &connect,
         "--vehicle",
@@ -117,9 +63,9 @@ fn fly(
         &est_arg,
     ];
     args.extend_from_slice(extra);
-    let bridge = Proc::start(&args);
+    let bridge = Nfft::start(&args);
     assert!(
-        bridge.wait_for("ready", Duration::from_secs(30)),
+        bridge.wait_said("ready", Duration::from_secs(30)),
         "nfft run never got ready:\n{}\nnfft sim:\n{}",
         bridge.output(),
         sim.output()
@@ -144,14 +90,14 @@ fn fly(
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     // A moment for the bridge's last lines.
     std::thread::sleep(Duration::from_millis(300));
-    Some(Run {
+    Some(Flight {
         gcs: v,
         bridge: bridge.output(),
     })
 }
 
 /// The first autopilot text containing `what` after the onset, ms after it.
-fn text_after(r: &Run, what: &str) -> Option<u64> {
+fn text_after(r: &Flight, what: &str) -> Option<u64> {
     let onset = r.gcs["onset_ms"].as_u64().unwrap();
     r.gcs["texts"].as_array().unwrap().iter().find_map(|t| {
         let at = t[0].as_u64()?;
@@ -161,7 +107,7 @@ fn text_after(r: &Run, what: &str) -> Option<u64> {
 
 /// `nfft run: {t} s motor {m} Identified (η̂ ..), confirmed at {c} s`: (motor, ms from the
 /// onset to the confirmation, when the bridge acts).
-fn bridge_identified(r: &Run) -> Vec<(u8, i64)> {
+fn bridge_identified(r: &Flight) -> Vec<(u8, i64)> {
     let onset = r.gcs["onset_ms"].as_i64().unwrap();
     r.bridge
         .split("nfft run:")

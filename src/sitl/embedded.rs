@@ -175,9 +175,14 @@ impl EmbeddedVehicle {
 
     /// ArduCopter's own release on loss of control, each loop (fc/parachute_check.rs).
     fn check_parachute(&mut self) {
+        // Most vehicles have none: no telemetry to read every loop for it.
+        let enabled = self.param("CHUTE_ENABLED").unwrap_or(0.0) == 1.0;
+        if !enabled {
+            return;
+        }
         let t = self.sim.telemetry();
         let input = ParachuteCheckInput {
-            enabled: self.param("CHUTE_ENABLED").unwrap_or(0.0) == 1.0,
+            enabled,
             armed: self.armed,
             acro_or_flip: false,
             landed: self.sim.sim().on_ground(),

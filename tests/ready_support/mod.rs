@@ -62,7 +62,7 @@ impl Drop for Sim {
     }
 }
 
-/// `nfft run` with everything it prints kept.
+/// `nfft run` (or any other subcommand, `Run::nfft`) with everything it prints kept.
 pub struct Run {
     child: Child,
     output: Arc<Mutex<String>>,
@@ -72,10 +72,14 @@ pub struct Run {
 
 impl Run {
     pub fn start(args: &[&str]) -> Run {
+        Run::nfft(&[&["run"], args].concat())
+    }
+
+    /// `nfft ARGS...`: the subcommand first.
+    pub fn nfft(args: &[&str]) -> Run {
         let started = Instant::now();
         let mut child = Command::new(NFFT)
             .current_dir(ROOT)
-            .arg("run")
             .args(args)
             .env("RUST_BACKTRACE", "0")
             .stdin(Stdio::null())
