@@ -113,8 +113,10 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
         2.0
     };
     let mut k = 0usize;
-    let eff = estimator_config(&octocopter()).effectiveness;
-    let mut detector = EventDetector::as_bridge_runs_it(eff.zeta, eff.xi, DEFAULT_CONFIRM_MS);
+    let vehicle = octocopter();
+    let eff = estimator_config(&vehicle).effectiveness;
+    let mut detector =
+        EventDetector::as_bridge_runs_it(eff.zeta, eff.xi, DEFAULT_CONFIRM_MS, &vehicle.b0());
     let mut events = Vec::new();
     fly(&f, |r| {
         // From take-off: an event before the onset is as wrong as one after it.

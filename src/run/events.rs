@@ -2,6 +2,7 @@
 //! confirmed once the crossing has held. The pipeline owns the detector; replay, the bridge's
 //! STATUSTEXT and the demo read its events.
 
+use crate::allocate::ActuationMatrix;
 use crate::model::MAX_MOTORS;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -44,6 +45,10 @@ pub struct EventDetector {
     crossing_since_ms: [Option<u64>; MAX_MOTORS],
     /// Since when it has been below `second_threshold`, if it has.
     deep_since_ms: [Option<u64>; MAX_MOTORS],
+    /// Each motor's [roll, pitch] moment per unit of effectiveness (B0's rows 1 and 2).
+    moment_columns: [[f64; 2]; MAX_MOTORS],
+    /// A crossing whose loss pattern is balanced in roll and pitch is confirmed after this.
+    balanced_hold_ms: u64,
 }
 
 /// How long a crossing of ζ must hold before it is an event.
@@ -62,6 +67,19 @@ pub const SECOND_FAILURE_XI_FRACTION: f64 = 0.5;
 /// (1.26 s after the onset in tests/estimate_pair_table.rs, against 0.24 s for the estimate).
 pub const DEFAULT_SECOND_HOLD_MS: u64 = 300;
 
+/// How long a loss pattern balanced in roll and pitch must hold. Such a pattern (a quad-X's
+/// opposite rotors, which share a spin, or a hexa-X's, which do not) is seen through the thrust
+/// and yaw rows alone, the two a gust and a yaw manoeuvre load most, and it upsets no attitude,
+/// so nothing is lost by waiting. Ten minutes of aggressive flight on SITL's quad-X in 5 m/s of
+/// gusty wind named its motors 1 and 2 once per run, in the same turn: a 17 N thrust shortfall
+/// (after φâ) as the nose swung, below ζ for 73 ms in one run and 135 ms in another.
+pub const DEFAULT_BALANCED_HOLD_MS: u64 = 300;
+
+/// A loss pattern counts as balanced when its net roll and pitch moment is under this fraction
+/// of the largest one motor's loss in it makes alone. One dead rotor and its neighbour's
+/// transient dip stay unbalanced (a dip of 0.6 leaves 0.4 of the moment).
+pub const BALANCED_FRACTION: f64 = 0.25;
+
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
         EventDetector {
@@ -74,16 +92,49 @@ impl EventDetector {
             degraded: [false; MAX_MOTORS],
             crossing_since_ms: [None; MAX_MOTORS],
             deep_since_ms: [None; MAX_MOTORS],
+            moment_columns: [[0.0; 2]; MAX_MOTORS],
+            balanced_hold_ms: 0,
         }
     }
 
-    /// The detector as the bridge runs it: confirmation over `confirm_ms`, and the second-failure
-    /// rule (below ξ·`SECOND_FAILURE_XI_FRACTION`, or held `DEFAULT_SECOND_HOLD_MS`, for
-    /// `DEFAULT_SETTLE_MS` after an identification).
-    pub fn as_bridge_runs_it(zeta: f64, xi: f64, confirm_ms: u64) -> Self {
+    /// The detector as the bridge runs it for the vehicle whose actuation matrix is `b0`:
+    /// confirmation over `confirm_ms`, the second-failure rule (below
+    /// ξ·`SECOND_FAILURE_XI_FRACTION`, or held `DEFAULT_SECOND_HOLD_MS`, for
+    /// `DEFAULT_SETTLE_MS` after an identification), and `DEFAULT_BALANCED_HOLD_MS` for a loss
+    /// pattern balanced in roll and pitch.
+    pub fn as_bridge_runs_it(zeta: f64, xi: f64, confirm_ms: u64, b0: &ActuationMatrix) -> Self {
+        let columns: Vec<[f64; 2]> = b0.column_iter().map(|c| [c[1], c[2]]).collect();
         EventDetector::new(zeta, confirm_ms)
             .with_second_failure_threshold(xi * SECOND_FAILURE_XI_FRACTION, DEFAULT_SETTLE_MS)
             .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS)
+            .with_balanced_hold(&columns, DEFAULT_BALANCED_HOLD_MS)
+    }
+
+    /// A crossing of ζ while the motors below ζ, weighted by what each lost, make (nearly) no
+    /// net roll or pitch moment is confirmed only once it has held `hold_ms`. `moment_columns`:
+    /// each motor's [roll, pitch] moment per unit of effectiveness, in motor order.
+    pub fn with_balanced_hold(mut self, moment_columns: &[[f64; 2]], hold_ms: u64) -> Self {
+        for (slot, c) in self.moment_columns.iter_mut().zip(moment_columns) {
+            *slot = *c;
+        }
+        self.balanced_hold_ms = hold_ms;
+        self
+    }
+
+    /// Whether the motors below ζ in `eta_raw` lose thrust in a pattern without a roll or
+    /// pitch signature of its own (`BALANCED_FRACTION`).
+    fn balanced(&self, eta_raw: &[f64]) -> bool {
+        let (mut net, mut largest) = ([0.0f64; 2], 0.0f64);
+        for (&e, c) in eta_raw.iter().zip(&self.moment_columns) {
+            if !(e < self.zeta) {
+                continue;
+            }
+            let loss = (1.0 - e).clamp(0.0, 1.0);
+            net[0] += loss * c[0];
+            net[1] += loss * c[1];
+            largest = largest.max(loss * c[0].hypot(c[1]));
+        }
+        largest > 0.0 && net[0].hypot(net[1]) < BALANCED_FRACTION * largest
     }
 
     /// For `settle_ms` after a motor is identified, another one is identified only below
@@ -127,6 +178,7 @@ impl EventDetector {
         let settling = self
             .last_identified_ms
             .is_some_and(|t| time_boot_ms < t + self.settle_ms);
+        let balanced = self.balanced_hold_ms > 0 && self.balanced(eta_raw);
         for (i, &e) in eta_raw.iter().enumerate().take(MAX_MOTORS) {
             let below = e < self.zeta;
             if below == self.degraded[i] {
@@ -149,6 +201,8 @@ impl EventDetector {
             } else {
                 held(since, self.confirm_ms)
             };
+            let confirmed =
+                confirmed && (self.degraded[i] || !balanced || held(since, self.balanced_hold_ms));
             if confirmed {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
@@ -178,22 +232,37 @@ mod tests {
     const ZETA: f64 = 0.75;
     const XI: f64 = 0.45;
 
+    /// Eight rotors 45° apart, motor i+1 at (i·45)°: motors 1 and 5 are opposite.
+    fn ring_b0() -> ActuationMatrix {
+        ActuationMatrix::from_fn(8, |r, i| {
+            let a = (i as f64 * 45.0).to_radians();
+            [1.0, -a.sin(), a.cos(), 0.0][r]
+        })
+    }
+
+    fn bridge_detector() -> EventDetector {
+        EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS, &ring_b0())
+    }
+
+    /// The events of 3 s of estimates every 5 ms, motor i reading `eta(t, i)`.
+    fn run(eta: impl Fn(u64, usize) -> f64) -> Vec<IdentificationEvent> {
+        let mut d = bridge_detector();
+        let mut out = Vec::new();
+        for t in (0..3000).step_by(5) {
+            let e: Vec<f64> = (0..8).map(|i| eta(t, i)).collect();
+            d.observe(t, &e, &mut out);
+        }
+        out
+    }
+
     /// Motor 1 dies at 1000 ms (confirmed at 1050); from 1020 ms, while motor 1's crossing is
     /// still pending, motor 2 reads `second` for `for_ms`; an estimate every 5 ms for 3 s.
     fn events_with_second(second: f64, for_ms: u64) -> Vec<IdentificationEvent> {
-        let mut d = EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS);
-        let mut out = Vec::new();
-        for t in (0..3000).step_by(5) {
-            let mut eta = [1.0; 8];
-            if t >= 1000 {
-                eta[0] = 0.0;
-            }
-            if (1020..1020 + for_ms).contains(&t) {
-                eta[1] = second;
-            }
-            d.observe(t, &eta, &mut out);
-        }
-        out
+        run(|t, i| match i {
+            0 if t >= 1000 => 0.0,
+            1 if (1020..1020 + for_ms).contains(&t) => second,
+            _ => 1.0,
+        })
     }
 
     /// The motors `events_with_second` identifies.
@@ -225,5 +294,51 @@ mod tests {
         let second = out.iter().find(|e| e.motor == 2).expect("motor 2 named");
         assert_eq!(second.time_boot_ms, 1020);
         assert_eq!(second.confirmed_ms, 1020 + DEFAULT_SECOND_HOLD_MS);
+    }
+
+    /// Opposite motors 1 and 5 read `level` together from 1000 ms for `for_ms`.
+    fn balanced_pair(level: f64, for_ms: u64) -> Vec<IdentificationEvent> {
+        run(|t, i| {
+            if (i == 0 || i == 4) && (1000..1000 + for_ms).contains(&t) {
+                level
+            } else {
+                1.0
+            }
+        })
+    }
+
+    #[test]
+    fn a_balanced_pair_is_named_only_once_it_has_held_the_balanced_hold() {
+        // 0.28, as SITL's quad-X read its motors 1 and 2 in a turn, for twice as long.
+        assert!(balanced_pair(0.28, 150).is_empty());
+        let out = balanced_pair(0.28, 1000);
+        let named: Vec<_> = out.iter().map(|e| (e.motor, e.kind)).collect();
+        assert_eq!(
+            named[..2],
+            [(1, EventKind::Identified), (5, EventKind::Identified)]
+        );
+        assert_eq!(out[0].confirmed_ms, 1000 + DEFAULT_BALANCED_HOLD_MS);
+    }
+
+    #[test]
+    fn a_dead_motor_with_its_opposite_dipping_is_named_at_the_usual_confirmation() {
+        // Motor 5 dips to 0.6 with it: 0.4 of motor 1's moment is left, not balanced.
+        let out = run(|t, i| match i {
+            0 if t >= 1000 => 0.0,
+            4 if t >= 1000 => 0.6,
+            _ => 1.0,
+        });
+        let first = &out[0];
+        assert_eq!((first.motor, first.kind), (1, EventKind::Identified));
+        assert_eq!(first.confirmed_ms, 1000 + DEFAULT_CONFIRM_MS);
+    }
+
+    #[test]
+    fn a_pair_next_to_each_other_is_not_balanced() {
+        let out = run(|t, i| if i < 2 && t >= 1000 { 0.3 } else { 1.0 });
+        assert_eq!(out.len(), 2);
+        assert!(out
+            .iter()
+            .all(|e| e.confirmed_ms == 1000 + DEFAULT_CONFIRM_MS));
     }
 }

@@ -296,6 +296,7 @@ impl Pipeline {
         let nominal = vehicle.nominal_factors();
         let gains =
             AxisGains::of(&b0, &nominal).map_err(|e| PipelineError::Allocation(e.to_string()))?;
+        let detector = EventDetector::as_bridge_runs_it(zeta, xi, cfg.confirm_ms, &b0);
         Ok(Pipeline {
             estimator,
             make_estimator,
@@ -319,7 +320,7 @@ impl Pipeline {
             trimmed: AllocationMatrix::zeros(m),
             trim_limits,
             latest: None,
-            detector: EventDetector::as_bridge_runs_it(zeta, xi, cfg.confirm_ms),
+            detector,
             xi,
             events: Vec::new(),
             known_eta: None,
