@@ -4,11 +4,15 @@
 //! bridge flew and, for the quad, `[on_uncontrollable] action = "parachute"`. Asserted against
 //! the sidecar's truth (the SIM_ENGINE_FAIL echo): the failed motor confirmed within 0.3 s, no
 //! other motor ever; the hexa's failure flown (no uncontrollable call), the quad's called
-//! uncontrollable within 0.3 s with the parachute named.
+//! uncontrollable within 0.3 s with the parachute named. And one nominal log from
+//! tests/sitl_quad_nominal.rs, in which nothing may be named.
 
 use nfft::estimate::config::EstimatorConfig;
 use nfft::model::Vehicle;
-use nfft::run::events::EventKind;
+use nfft::run::events::{
+    EventDetector, EventKind, DEFAULT_CONFIRM_MS, DEFAULT_SECOND_HOLD_MS, DEFAULT_SETTLE_MS,
+    SECOND_FAILURE_XI_FRACTION,
+};
 use nfft::run::replay::{replay, ReplayOutcome};
 use nfft::run::uncontrollable::UncontrollableAction;
 use nfft::run::PipelineConfig;
@@ -31,8 +35,9 @@ fn truth(name: &str) -> Truth {
     }
 }
 
-fn replay_log(name: &str, t: &Truth, parachute: bool) -> ReplayOutcome {
-    let vehicle = Vehicle::load(&t.vehicle).unwrap();
+/// `name` replayed without rpm for the vehicle file `vehicle`, as the bridge flew it.
+fn replay_log(name: &str, vehicle: &str, parachute: bool) -> ReplayOutcome {
+    let vehicle = Vehicle::load(vehicle).unwrap();
     let mut est = EstimatorConfig::default();
     est.rpm.enabled = false;
     if parachute {
@@ -71,7 +76,7 @@ fn confirmed_after_onset(name: &str, t: &Truth, out: &ReplayOutcome) -> u64 {
 fn hexa_failures_on_sitl_are_found_in_the_replay_and_flown() {
     for name in ["hexa-hover-m1-dead", "hexa-fwd5-m4-dead"] {
         let t = truth(name);
-        let out = replay_log(name, &t, true);
+        let out = replay_log(name, &t.vehicle, true);
         let ms = confirmed_after_onset(name, &t, &out);
         eprintln!(
             "{name}: motor {} confirmed {ms} ms after the onset",
@@ -91,7 +96,7 @@ fn hexa_failures_on_sitl_are_found_in_the_replay_and_flown() {
 fn the_quad_motor_loss_on_sitl_is_called_uncontrollable_in_the_replay() {
     let name = "quad-hover-m1-dead";
     let t = truth(name);
-    let out = replay_log(name, &t, true);
+    let out = replay_log(name, &t.vehicle, true);
     let ms = confirmed_after_onset(name, &t, &out);
     let call = out
         .uncontrollable
@@ -106,7 +111,54 @@ fn the_quad_motor_loss_on_sitl_is_called_uncontrollable_in_the_replay() {
     // Reported once per failure.
     assert_eq!(out.uncontrollable.len(), 1, "{:?}", out.uncontrollable);
     // The action is the configuration's: with the default it is named "none".
-    let quiet = replay_log(name, &t, false);
+    let quiet = replay_log(name, &t.vehicle, false);
     assert_eq!(quiet.uncontrollable.len(), 1);
     assert_eq!(quiet.uncontrollable[0].action, "none");
+}
+
+/// Ten minutes of nominal gusty flight on SITL's quad-X, trimmed to the turn in which the
+/// bridge once named motors 1 and 2 (tests/sitl_quad_nominal.rs failed CI so): a thrust
+/// shortfall with the yaw swinging, which losing two opposite rotors of the same spin explains
+/// without any roll or pitch. Asserted: the replay names nothing and calls nothing; and the log
+/// still holds what named them, so that this test can fail: the same estimates through a
+/// detector without the balanced-pattern hold confirm motors 1 and 2.
+#[test]
+fn a_gusty_turn_on_the_sitl_quad_names_no_motor_in_the_replay() {
+    let name = "quad-gusty-turn-nominal";
+    let out = replay_log(name, "params/sitl-quad.toml", true);
+    let eff = EstimatorConfig::default().effectiveness;
+    let mut unbalanced = EventDetector::new(eff.zeta, DEFAULT_CONFIRM_MS)
+        .with_second_failure_threshold(eff.xi * SECOND_FAILURE_XI_FRACTION, DEFAULT_SETTLE_MS)
+        .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS);
+    let mut without_hold = Vec::new();
+    for row in out.history.iter().filter(|r| r.armed) {
+        if row.ambiguous {
+            unbalanced.forget_pending();
+        } else {
+            unbalanced.observe(row.time_boot_ms, &row.eta_raw[..4], &mut without_hold);
+        }
+    }
+    let lowest = out
+        .history
+        .iter()
+        .map(|r| r.eta_raw[..4].iter().copied().fold(1.0, f64::min))
+        .fold(1.0, f64::min);
+    eprintln!(
+        "{name}: {} estimates, lowest raw η̂ {lowest:.2}; events {:?}; without the balanced hold {without_hold:?}",
+        out.history.len(),
+        out.events
+    );
+    assert!(
+        out.history.len() > 2000,
+        "only {} estimates",
+        out.history.len()
+    );
+    assert!(out.events.is_empty(), "{name}: events {:?}", out.events);
+    assert!(out.uncontrollable.is_empty(), "{:?}", out.uncontrollable);
+    let named: Vec<_> = without_hold
+        .iter()
+        .filter(|e| e.kind == EventKind::Identified)
+        .map(|e| e.motor)
+        .collect();
+    assert_eq!(named, vec![1, 2], "without the hold: {without_hold:?}");
 }
