@@ -124,7 +124,7 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
             detector.forget_pending();
         } else {
             let ms = (r.t_s * 1000.0).round() as u64;
-            detector.observe(ms, &r.est.eta_raw[..M], &mut events);
+            detector.observe_with_rpm(ms, &r.est.eta_raw[..M], &r.rpm_eta_max[..M], &mut events);
         }
         if r.t_s < AT_S {
             return;

@@ -175,6 +175,20 @@ impl EventDetector {
         eta_raw: &[f64],
         out: &mut Vec<IdentificationEvent>,
     ) {
+        self.observe_with_rpm(time_boot_ms, eta_raw, &[], out);
+    }
+
+    /// As [`EventDetector::observe`], with the ceilings ESC rpm put on η̂ at this estimate
+    /// (`RpmCeiling::eta_max`, +∞ or absent where rpm said nothing). A motor whose rpm alone
+    /// puts it below ζ is proven: its crossing does not wait out the balanced-pattern hold,
+    /// since the evidence the hold waits for is not the thrust and yaw rows'.
+    pub fn observe_with_rpm(
+        &mut self,
+        time_boot_ms: u64,
+        eta_raw: &[f64],
+        rpm_eta_max: &[f64],
+        out: &mut Vec<IdentificationEvent>,
+    ) {
         let settling = self
             .last_identified_ms
             .is_some_and(|t| time_boot_ms < t + self.settle_ms);
@@ -201,8 +215,9 @@ impl EventDetector {
             } else {
                 held(since, self.confirm_ms)
             };
-            let confirmed =
-                confirmed && (self.degraded[i] || !balanced || held(since, self.balanced_hold_ms));
+            let proven = rpm_eta_max.get(i).is_some_and(|&c| c < self.zeta);
+            let confirmed = confirmed
+                && (self.degraded[i] || !balanced || proven || held(since, self.balanced_hold_ms));
             if confirmed {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
@@ -318,6 +333,33 @@ mod tests {
             [(1, EventKind::Identified), (5, EventKind::Identified)]
         );
         assert_eq!(out[0].confirmed_ms, 1000 + DEFAULT_BALANCED_HOLD_MS);
+    }
+
+    #[test]
+    fn a_balanced_pair_that_rpm_proves_is_named_at_the_usual_confirmation() {
+        let mut d = bridge_detector();
+        let mut out = Vec::new();
+        for t in (0..1500).step_by(5) {
+            let failing = t >= 1000;
+            // Motors 1 and 5 at 0.28, their rpm ceilings at 0.4; the others healthy.
+            let pick = |failed: f64, healthy: f64| -> Vec<f64> {
+                (0..8)
+                    .map(|i| {
+                        if failing && (i == 0 || i == 4) {
+                            failed
+                        } else {
+                            healthy
+                        }
+                    })
+                    .collect()
+            };
+            let (eta, rpm) = (pick(0.28, 1.0), pick(0.4, 1.1));
+            d.observe_with_rpm(t, &eta, &rpm, &mut out);
+        }
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert!(out
+            .iter()
+            .all(|e| e.confirmed_ms == 1000 + DEFAULT_CONFIRM_MS));
     }
 
     #[test]

@@ -429,9 +429,10 @@ impl Pipeline {
                 // (SITL hover-m4m7-half without rpm named motor 2 for 45 ms that way).
                 self.detector.forget_pending();
             } else {
-                self.detector.observe(
+                self.detector.observe_with_rpm(
                     est.time_us / 1000,
                     &est.eta_raw[..self.motor_count],
+                    &self.estimator.last_rpm().eta_max[..self.motor_count],
                     &mut self.events,
                 );
             }

@@ -133,6 +133,8 @@ pub struct Record {
     /// The estimator's misfit (weighted, thrust alone) of its own η̂ and of the true η.
     pub misfit_estimate: (f64, f64),
     pub misfit_truth: (f64, f64),
+    /// The ceilings ESC rpm put on η̂ at this update (+∞ where it said nothing).
+    pub rpm_eta_max: [f64; MAX_MOTORS],
 }
 
 pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
@@ -281,6 +283,7 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             exciting: excitation.active(),
             misfit_estimate: est.effectiveness().misfit(&e.eta_raw),
             misfit_truth: est.effectiveness().misfit(&truth.eta),
+            rpm_eta_max: est.last_rpm().eta_max,
         });
     }
 }
