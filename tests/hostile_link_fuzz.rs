@@ -327,8 +327,13 @@ fn a_hundred_thousand_broken_frames_change_nothing_and_are_all_counted() {
     assert!(within(foreign, of(Class::ForeignSystem)), "{summary}");
     assert!(within(v1, of(Class::Mavlink1)), "{summary}");
     // The sim's own telemetry is never out of range: all of these are ours, bar those the
-    // telemetry task missed when it fell behind (it was not checked, and not used either).
-    assert!(bad <= of(Class::BadValues), "{summary}");
+    // telemetry task missed when it fell behind (it was not checked, and not used either),
+    // and bar a broken frame that passes MAVLink's 16-bit CRC by chance, as one in 65536 does
+    // (the limit of the protocol, not of the parser): its misread payload is then refused here.
+    // CI saw one once in 44445 broken frames: 11112 refused of 11111 sent, and one frame more
+    // decoded than genuine ones relayed.
+    let by_chance = 3 + 4 * broken / 65_536;
+    assert!(bad <= of(Class::BadValues) + by_chance, "{summary}");
     assert!(
         within(
             (bad + lagged).min(of(Class::BadValues)),
