@@ -71,12 +71,13 @@ pub const DEFAULT_SECOND_HOLD_MS: u64 = 300;
 /// opposite rotors, which share a spin, or a hexa-X's, which do not) is seen through the thrust
 /// and yaw rows alone, the two a gust and a yaw manoeuvre load most, and it upsets no attitude,
 /// so nothing is lost by waiting. Ten minutes of aggressive flight on SITL's quad-X in 5 m/s of
-/// gusty wind named its motors 1 and 2 once per run, in the same turn: a 17 N thrust shortfall
-/// (after φâ) as the nose swung, below ζ for 73 ms in one run and 135 ms in another.
+/// gusty wind (tests/sitl_quad_nominal.rs) read its motors 1 and 2 below ζ in the same turn of
+/// every run, a 17 N thrust shortfall (after φâ) as the nose swung: for 73, 80 and 135 ms in
+/// three runs, and the bridge named them in two of four.
 pub const DEFAULT_BALANCED_HOLD_MS: u64 = 300;
 
 /// A loss pattern counts as balanced when its net roll and pitch moment is under this fraction
-/// of the largest one motor's loss in it makes alone. One dead rotor and its neighbour's
+/// of the moment that the largest single loss in it would make alone. One dead rotor and its neighbour's
 /// transient dip stay unbalanced (a dip of 0.6 leaves 0.4 of the moment).
 pub const BALANCED_FRACTION: f64 = 0.25;
 
