@@ -9,10 +9,7 @@
 
 use nfft::estimate::config::EstimatorConfig;
 use nfft::model::Vehicle;
-use nfft::run::events::{
-    EventDetector, EventKind, DEFAULT_CONFIRM_MS, DEFAULT_SECOND_HOLD_MS, DEFAULT_SETTLE_MS,
-    SECOND_FAILURE_XI_FRACTION,
-};
+use nfft::run::events::{EventDetector, EventKind, DEFAULT_CONFIRM_MS};
 use nfft::run::replay::{replay, ReplayOutcome};
 use nfft::run::uncontrollable::UncontrollableAction;
 use nfft::run::PipelineConfig;
@@ -125,11 +122,14 @@ fn the_quad_motor_loss_on_sitl_is_called_uncontrollable_in_the_replay() {
 #[test]
 fn a_gusty_turn_on_the_sitl_quad_names_no_motor_in_the_replay() {
     let name = "quad-gusty-turn-nominal";
-    let out = replay_log(name, "params/sitl-quad.toml", true);
+    let vehicle = "params/sitl-quad.toml";
+    let out = replay_log(name, vehicle, true);
     let eff = EstimatorConfig::default().effectiveness;
-    let mut unbalanced = EventDetector::new(eff.zeta, DEFAULT_CONFIRM_MS)
-        .with_second_failure_threshold(eff.xi * SECOND_FAILURE_XI_FRACTION, DEFAULT_SETTLE_MS)
-        .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS);
+    let b0 = Vehicle::load(vehicle).unwrap().b0();
+    // The bridge's own detector with the balanced-pattern hold turned off.
+    let mut unbalanced =
+        EventDetector::as_bridge_runs_it(eff.zeta, eff.xi, DEFAULT_CONFIRM_MS, &b0)
+            .with_balanced_hold(&[], 0);
     let mut without_hold = Vec::new();
     for row in out.history.iter().filter(|r| r.armed) {
         if row.ambiguous {

@@ -113,7 +113,8 @@ impl EventDetector {
 
     /// A crossing of ζ while the motors below ζ, weighted by what each lost, make (nearly) no
     /// net roll or pitch moment is confirmed only once it has held `hold_ms`. `moment_columns`:
-    /// each motor's [roll, pitch] moment per unit of effectiveness, in motor order.
+    /// each motor's [roll, pitch] moment per unit of effectiveness, in motor order. `hold_ms` 0
+    /// turns the rule off.
     pub fn with_balanced_hold(mut self, moment_columns: &[[f64; 2]], hold_ms: u64) -> Self {
         for (slot, c) in self.moment_columns.iter_mut().zip(moment_columns) {
             *slot = *c;
