@@ -18,11 +18,12 @@
 //!
 //! Asserted: with rpm, at the fractions rpm proves (25 % and 50 %: the ceiling κ + margin is
 //! under ζ), no flight the vehicle survives (peak tilt under `FLYABLE_TILT_DEG`) is wrong or
-//! missed in hover, and none is as the bridge reports it at 7.5 m/s either. Issue 16 asks for
-//! more, and this table shows it does not hold yet (docs/estimator.md, "Known limits"): by the
-//! raw criterion two rpm flights at 7.5 m/s fail (3+8 at 25 % missed, 3+4 at 50 % names motor
-//! 8); at 70 % the ceiling proves nothing and the pairs behave as without rpm; and without rpm
-//! at 7.5 m/s the closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
+//! missed in hover, and none is as the bridge reports it at 7.5 m/s either; with rpm at any
+//! fraction no flyable flight names a healthy motor as the bridge reports it, and in hover at
+//! 70 % every pair but the twins is named. Issue 16 asks for more, and this table shows it
+//! does not hold yet (docs/estimator.md, "Known limits"): with rpm at 70 % and 7.5 m/s one pair
+//! is missed (1+5: motor 1 reads 0.73–0.76 against ζ 0.75), and without rpm at 7.5 m/s the
+//! closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
 //! Also asserted: without rpm in hover, none of the eight mixed-spin pairs 135° apart at 70 %
 //! is named wrong (the doubt, estimate/effectiveness.rs).
 
@@ -277,6 +278,33 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         bad_reported.is_empty(),
         "with rpm, as the bridge reports it: {} flyable flights wrong or missed: {bad_reported:?}",
         bad_reported.len()
+    );
+    // With rpm at 70 % kept the ceiling (κ + margin = 0.8) proves nothing on its own, but no
+    // flyable flight names a healthy motor, in hover or at 7.5 m/s: the search never holds a
+    // capped motor at full thrust (5 + 6 named motor 7 alone), and the ℓ1 weights lean on the
+    // motors rpm shows losing thrust (docs/estimator.md, "rpm as a measurement").
+    let wrong_with_rpm: Vec<_> = cells
+        .iter()
+        .filter(|c| c.rpm && c.tilt_deg < FLYABLE_TILT_DEG)
+        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. }))
+        .map(|c| (c.pair, c.fraction, c.forward, c.bridge))
+        .collect();
+    assert!(
+        wrong_with_rpm.is_empty(),
+        "with rpm, as the bridge reports it, a healthy motor named: {wrong_with_rpm:?}"
+    );
+    // In hover at 70 % every pair but the same-spin opposite twins, which rpm at 0.8 cannot
+    // split from the other twin pair at 0.9 on top, is named exactly and held.
+    let twins = [(1, 2), (3, 6), (4, 5), (7, 8)];
+    let hover_70: Vec<_> = cells
+        .iter()
+        .filter(|c| c.rpm && !c.forward && c.fraction == 0.7 && !twins.contains(&c.pair))
+        .filter(|c| !matches!(c.outcome, Outcome::Identified { .. }))
+        .map(|c| (c.pair, c.outcome))
+        .collect();
+    assert!(
+        hover_70.is_empty(),
+        "rpm, hover, 70 %: not identified {hover_70:?}"
     );
     // Without rpm, in hover, the mixed-spin pairs 135° apart at 70 % kept fit the one rotor
     // between them almost as well (docs/estimator.md, "Identifiability without rpm"): the

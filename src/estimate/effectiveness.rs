@@ -73,6 +73,9 @@ const DOUBT_HOLD_S: f64 = 0.15;
 
 /// Twins whose η̄ differ by more than this are a single and a thrust-and-yaw change.
 const TWIN_UNEQUAL: f64 = 0.15;
+/// Reweighted ℓ1 from rpm: a rotor whose speed proves it lost at least L of its thrust has its
+/// ℓ1 weight scaled by ε/(ε + L), the Candès–Wakin–Boyd weight with |η̄| bounded below by L.
+const RPM_L1_EPS: f64 = 0.05;
 
 /// The search's least squares: R(x) = c − 2bᵀx + xᵀMx.
 struct SearchSums {
@@ -524,6 +527,10 @@ impl EffectivenessEstimator {
             if chosen || (!self.ambiguous && self.failed_s[i] >= self.cfg.established_after_s) {
                 gamma[i] *= self.cfg.established_l1_factor;
             }
+            let proven_loss = -self.hi[i];
+            if proven_loss > 0.0 {
+                gamma[i] *= RPM_L1_EPS / (RPM_L1_EPS + proven_loss);
+            }
         }
         for i in 0..m {
             for j in 0..m {
@@ -644,6 +651,9 @@ impl EffectivenessEstimator {
             self.sum_yy - 2.0 * lin + quad
         };
         let best_misfit = misfit(&self.eta_bar);
+        let rpm_shown = (0..m)
+            .filter(|&i| suspected[i] && !proven(i))
+            .all(|i| hi[i] < 0.0);
         // Alternative 0 clears every suspect; alternative k clears suspect k−1 alone, if it
         // is below ξ: a wrong set that shares a motor with the right one (1, 4, 7 read for
         // 4+5) is only caught that way.
@@ -689,7 +699,11 @@ impl EffectivenessEstimator {
             // rotors at 0.68 cost less than the near ones at 0.23 that really failed (SITL
             // hover-m4m7-half). Alternative k asks whether suspect k is needed at all, where
             // the prior's preference for fewer failed motors is the tie-break.
-            let worse = if k == 0 {
+            // Where rpm shows every unproven suspect losing thrust (a cap under 1), the other
+            // set must add motors whose rpm shows nothing, and the prior, which rpm reweights
+            // (`RPM_L1_EPS`), votes too: without it four pairs at 70 % kept at 7.5 m/s, their
+            // estimate a blend of both sets about ζ, were neither named nor held ambiguous.
+            let worse = if k == 0 && !rpm_shown {
                 misfit(&x) - best_misfit
             } else {
                 objective(&x) - optimum
@@ -748,8 +762,11 @@ impl EffectivenessEstimator {
     fn check_supports(&mut self) {
         let m = self.m;
         let was_doubting = std::mem::take(&mut self.doubting);
-        // rpm-proven motors are right by measurement; the search would not keep them.
-        if self.rpm_flagged != 0 {
+        // rpm-proven motors are right by measurement; the search would not keep them. Nor
+        // may it hold at full thrust a motor whose rpm caps it below that: its supports are
+        // one or two motors with every other at η = 1 (closed loop, 5 + 6 at 70 % kept at
+        // 7.5 m/s, both capped at 0.83: the search named motor 7 alone, with 5 and 6 at 1).
+        if self.rpm_flagged != 0 || self.hi[..m].iter().any(|&h| h < 0.0) {
             self.chosen = 0;
             return;
         }
