@@ -8,10 +8,12 @@
 //!   either.
 //!
 //! Each flight ends as one of:
-//! - identified: exactly the two motors named (raw η̂ below ζ, unambiguous), held;
+//! - identified: exactly the two motors named (raw η̂ below ζ, neither ambiguous nor in
+//!   doubt), held;
 //! - ambiguous: the estimate says it cannot tell, the failed motors among its candidates;
 //! - missed: neither;
-//! - wrong: a healthy motor named for 50 ms or more, unambiguously, at any time after the onset.
+//! - wrong: a healthy motor named for 50 ms or more, neither ambiguous nor in doubt, at any
+//!   time after the onset.
 //!
 //! Each flight is also classified as the bridge reports it: its event detector
 //! (run/events.rs) over the estimates, with its confirmation and second-failure rule.
@@ -121,12 +123,15 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
     let mut events = Vec::new();
     fly(&f, |r| {
         // From take-off: an event before the onset is as wrong as one after it.
-        if r.est.ambiguous {
-            detector.forget_pending();
-        } else {
-            let ms = (r.t_s * 1000.0).round() as u64;
-            detector.observe_with_rpm(ms, &r.est.eta_raw[..M], &r.rpm_eta_max[..M], &mut events);
-        }
+        let ms = (r.t_s * 1000.0).round() as u64;
+        detector.observe_estimate(
+            ms,
+            &r.est.eta_raw[..M],
+            &r.rpm_eta_max[..M],
+            r.est.ambiguous,
+            r.est.doubted,
+            &mut events,
+        );
         if r.t_s < AT_S {
             return;
         }
@@ -138,21 +143,23 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
                     .collect::<Vec<_>>()
             };
             println!(
-                "{:.3} amb {} hold {} raw {:?} misfit est {:.2e}/{:.2e} truth {:.2e}/{:.2e}",
+                "{:.3} amb {} hold {} raw {:?} u {:?} misfit est {:.2e}/{:.2e} truth {:.2e}/{:.2e} tilt {:.0}",
                 r.t_s - AT_S,
                 r.est.ambiguous,
                 r.est.onset_hold,
                 round(&r.est.eta_raw[..M]),
+                round(&r.u[..M]),
                 r.misfit_estimate.0,
                 r.misfit_estimate.1,
                 r.misfit_truth.0,
-                r.misfit_truth.1
+                r.misfit_truth.1,
+                r.tilt_deg
             );
         }
         tilt = tilt.max(r.tilt_deg);
         let e = &r.est;
         for i in 0..M {
-            let named = !e.ambiguous && e.eta_raw[i] < zeta;
+            let named = !e.ambiguous && !e.doubted && e.eta_raw[i] < zeta;
             named_since[i] = if named {
                 named_since[i].or(Some(r.t_s))
             } else {
@@ -164,7 +171,9 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
                 }
             }
         }
-        let ok = !e.ambiguous && (0..M).all(|i| (e.eta_raw[i] < zeta) == failed.contains(&i));
+        let ok = !e.ambiguous
+            && !e.doubted
+            && (0..M).all(|i| (e.eta_raw[i] < zeta) == failed.contains(&i));
         if ok && first_identified.is_none() {
             first_identified = Some(r.t_s - AT_S);
         }

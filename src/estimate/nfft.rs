@@ -84,6 +84,10 @@ pub struct Estimate {
     pub separation: f64,
     /// While ambiguous: the motors it cannot tell apart (bit i = motor i+1), else 0.
     pub candidates: u16,
+    /// The named motors are in doubt: another set fits clearly better and the doubt is being
+    /// timed before it turns the estimate ambiguous (`EffectivenessEstimator::doubting`). Not
+    /// to be confirmed until it ends either way.
+    pub doubted: bool,
     /// φâ and the thrust row's calibration are holding: an onset, or an identification not
     /// yet settled (estimate/onset.rs).
     pub onset_hold: bool,
@@ -104,6 +108,7 @@ impl Estimate {
             ambiguous: false,
             separation: f64::INFINITY,
             candidates: 0,
+            doubted: false,
             onset_hold: false,
             status: Status::Held,
         }
@@ -313,6 +318,7 @@ impl Estimator {
                 est.ambiguous = eta.ambiguous;
                 est.separation = eta.separation;
                 est.candidates = eta.candidates;
+                est.doubted = self.effectiveness.doubting() && !eta.ambiguous;
             }
             Err(e) => {
                 self.effectiveness.reset();
@@ -324,6 +330,7 @@ impl Estimator {
                 est.ambiguous = false;
                 est.separation = f64::INFINITY;
                 est.candidates = 0;
+                est.doubted = false;
                 self.onset.reset();
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }

@@ -49,6 +49,10 @@ pub struct EventDetector {
     moment_columns: [[f64; 2]; MAX_MOTORS],
     /// A crossing whose loss pattern is balanced in roll and pitch is confirmed after this.
     balanced_hold_ms: u64,
+    /// Since when the estimates have been in doubt, if they are.
+    doubted_since_ms: Option<u64>,
+    /// How long estimates in doubt are waited out before they are observed regardless.
+    doubt_wait_ms: u64,
 }
 
 /// How long a crossing of ζ must hold before it is an event.
@@ -81,6 +85,12 @@ pub const DEFAULT_BALANCED_HOLD_MS: u64 = 300;
 /// transient dip stay unbalanced (a dip of 0.6 leaves 0.4 of the moment).
 pub const BALANCED_FRACTION: f64 = 0.25;
 
+/// How long the bridge waits out estimates in doubt (`Estimate::doubted`) before it observes
+/// them as if they were not. A doubt turns ambiguous after 0.15 s of the same named set
+/// (estimate/effectiveness.rs `DOUBT_HOLD_S`) or ends; this bounds a doubt whose named set
+/// keeps changing, which would otherwise keep a real failure from the mixer.
+pub const DEFAULT_DOUBT_WAIT_MS: u64 = 300;
+
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
         EventDetector {
@@ -95,6 +105,8 @@ impl EventDetector {
             deep_since_ms: [None; MAX_MOTORS],
             moment_columns: [[0.0; 2]; MAX_MOTORS],
             balanced_hold_ms: 0,
+            doubted_since_ms: None,
+            doubt_wait_ms: 0,
         }
     }
 
@@ -109,6 +121,14 @@ impl EventDetector {
             .with_second_failure_threshold(xi * SECOND_FAILURE_XI_FRACTION, DEFAULT_SETTLE_MS)
             .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS)
             .with_balanced_hold(&columns, DEFAULT_BALANCED_HOLD_MS)
+            .with_doubt_wait(DEFAULT_DOUBT_WAIT_MS)
+    }
+
+    /// Estimates in doubt are waited out for up to `wait_ms` (0: not at all) by
+    /// [`EventDetector::observe_estimate`].
+    pub fn with_doubt_wait(mut self, wait_ms: u64) -> Self {
+        self.doubt_wait_ms = wait_ms;
+        self
     }
 
     /// A crossing of ζ while the motors below ζ, weighted by what each lost, make (nearly) no
@@ -166,6 +186,36 @@ impl EventDetector {
         self.deep_since_ms = [None; MAX_MOTORS];
     }
 
+    /// One estimate as the bridge takes it. An ambiguous one is not acted on, and drops the
+    /// pending crossings ([`EventDetector::forget_pending`]). One in doubt (another set of
+    /// motors fits clearly better, and within 0.15 s the estimate turns ambiguous or the doubt
+    /// ends) is waited out, for at most `doubt_wait_ms`: its crossings are followed but not
+    /// confirmed, and those that have held are confirmed when the doubt ends (without rpm, 3 + 4 at 70 % in hover named motor 8 alone 40 ms before the
+    /// doubt turned ambiguous, and the bridge reported it). Any other is observed.
+    pub fn observe_estimate(
+        &mut self,
+        time_boot_ms: u64,
+        eta_raw: &[f64],
+        rpm_eta_max: &[f64],
+        ambiguous: bool,
+        doubted: bool,
+        out: &mut Vec<IdentificationEvent>,
+    ) {
+        if ambiguous {
+            self.doubted_since_ms = None;
+            self.forget_pending();
+            return;
+        }
+        let waiting = doubted && {
+            let since = *self.doubted_since_ms.get_or_insert(time_boot_ms);
+            time_boot_ms < since.saturating_add(self.doubt_wait_ms)
+        };
+        if !doubted {
+            self.doubted_since_ms = None;
+        }
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, !waiting, out);
+    }
+
     pub fn is_degraded(&self, motor_index: usize) -> bool {
         self.degraded.get(motor_index).copied().unwrap_or(false)
     }
@@ -189,6 +239,18 @@ impl EventDetector {
         time_boot_ms: u64,
         eta_raw: &[f64],
         rpm_eta_max: &[f64],
+        out: &mut Vec<IdentificationEvent>,
+    ) {
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, true, out);
+    }
+
+    /// Follows the crossings; confirms those that have held only if `may_confirm`.
+    fn track(
+        &mut self,
+        time_boot_ms: u64,
+        eta_raw: &[f64],
+        rpm_eta_max: &[f64],
+        may_confirm: bool,
         out: &mut Vec<IdentificationEvent>,
     ) {
         let settling = self
@@ -218,7 +280,8 @@ impl EventDetector {
                 held(since, self.confirm_ms)
             };
             let proven = rpm_eta_max.get(i).is_some_and(|&c| c < self.zeta);
-            let confirmed = confirmed
+            let confirmed = may_confirm
+                && confirmed
                 && (self.degraded[i] || !balanced || proven || held(since, self.balanced_hold_ms));
             if confirmed {
                 self.degraded[i] = below;
@@ -259,6 +322,40 @@ mod tests {
 
     fn bridge_detector() -> EventDetector {
         EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS, &ring_b0())
+    }
+
+    /// A crossing made while the estimate is in doubt is confirmed only once the doubt ends,
+    /// stamped with its own start; one whose doubt outlasts `DEFAULT_DOUBT_WAIT_MS` is
+    /// confirmed then; an ambiguity after a doubt drops it.
+    #[test]
+    fn a_crossing_waits_out_a_doubt_for_a_bounded_time() {
+        let fly = |doubt_until: u64, ambiguous_from: Option<u64>| {
+            let mut d = bridge_detector();
+            let mut out = Vec::new();
+            for t in (0..2000).step_by(5) {
+                let mut e = [1.0; 8];
+                if t >= 1000 {
+                    e[0] = 0.4;
+                }
+                let doubted = (1000..doubt_until).contains(&t);
+                let ambiguous = ambiguous_from.is_some_and(|a| (a..doubt_until + 50).contains(&t));
+                d.observe_estimate(t, &e, &[], ambiguous, doubted, &mut out);
+            }
+            out
+        };
+        let ends = fly(1120, None);
+        assert_eq!(ends.len(), 1, "{ends:?}");
+        assert_eq!((ends[0].motor, ends[0].time_boot_ms), (1, 1000));
+        assert_eq!(ends[0].confirmed_ms, 1120, "{ends:?}");
+        let outlasts = fly(1900, None);
+        assert_eq!(outlasts.len(), 1, "{outlasts:?}");
+        assert_eq!(outlasts[0].confirmed_ms, 1000 + DEFAULT_DOUBT_WAIT_MS);
+        // Ambiguous from 1100 to 1170: the crossing restarts after it, at 1170.
+        let turned = fly(1120, Some(1100));
+        assert_eq!(turned.len(), 1, "{turned:?}");
+        assert_eq!(turned[0].time_boot_ms, 1170, "{turned:?}");
+        // Without a doubt, the usual 50 ms.
+        assert_eq!(fly(0, None)[0].confirmed_ms, 1050);
     }
 
     /// The events of 3 s of estimates every 5 ms, motor i reading `eta(t, i)`.

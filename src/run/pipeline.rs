@@ -423,19 +423,18 @@ impl Pipeline {
             // An ambiguous η̂ names one of several sets of motors that fit equally: it is neither
             // reported nor acted on, and the excitation runs until the data tells them apart.
             let ambiguous = est.ambiguous && self.known_eta.is_none();
-            if ambiguous {
-                // A crossing must hold for `confirm_ms` of estimates that can be acted on: one
-                // begun just before an ambiguity is not confirmed by the ambiguity's length
-                // (SITL hover-m4m7-half without rpm named motor 2 for 45 ms that way).
-                self.detector.forget_pending();
-            } else {
-                self.detector.observe_with_rpm(
-                    est.time_us / 1000,
-                    &est.eta_raw[..self.motor_count],
-                    &self.estimator.last_rpm().eta_max[..self.motor_count],
-                    &mut self.events,
-                );
-            }
+            // A crossing must hold for `confirm_ms` of estimates that can be acted on: one
+            // begun just before an ambiguity is not confirmed by the ambiguity's length
+            // (SITL hover-m4m7-half without rpm named motor 2 for 45 ms that way), and one
+            // made in doubt waits the doubt out.
+            self.detector.observe_estimate(
+                est.time_us / 1000,
+                &est.eta_raw[..self.motor_count],
+                &self.estimator.last_rpm().eta_max[..self.motor_count],
+                ambiguous,
+                est.doubted && self.known_eta.is_none(),
+                &mut self.events,
+            );
             self.excitation_ned = self.excitation.step(est.time_us, ambiguous);
             self.feedforward_force_ned_n = match &mut self.washout {
                 Some(w) => w.step(est.time_us, est.residual_force_ned_n),
@@ -675,6 +674,7 @@ mod tests {
             ambiguous: false,
             separation: f64::INFINITY,
             candidates: 0,
+            doubted: false,
             onset_hold: false,
             status: Status::Updated,
         }

@@ -246,8 +246,8 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             );
         }
         // The allocation follows η̂ at 10 Hz (the paper's Lua-side limit), unless it is
-        // ambiguous.
-        if f.reallocate && !e.ambiguous && t_us >= last_alloc_us + 100_000 {
+        // ambiguous or in doubt.
+        if f.reallocate && !e.ambiguous && !e.doubted && t_us >= last_alloc_us + 100_000 {
             last_alloc_us = t_us;
             if e.eta != applied_eta {
                 applied_eta = e.eta;
