@@ -190,8 +190,9 @@ impl EventDetector {
     /// pending crossings ([`EventDetector::forget_pending`]). One in doubt (another set of
     /// motors fits clearly better, and within 0.15 s the estimate turns ambiguous or the doubt
     /// ends) is waited out, for at most `doubt_wait_ms`: its crossings are followed but not
-    /// confirmed, and those that have held are confirmed when the doubt ends (without rpm, 3 + 4 at 70 % in hover named motor 8 alone 40 ms before the
-    /// doubt turned ambiguous, and the bridge reported it). Any other is observed.
+    /// confirmed, and those that have held are confirmed when the doubt ends (without rpm,
+    /// 3 + 4 at 70 % in hover named motor 8 alone 40 ms before the doubt turned ambiguous, and
+    /// the bridge reported it). Any other is observed.
     pub fn observe_estimate(
         &mut self,
         time_boot_ms: u64,
