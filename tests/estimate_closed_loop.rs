@@ -173,6 +173,36 @@ fn closed_loop_recovered_motor_returns_above_zeta_within_2_s() {
     assert!(worst <= 2.0, "worst {worst}");
 }
 
+/// A dead rotor at 7.5 m/s in wind takes its drag with it: the fault model with the rotors' drag
+/// (estimate/rotor_drag.rs) explains the data since the onset better than B0 alone does, for
+/// an inboard and an outboard rotor on each side.
+#[test]
+fn closed_loop_rotor_drag_explains_a_dead_rotor_at_speed() {
+    for motor in [3usize, 6, 7, 8] {
+        let misfit = |rotor_drag: bool| {
+            let mut f = Flight::forward(1400 + motor as u64);
+            f.rotor_drag = rotor_drag;
+            f.failures
+                .push(FailureEvent::complete(motor as u8, 6.0013, None));
+            f.duration_s = 6.6;
+            let (mut sum, mut n) = (0.0, 0usize);
+            fly(&f, |r| {
+                if (6.05..6.5).contains(&r.t_s) {
+                    sum += r.misfit_truth.0;
+                    n += 1;
+                }
+            });
+            sum / n.max(1) as f64
+        };
+        let (with, without) = (misfit(true), misfit(false));
+        println!("motor {motor} dead at 7.5 m/s: the truth's misfit {with:.3} with rotor drag, {without:.3} with B0 alone");
+        assert!(
+            with < 0.5 * without,
+            "motor {motor}: {with} against {without}"
+        );
+    }
+}
+
 #[test]
 fn closed_loop_no_false_identification_in_ten_minutes_of_aggressive_flight_with_gusts() {
     let mut f = Flight::forward(1300);

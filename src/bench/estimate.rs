@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Matrix4xX, UnitQuaternion, Vector3};
 
 use super::{time_us, Report};
 use crate::estimate::basis::MlpBasis;
+use crate::estimate::rotor_drag::RotorDrag;
 use crate::estimate::safetensors::{Safetensors, Tensor};
 use crate::estimate::{
     AttitudeSample, Estimator, EstimatorConfig, ImuSample, MotThrustCurve, MotorOutputs,
@@ -26,8 +27,10 @@ fn octo() -> VehicleParams {
         (90.0, 0.45, -1.0),
     ];
     let mut b0 = Matrix4xX::zeros(spec.len());
+    let mut positions = Vec::with_capacity(spec.len());
     for (i, (deg, r, dir)) in spec.iter().enumerate() {
         let (x, y) = (r * deg.to_radians().cos(), r * deg.to_radians().sin());
+        positions.push(Vector3::new(x, y, 0.0));
         b0[(0, i)] = 30.0;
         b0[(1, i)] = -y * 30.0;
         b0[(2, i)] = x * 30.0;
@@ -40,6 +43,8 @@ fn octo() -> VehicleParams {
         motor_time_constant_s: 0.04,
         thrust_curve: Box::new(MotThrustCurve::default()),
         esc_rpm: Default::default(),
+        // params/octocopter.toml's law: the update then pays for the drag columns.
+        rotor_drag: RotorDrag::new(0.09, positions, 0.5 * 1.225 * 0.25),
     }
 }
 

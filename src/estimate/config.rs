@@ -111,6 +111,9 @@ pub struct EffectivenessConfig {
     /// ℓ1 term (debiasing), as a motor below ζ is at once.
     pub debias_candidate: f64,
     pub debias_after_s: f64,
+    /// The fault model's columns carry each rotor's drag (estimate/rotor_drag.rs), from the
+    /// vehicle file's `rotor_drag_k`.
+    pub rotor_drag: bool,
 }
 
 impl Default for EffectivenessConfig {
@@ -131,6 +134,7 @@ impl Default for EffectivenessConfig {
             established_l1_factor: 0.3,
             debias_candidate: 0.9,
             debias_after_s: 0.2,
+            rotor_drag: true,
         }
     }
 }

@@ -18,6 +18,7 @@ use super::box_qp::{self, BoxQpError, Hessian};
 use super::config::{EffectivenessConfig, EffectivenessMethod};
 use super::continuous::ContinuousLaw;
 use super::rpm::RpmCeiling;
+use super::split_sums::{SplitSample, SplitSums};
 use super::subset;
 use crate::model::MAX_MOTORS;
 
@@ -111,8 +112,9 @@ enum ThrustVerdict {
 }
 
 /// The least-squares sums again, weighted and of the thrust row alone, but restarted at each
-/// onset: what the thrust row's verdict compares explanations on.
-#[derive(Clone, Copy)]
+/// onset: what the thrust row's verdict compares explanations on. `m`, `b`, `mt`, `bt` are
+/// assembled from the split parts with the current drag shares.
+#[derive(Clone, Copy, Default)]
 struct VerdictSums {
     m: Hessian,
     b: [f64; MAX_MOTORS],
@@ -120,47 +122,28 @@ struct VerdictSums {
     mt: Hessian,
     bt: [f64; MAX_MOTORS],
     yyt: f64,
+    split: SplitSums,
+    split_t: SplitSums,
 }
 
-impl Default for VerdictSums {
-    fn default() -> Self {
-        VerdictSums {
-            m: [[0.0; MAX_MOTORS]; MAX_MOTORS],
-            b: [0.0; MAX_MOTORS],
-            yy: 0.0,
-            mt: [[0.0; MAX_MOTORS]; MAX_MOTORS],
-            bt: [0.0; MAX_MOTORS],
-            yyt: 0.0,
-        }
-    }
-}
+/// The thrust row alone, unweighted.
+const THRUST_ONLY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 impl VerdictSums {
-    #[allow(clippy::too_many_arguments)]
-    fn add(
-        &mut self,
-        decay: f64,
-        dt_s: f64,
-        y: &Vector4<f64>,
-        u: &[f64; MAX_MOTORS],
-        wb0: &[[f64; 4]; MAX_MOTORS],
-        g0: &Hessian,
-        b0: &[[f64; 4]; MAX_MOTORS],
-        m: usize,
-        yy: f64,
-    ) {
+    fn add(&mut self, decay: f64, dt_s: f64, m: usize, sample: &SplitSample, yy: f64) {
         self.yy = decay * self.yy + dt_s * yy;
-        self.yyt = decay * self.yyt + dt_s * y[0] * y[0];
-        for i in 0..m {
-            let wy: f64 = (0..4).map(|r| wb0[i][r] * y[r]).sum();
-            self.b[i] = decay * self.b[i] + dt_s * u[i] * wy;
-            self.bt[i] = decay * self.bt[i] + dt_s * u[i] * b0[i][0] * y[0];
-            for j in 0..m {
-                let uu = dt_s * u[i] * u[j];
-                self.m[i][j] = decay * self.m[i][j] + uu * g0[i][j];
-                self.mt[i][j] = decay * self.mt[i][j] + uu * b0[i][0] * b0[j][0];
-            }
-        }
+        self.yyt = decay * self.yyt + dt_s * sample.y[0] * sample.y[0];
+        self.split.add(decay, dt_s, m, sample);
+        let thrust = SplitSample {
+            w: &THRUST_ONLY,
+            ..*sample
+        };
+        self.split_t.add(decay, dt_s, m, &thrust);
+    }
+
+    fn assemble(&mut self, m: usize, share: &[f64; MAX_MOTORS]) {
+        self.split.assemble(m, share, &mut self.m, &mut self.b);
+        self.split_t.assemble(m, share, &mut self.mt, &mut self.bt);
     }
 
     /// (weighted misfit, thrust-row misfit) of η̄ `x`.
@@ -216,8 +199,15 @@ pub struct EffectivenessEstimator {
     g0: Hessian,
     /// Columns of W·B0 (to form (B0U)ᵀ W y).
     wb0: [[f64; 4]; MAX_MOTORS],
+    /// Assembled from `split` with the current drag shares.
     sum_m: Hessian,
     sum_b: [f64; MAX_MOTORS],
+    split: SplitSums,
+    /// How much of each rotor's drag goes per unit of its lost thrust: 1/(1 + √η̂), the chord
+    /// from η̂ to 1 of drag ∝ √T (estimate/split_sums.rs).
+    drag_share: [f64; MAX_MOTORS],
+    /// Any rotor drag column is non-zero.
+    has_drag: bool,
     /// Σ yᵀWy with the same forgetting: with sum_m and sum_b it gives the least-squares
     /// residual of any η̄, which the ambiguity test compares.
     sum_yy: f64,
@@ -245,8 +235,15 @@ pub struct EffectivenessEstimator {
     candidates: u16,
     /// What `l1_weight` is relative to: the mean diagonal of M in steady hover.
     gamma_scale: f64,
-    /// B0's columns, the thrust entry times `thrust_scale` (the calibrated collective).
+    /// The fault model's columns: B0's, the thrust entry times `thrust_scale` (the calibrated
+    /// collective), plus the rotor drag each rotor takes with it (`drag`).
     b0: [[f64; 4]; MAX_MOTORS],
+    /// B0's columns as the vehicle file gives them.
+    base: [[f64; 4]; MAX_MOTORS],
+    /// `base` with the thrust entry times `thrust_scale`: the A of the split sums.
+    scaled: [[f64; 4]; MAX_MOTORS],
+    /// The rotor drag's offsets to the columns (estimate/rotor_drag.rs), this update's.
+    drag: [[f64; 4]; MAX_MOTORS],
     thrust_scale: f64,
     /// The sums the thrust row's verdict compares explanations on: restarted at an onset.
     verdict: VerdictSums,
@@ -290,6 +287,9 @@ impl EffectivenessEstimator {
         EffectivenessEstimator {
             gamma_scale,
             b0,
+            base: b0,
+            scaled: b0,
+            drag: [[0.0; 4]; MAX_MOTORS],
             thrust_scale: 1.0,
             verdict: VerdictSums::default(),
             selection_weight: None,
@@ -307,6 +307,9 @@ impl EffectivenessEstimator {
             wb0,
             sum_m: [[0.0; MAX_MOTORS]; MAX_MOTORS],
             sum_b: [0.0; MAX_MOTORS],
+            split: SplitSums::default(),
+            drag_share: [0.5; MAX_MOTORS],
+            has_drag: false,
             sum_yy: 0.0,
             eta_bar: [0.0; MAX_MOTORS],
             alternative: [0.0; MAX_MOTORS],
@@ -335,10 +338,31 @@ impl EffectivenessEstimator {
         if !scale.is_finite() || (scale - self.thrust_scale).abs() <= 1e-4 * self.thrust_scale {
             return;
         }
-        for i in 0..self.m {
-            self.b0[i][0] *= scale / self.thrust_scale;
-        }
         self.thrust_scale = scale;
+        self.rebuild_columns();
+    }
+
+    /// This update's rotor drag offsets to the columns (estimate/rotor_drag.rs). They change
+    /// with the airspeed, and the sums carry across the change: each sample enters them with
+    /// the columns of its own time.
+    pub fn set_rotor_drag(&mut self, drag: &[[f64; 4]; MAX_MOTORS]) {
+        if drag.iter().flatten().all(|v| v.is_finite()) && *drag != self.drag {
+            self.drag = *drag;
+            self.has_drag = drag[..self.m].iter().flatten().any(|&v| v != 0.0);
+            self.rebuild_columns();
+        }
+    }
+
+    /// The columns of this instant, A + s·D with the current drag shares: what the
+    /// continuous law and the diagnostics use.
+    fn rebuild_columns(&mut self) {
+        for i in 0..self.m {
+            for r in 0..4 {
+                let scale = if r == 0 { self.thrust_scale } else { 1.0 };
+                self.scaled[i][r] = self.base[i][r] * scale;
+                self.b0[i][r] = self.scaled[i][r] + self.drag_share[i] * self.drag[i][r];
+            }
+        }
         (self.g0, self.wb0) = weighted_columns(&self.cfg.row_weights, &self.b0, self.m);
     }
 
@@ -391,6 +415,8 @@ impl EffectivenessEstimator {
     pub fn reset(&mut self) {
         self.sum_m = [[0.0; MAX_MOTORS]; MAX_MOTORS];
         self.sum_b = [0.0; MAX_MOTORS];
+        self.split = SplitSums::default();
+        self.drag_share = [0.5; MAX_MOTORS];
         self.sum_yy = 0.0;
         self.verdict = VerdictSums::default();
         self.chosen_by_thrust = false;
@@ -450,15 +476,19 @@ impl EffectivenessEstimator {
         let w = self.cfg.row_weights;
         let yy: f64 = (0..4).map(|r| w[r] * y[r] * y[r]).sum();
         self.sum_yy = decay * self.sum_yy + dt_s * yy;
-        self.verdict
-            .add(decay, dt_s, y, u, &self.wb0, &self.g0, &self.b0, m, yy);
-        for i in 0..m {
-            let wy: f64 = (0..4).map(|r| self.wb0[i][r] * y[r]).sum();
-            self.sum_b[i] = decay * self.sum_b[i] + dt_s * u[i] * wy;
-            for j in 0..m {
-                self.sum_m[i][j] = decay * self.sum_m[i][j] + dt_s * u[i] * u[j] * self.g0[i][j];
-            }
-        }
+        let sample = SplitSample {
+            a: &self.scaled,
+            d: &self.drag,
+            w: &w,
+            u,
+            y,
+            has_d: self.has_drag,
+        };
+        self.verdict.add(decay, dt_s, m, &sample, yy);
+        self.split.add(decay, dt_s, m, &sample);
+        self.split
+            .assemble(m, &self.drag_share, &mut self.sum_m, &mut self.sum_b);
+        self.verdict.assemble(m, &self.drag_share);
         let iterations = match self.cfg.method {
             EffectivenessMethod::L1Exact => self.solve_exact()?,
             EffectivenessMethod::Continuous => {
@@ -484,12 +514,16 @@ impl EffectivenessEstimator {
                 return Err(EffectivenessError::NonFinite);
             }
             out.raw[i] = eta.clamp(0.0, 1.0);
+            self.drag_share[i] = 1.0 / (1.0 + out.raw[i].sqrt());
             out.shaped[i] = shape(out.raw[i], self.cfg.zeta, self.cfg.xi);
             self.failed_s[i] = if out.raw[i] < self.cfg.xi {
                 self.failed_s[i] + dt_s
             } else {
                 0.0
             };
+        }
+        if self.has_drag {
+            self.rebuild_columns();
         }
         Ok(out)
     }

@@ -16,10 +16,15 @@ use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
 use super::onset::{OnsetHold, OnsetInput};
 use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
+use super::rotor_drag::RotorDrag;
 use super::rpm::{RpmCeiling, RpmModel};
 use super::sample::Sample;
 use super::thrust_row::ThrustRow;
 use crate::model::MAX_MOTORS;
+
+/// The wind's low-pass time constant, s. Unfiltered (20 ms), the gusts of ten minutes of
+/// figure-8s at ω_f 20/s made 390 false updates; at 2 s, none (docs/estimator.md).
+const WIND_FILTER_S: f64 = 2.0;
 
 #[derive(Debug, Error)]
 pub enum EstimatorError {
@@ -156,6 +161,10 @@ pub struct Estimator {
     onset: OnsetHold,
     /// What the thrust row decides with: its noise weight and `decisive_ratio`.
     decisive_ratio: f64,
+    rotor_drag: RotorDrag,
+    drag_columns: [[f64; 4]; MAX_MOTORS],
+    /// The horizontal wind the rotor drag columns fly in, low-passed (estimate/rotor_drag.rs).
+    wind_ned: Vector3<f64>,
 }
 
 impl Estimator {
@@ -187,6 +196,11 @@ impl Estimator {
             return Err(EstimatorError::BasisSize(h));
         }
         let esc_rpm = vehicle.esc_rpm;
+        let rotor_drag = if cfg.effectiveness.rotor_drag {
+            vehicle.rotor_drag.clone()
+        } else {
+            RotorDrag::none()
+        };
         let residual = ResidualMeter::new(vehicle, cfg.residual.clone())?;
         let m = residual.motor_count();
         let cols: Vec<[f64; 4]> = (0..m).map(|i| *residual.b0_column(i)).collect();
@@ -212,6 +226,9 @@ impl Estimator {
             last_measurement: None,
             counters: Counters::default(),
             residual,
+            rotor_drag,
+            drag_columns: [[0.0; 4]; MAX_MOTORS],
+            wind_ned: Vector3::zeros(),
         })
     }
 
@@ -293,6 +310,36 @@ impl Estimator {
             .sum();
         let calibration_n = (scale - 1.0) * collective_n;
         self.effectiveness.set_thrust_scale(scale);
+        if !self.rotor_drag.is_none() {
+            let mut thrust_n = [0.0; MAX_MOTORS];
+            for i in 0..m {
+                thrust_n[i] = self.residual.b0_column(i)[0] * scale * z.u_filtered[i];
+            }
+            // The wind, low-passed: the drag force that gives it is noisy and moves with each
+            // gust, while the wind the rotors fly in changes slowly. Held through a failure's
+            // identification, like everything else that learns in healthy flight.
+            if !self.onset.holding() {
+                let mut making_n = thrust_n;
+                for i in 0..m {
+                    making_n[i] *= self.last.eta_raw[i].clamp(0.0, 1.0);
+                }
+                if let Some(w) = self.rotor_drag.wind_ned(
+                    &z.force_body_n,
+                    &making_n,
+                    &z.body_to_ned,
+                    &z.velocity_ned_mps,
+                ) {
+                    let alpha = 1.0 - (-z.dt_s.max(0.0) / WIND_FILTER_S).exp();
+                    self.wind_ned += (w - self.wind_ned) * alpha;
+                }
+            }
+            let v_air = z
+                .body_to_ned
+                .inverse_transform_vector(&(z.velocity_ned_mps - self.wind_ned));
+            self.rotor_drag
+                .columns(&v_air, &z.u_filtered, &thrust_n, &mut self.drag_columns);
+            self.effectiveness.set_rotor_drag(&self.drag_columns);
+        }
         let row_weights = self.effectiveness.config().row_weights;
         self.effectiveness.set_selection_weight(
             self.thrust_row.selection_weight(&row_weights),
@@ -300,7 +347,15 @@ impl Estimator {
         );
         self.effectiveness.set_identifying(self.onset.holding());
         // η̂ on y − φâ: the aerodynamic force's −z component is a thrust residual.
-        let y_eta = z.wrench - Vector4::new(-aero_body.z + calibration_n, 0.0, 0.0, 0.0);
+        let mut y_eta = z.wrench - Vector4::new(-aero_body.z + calibration_n, 0.0, 0.0, 0.0);
+        // The healthy rotors' drag moments move with their commands, which the controller
+        // spreads unevenly after a failure; what they make at these commands is not a loss.
+        // (Their drag along z is in φâ already.)
+        for i in 0..m {
+            for r in 1..4 {
+                y_eta[r] -= self.drag_columns[i][r] * z.u_filtered[i];
+            }
+        }
         // The rpm calibration holds still while any motor is in doubt (estimate/rpm.rs).
         let zeta = self.effectiveness.config().zeta;
         let suspected = self.last.eta_raw[..m].iter().any(|&e| e < zeta);

@@ -77,6 +77,8 @@ pub struct VehicleParams {
     pub thrust_curve: Box<dyn PwmToThrust + Send + Sync>,
     /// How ESC rpm relates to thrust (the vehicle file's `[esc_rpm]`).
     pub esc_rpm: super::rpm::EscRpmParams,
+    /// The rotors' drag law, which the fault model's columns carry (estimate/rotor_drag.rs).
+    pub rotor_drag: super::rotor_drag::RotorDrag,
 }
 
 impl VehicleParams {
@@ -94,6 +96,7 @@ impl VehicleParams {
             motor_time_constant_s: tau.max(1e-3),
             thrust_curve: Box::new(*vehicle.output_chain()),
             esc_rpm: super::rpm::EscRpmParams::from_vehicle(vehicle),
+            rotor_drag: super::rotor_drag::RotorDrag::from_vehicle(vehicle),
         }
     }
 

@@ -45,6 +45,9 @@ pub struct EventDetector {
     crossing_since_ms: [Option<u64>; MAX_MOTORS],
     /// Since when it has been below `second_threshold`, if it has.
     deep_since_ms: [Option<u64>; MAX_MOTORS],
+    /// Since when a crossing has stood outside a balanced pattern without a break: one that
+    /// began in a balanced pattern must then hold `confirm_ms` on its own.
+    unbalanced_since_ms: [Option<u64>; MAX_MOTORS],
     /// Each motor's [roll, pitch] moment per unit of effectiveness (B0's rows 1 and 2).
     moment_columns: [[f64; 2]; MAX_MOTORS],
     /// A crossing whose loss pattern is balanced in roll and pitch is confirmed after this.
@@ -103,6 +106,7 @@ impl EventDetector {
             degraded: [false; MAX_MOTORS],
             crossing_since_ms: [None; MAX_MOTORS],
             deep_since_ms: [None; MAX_MOTORS],
+            unbalanced_since_ms: [None; MAX_MOTORS],
             moment_columns: [[0.0; 2]; MAX_MOTORS],
             balanced_hold_ms: 0,
             doubted_since_ms: None,
@@ -184,6 +188,7 @@ impl EventDetector {
     pub fn forget_pending(&mut self) {
         self.crossing_since_ms = [None; MAX_MOTORS];
         self.deep_since_ms = [None; MAX_MOTORS];
+        self.unbalanced_since_ms = [None; MAX_MOTORS];
     }
 
     /// One estimate as the bridge takes it. An ambiguous one is not acted on, and drops the
@@ -263,9 +268,16 @@ impl EventDetector {
             if below == self.degraded[i] {
                 self.crossing_since_ms[i] = None;
                 self.deep_since_ms[i] = None;
+                self.unbalanced_since_ms[i] = None;
                 continue;
             }
             let since = *self.crossing_since_ms[i].get_or_insert(time_boot_ms);
+            let unbalanced_since = if balanced {
+                self.unbalanced_since_ms[i] = None;
+                None
+            } else {
+                Some(*self.unbalanced_since_ms[i].get_or_insert(time_boot_ms))
+            };
             let held = |from: u64, ms: u64| time_boot_ms >= from.saturating_add(ms);
             let deep = if !self.degraded[i] && e < self.second_threshold {
                 Some(*self.deep_since_ms[i].get_or_insert(time_boot_ms))
@@ -283,11 +295,17 @@ impl EventDetector {
             let proven = rpm_eta_max.get(i).is_some_and(|&c| c < self.zeta);
             let confirmed = may_confirm
                 && confirmed
-                && (self.degraded[i] || !balanced || proven || held(since, self.balanced_hold_ms));
+                && (self.degraded[i]
+                    || proven
+                    || held(since, self.balanced_hold_ms)
+                    // Its partner of a balanced pattern recovered first (SITL quad, a gust in a
+                    // turn: motors 1 and 2 at 0.47–0.75 for 50 ms, then motor 1 alone at 0.748).
+                    || unbalanced_since.is_some_and(|u| held(u, self.confirm_ms)));
             if confirmed {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
                 self.deep_since_ms[i] = None;
+                self.unbalanced_since_ms[i] = None;
                 let kind = if below {
                     self.last_identified_ms = Some(time_boot_ms);
                     EventKind::Identified
@@ -433,6 +451,25 @@ mod tests {
             [(1, EventKind::Identified), (5, EventKind::Identified)]
         );
         assert_eq!(out[0].confirmed_ms, 1000 + DEFAULT_BALANCED_HOLD_MS);
+    }
+
+    #[test]
+    fn the_last_of_a_balanced_pair_holds_the_confirmation_on_its_own() {
+        // SITL's quad-X in a gusty turn: motors 1 and 2 (here 1 and 5) below ζ together for
+        // 50 ms, then motor 1 alone for 40 ms, just under ζ. Before, it was named at once: its
+        // crossing had held the 50 ms.
+        let dip = |ms_alone: u64| {
+            run(|t, i| match i {
+                0 | 4 if (1000..1050).contains(&t) => 0.5,
+                0 if (1050..1050 + ms_alone).contains(&t) => 0.74,
+                _ => 1.0,
+            })
+        };
+        assert!(dip(40).is_empty(), "{:?}", dip(40));
+        // Alone for longer than the confirmation, it is named then, not at once.
+        let out = dip(200);
+        assert_eq!((out[0].motor, out[0].kind), (1, EventKind::Identified));
+        assert_eq!(out[0].confirmed_ms, 1050 + DEFAULT_CONFIRM_MS);
     }
 
     #[test]

@@ -72,6 +72,8 @@ pub struct Flight {
     pub figure8: Option<(f64, f64)>,
     /// Excite while the identification is ambiguous (estimate/excitation.rs).
     pub excite: bool,
+    /// The rotors' drag in the fault model (`effectiveness.rotor_drag`).
+    pub rotor_drag: bool,
 }
 
 impl Flight {
@@ -87,6 +89,7 @@ impl Flight {
             reallocate: true,
             figure8: None,
             excite: true,
+            rotor_drag: true,
         }
     }
 
@@ -173,7 +176,8 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
             yaw_rad: 0.0,
         });
     }
-    let cfg = estimator_config(&vehicle);
+    let mut cfg = estimator_config(&vehicle);
+    cfg.effectiveness.rotor_drag = f.rotor_drag;
     let mut excitation = Excitation::new(cfg.excitation.clone());
     let mut est = Estimator::new(VehicleParams::from_vehicle(&vehicle), cfg).expect("estimator");
 

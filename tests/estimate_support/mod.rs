@@ -92,6 +92,8 @@ pub fn vehicle() -> VehicleParams {
         motor_time_constant_s: TAU_MOTOR_S,
         thrust_curve: Box::new(MotThrustCurve::default()),
         esc_rpm: Default::default(),
+        // The generator's rotors have no drag of their own.
+        rotor_drag: nfft::estimate::rotor_drag::RotorDrag::none(),
     }
 }
 
