@@ -181,7 +181,7 @@ fn closed_loop_rotor_drag_explains_a_dead_rotor_at_speed() {
     for motor in [3usize, 6, 7, 8] {
         let misfit = |rotor_drag: bool| {
             let mut f = Flight::forward(1400 + motor as u64);
-            f.rotor_drag = rotor_drag;
+            f.rotor_drag = Some(rotor_drag);
             f.failures
                 .push(FailureEvent::complete(motor as u8, 6.0013, None));
             f.duration_s = 6.6;

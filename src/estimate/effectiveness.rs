@@ -343,8 +343,8 @@ impl EffectivenessEstimator {
     }
 
     /// This update's rotor drag offsets to the columns (estimate/rotor_drag.rs). They change
-    /// with the airspeed, and the sums carry across the change: each sample enters them with
-    /// the columns of its own time.
+    /// with the airspeed and the commands; each sample enters the sums with its own, and the
+    /// drag shares are applied when the sums are assembled (estimate/split_sums.rs).
     pub fn set_rotor_drag(&mut self, drag: &[[f64; 4]; MAX_MOTORS]) {
         if drag.iter().flatten().all(|v| v.is_finite()) && *drag != self.drag {
             self.drag = *drag;

@@ -72,8 +72,9 @@ pub struct Flight {
     pub figure8: Option<(f64, f64)>,
     /// Excite while the identification is ambiguous (estimate/excitation.rs).
     pub excite: bool,
-    /// The rotors' drag in the fault model (`effectiveness.rotor_drag`).
-    pub rotor_drag: bool,
+    /// The rotors' drag in the fault model (`effectiveness.rotor_drag`); None: as
+    /// params/estimator.toml has it.
+    pub rotor_drag: Option<bool>,
 }
 
 impl Flight {
@@ -89,7 +90,7 @@ impl Flight {
             reallocate: true,
             figure8: None,
             excite: true,
-            rotor_drag: true,
+            rotor_drag: None,
         }
     }
 
@@ -177,7 +178,9 @@ pub fn fly(f: &Flight, mut on_update: impl FnMut(&Record)) {
         });
     }
     let mut cfg = estimator_config(&vehicle);
-    cfg.effectiveness.rotor_drag = f.rotor_drag;
+    if let Some(on) = f.rotor_drag {
+        cfg.effectiveness.rotor_drag = on;
+    }
     let mut excitation = Excitation::new(cfg.excitation.clone());
     let mut est = Estimator::new(VehicleParams::from_vehicle(&vehicle), cfg).expect("estimator");
 
