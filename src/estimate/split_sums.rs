@@ -56,38 +56,22 @@ impl SplitSums {
         let dot =
             |p: &[f64; 4], q: &[f64; 4]| -> f64 { (0..4).map(|r| s.w[r] * p[r] * q[r]).sum() };
         let wy = |p: &[f64; 4]| -> f64 { (0..4).map(|r| s.w[r] * p[r] * s.y[r]).sum() };
+        // Without drag the D parts only forget: their products would all be 0.
         for i in 0..m {
             let ui = dt_s * s.u[i];
             self.ya[i] = decay * self.ya[i] + ui * wy(&s.a[i]);
+            let yd = if s.has_d { ui * wy(&s.d[i]) } else { 0.0 };
+            self.yd[i] = decay * self.yd[i] + yd;
             for j in 0..m {
                 let uu = ui * s.u[j];
                 self.aa[i][j] = decay * self.aa[i][j] + uu * dot(&s.a[i], &s.a[j]);
-            }
-        }
-        if !s.has_d {
-            self.scale_d(decay);
-            return;
-        }
-        for i in 0..m {
-            let ui = dt_s * s.u[i];
-            self.yd[i] = decay * self.yd[i] + ui * wy(&s.d[i]);
-            for j in 0..m {
-                let uu = ui * s.u[j];
-                self.ad[i][j] = decay * self.ad[i][j] + uu * dot(&s.a[i], &s.d[j]);
-                self.dd[i][j] = decay * self.dd[i][j] + uu * dot(&s.d[i], &s.d[j]);
-            }
-        }
-    }
-
-    fn scale_d(&mut self, decay: f64) {
-        if decay == 1.0 {
-            return;
-        }
-        for i in 0..MAX_MOTORS {
-            self.yd[i] *= decay;
-            for j in 0..MAX_MOTORS {
-                self.ad[i][j] *= decay;
-                self.dd[i][j] *= decay;
+                if s.has_d {
+                    self.ad[i][j] = decay * self.ad[i][j] + uu * dot(&s.a[i], &s.d[j]);
+                    self.dd[i][j] = decay * self.dd[i][j] + uu * dot(&s.d[i], &s.d[j]);
+                } else {
+                    self.ad[i][j] *= decay;
+                    self.dd[i][j] *= decay;
+                }
             }
         }
     }
