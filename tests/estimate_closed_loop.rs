@@ -205,23 +205,43 @@ fn closed_loop_rotor_drag_explains_a_dead_rotor_at_speed() {
 
 #[test]
 fn closed_loop_no_false_identification_in_ten_minutes_of_aggressive_flight_with_gusts() {
+    figure8_in_gusts(false);
+}
+
+/// The same with ESC rpm: no healthy rotor's speed may cap it below ζ, however hard the
+/// allocation swings its command.
+#[test]
+fn closed_loop_no_false_identification_in_ten_minutes_of_aggressive_flight_with_rpm() {
+    figure8_in_gusts(true);
+}
+
+fn figure8_in_gusts(rpm: bool) {
     let mut f = Flight::forward(1300);
     f.duration_s = 600.0;
     f.figure8 = Some((25.0, 12.0));
     f.turbulence_mps = 2.0;
+    f.rpm = rpm;
+    let mut lowest_cap = f64::INFINITY;
     let (mut n, mut false_ids, mut max_tilt, mut min_raw) = (0usize, 0usize, 0.0f64, 1.0f64);
     let mut first = None;
     fly(&f, |r| {
         n += 1;
         max_tilt = max_tilt.max(r.tilt_deg);
         min_raw = r.est.eta_raw[..M].iter().cloned().fold(min_raw, f64::min);
+        lowest_cap = r.rpm_eta_max[..M]
+            .iter()
+            .cloned()
+            .fold(lowest_cap, f64::min);
         if r.est.eta[..M].iter().any(|&x| x < 1.0) {
             false_ids += 1;
             first.get_or_insert((r.t_s, r.est.eta_raw));
         }
     });
-    println!("{n} updates over 600 s of figure-8s in 2 m/s gusts: peak tilt {max_tilt:.1}°, lowest raw η̂ {min_raw:.3}, false identifications {false_ids}, first {first:?}");
+    println!("rpm {rpm}: {n} updates over 600 s of figure-8s in 2 m/s gusts: peak tilt {max_tilt:.1}°, lowest raw η̂ {min_raw:.3}, lowest rpm cap {lowest_cap:.3}, false identifications {false_ids}, first {first:?}");
     assert!(max_tilt > 15.0, "not aggressive: {max_tilt}");
+    if rpm {
+        assert!(lowest_cap.is_finite(), "rpm never bounded anything");
+    }
     assert_eq!(false_ids, 0);
 }
 

@@ -18,16 +18,15 @@
 //! Each flight is also classified as the bridge reports it: its event detector
 //! (run/events.rs) over the estimates, with its confirmation and second-failure rule.
 //!
-//! Asserted: with rpm, at the fractions rpm proves (25 % and 50 %: the ceiling κ + margin is
-//! under ζ), no flight the vehicle survives (peak tilt under `FLYABLE_TILT_DEG`) is wrong or
-//! missed in hover, and none is as the bridge reports it at 7.5 m/s either; with rpm at any
-//! fraction no flyable flight names a healthy motor as the bridge reports it, and in hover at
-//! 70 % every pair but the twins is named. Issue 16 asks for more, and this table shows it
-//! does not hold yet (docs/estimator.md, "Known limits"): with rpm at 70 % and 7.5 m/s one pair
-//! is missed (1+5: motor 1 reads 0.73–0.76 against ζ 0.75), and without rpm at 7.5 m/s the
-//! closed loop names a single wrong motor for most mixed-spin pairs at 70 %.
-//! Also asserted: without rpm in hover, none of the eight mixed-spin pairs 135° apart at 70 %
-//! is named wrong (the doubt, estimate/effectiveness.rs).
+//! Asserted: with rpm, at the fractions 25 % and 50 %, no flight the vehicle survives (peak tilt
+//! under `FLYABLE_TILT_DEG`) is wrong or missed in hover by the raw criterion; with rpm at every
+//! fraction, hover and 7.5 m/s, no flight at all is wrong or missed as the bridge reports it
+//! (issue 16; rpm.margin 0.03 puts a 70 % rotor's ceiling under ζ), and in hover at 70 % every
+//! pair, twins too, is named. Without rpm issue 16 asks for more than holds (docs/estimator.md,
+//! "Known limits"): at 7.5 m/s the closed loop names a single wrong motor for most mixed-spin
+//! pairs at 70 %. Also asserted without rpm in hover: none of the eight mixed-spin pairs 135°
+//! apart at 70 % is named wrong (the doubt, estimate/effectiveness.rs), nor are the same-spin
+//! pairs 90° apart 3+4, 3+5 and 5+6 at 70 % as the bridge reports them (a held doubt).
 
 #![allow(clippy::needless_range_loop)]
 
@@ -44,7 +43,7 @@ const FRACTIONS: [f64; 3] = [0.25, 0.5, 0.7];
 const CONFIRM_S: f64 = 0.05;
 /// Beyond this the vehicle is departing: the pair takes more than the allocation can give.
 const FLYABLE_TILT_DEG: f64 = 45.0;
-/// rpm proves these losses (κ + margin < ζ).
+/// rpm proved these losses at a margin of 0.1 already (κ + margin < ζ); 70 % since 0.03.
 const PROVEN_BY_RPM: [f64; 2] = [0.25, 0.5];
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -273,41 +272,24 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         "hover with rpm: {} flyable flights wrong or missed: {bad:?}",
         bad.len()
     );
-    // As the bridge reports it (its confirmation and its second-failure rule), the same holds
-    // at 7.5 m/s too: the two forward flights above that fail the raw criterion (3+8 at 25 %,
-    // motor 7 dipping to ζ in the last second; 3+4 at 50 %, motor 8) are named right.
+    // As the bridge reports it (its confirmation and its second-failure rule), with rpm no
+    // flight is wrong or missed at any fraction, hover or 7.5 m/s, even those that depart.
     let bad_reported: Vec<_> = cells
         .iter()
-        .filter(|c| c.rpm && PROVEN_BY_RPM.contains(&c.fraction))
-        .filter(|c| c.tilt_deg < FLYABLE_TILT_DEG)
+        .filter(|c| c.rpm)
         .filter(|c| matches!(c.bridge, Outcome::Wrong { .. } | Outcome::Missed))
         .map(|c| (c.pair, c.fraction, c.forward, c.bridge, c.tilt_deg))
         .collect();
     assert!(
         bad_reported.is_empty(),
-        "with rpm, as the bridge reports it: {} flyable flights wrong or missed: {bad_reported:?}",
+        "with rpm, as the bridge reports it: {} flights wrong or missed: {bad_reported:?}",
         bad_reported.len()
     );
-    // With rpm at 70 % kept the ceiling (κ + margin = 0.8) proves nothing on its own, but no
-    // flyable flight names a healthy motor, in hover or at 7.5 m/s: the search never holds a
-    // capped motor at full thrust (5 + 6 named motor 7 alone), and the ℓ1 weights lean on the
-    // motors rpm shows losing thrust (docs/estimator.md, "rpm as a measurement").
-    let wrong_with_rpm: Vec<_> = cells
-        .iter()
-        .filter(|c| c.rpm && c.tilt_deg < FLYABLE_TILT_DEG)
-        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. }))
-        .map(|c| (c.pair, c.fraction, c.forward, c.bridge))
-        .collect();
-    assert!(
-        wrong_with_rpm.is_empty(),
-        "with rpm, as the bridge reports it, a healthy motor named: {wrong_with_rpm:?}"
-    );
-    // In hover at 70 % every pair but the same-spin opposite twins, which rpm at 0.8 cannot
-    // split from the other twin pair at 0.9 on top, is named exactly and held.
-    let twins = [(1, 2), (3, 6), (4, 5), (7, 8)];
+    // In hover at 70 % every pair is named exactly and held, the same-spin opposite twins too:
+    // at a ceiling under ζ rpm proves each rotor's own loss, which the moments cannot.
     let hover_70: Vec<_> = cells
         .iter()
-        .filter(|c| c.rpm && !c.forward && c.fraction == 0.7 && !twins.contains(&c.pair))
+        .filter(|c| c.rpm && !c.forward && c.fraction == 0.7)
         .filter(|c| !matches!(c.outcome, Outcome::Identified { .. }))
         .map(|c| (c.pair, c.outcome))
         .collect();
@@ -340,6 +322,20 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
     assert!(
         wide_wrong.is_empty(),
         "no rpm, hover, 135° pairs at 70 %: named wrong {wide_wrong:?}"
+    );
+    // Without rpm, in hover, the same-spin pairs 90° apart at 70 % were read as the other-spin
+    // rotor between them, the doubt let go as its η̂ fell below 0.4, and it was named at 0.36 s;
+    // a doubt that has held now outlives that fall.
+    let square = [(3, 4), (3, 5), (5, 6)];
+    let square_wrong: Vec<_> = cells
+        .iter()
+        .filter(|c| !c.rpm && !c.forward && c.fraction == 0.7 && square.contains(&c.pair))
+        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. }))
+        .map(|c| (c.pair, c.bridge))
+        .collect();
+    assert!(
+        square_wrong.is_empty(),
+        "no rpm, hover, 90° same-spin pairs at 70 %: named wrong {square_wrong:?}"
     );
     // Most pairs at these fractions are flyable: the filter above cannot hide the table.
     let flyable = cells

@@ -163,7 +163,7 @@ impl Default for RpmConfig {
     fn default() -> Self {
         RpmConfig {
             enabled: true,
-            margin: 0.1,
+            margin: 0.03,
             min_thrust_fraction: 0.05,
             calibration_time_s: 5.0,
             command_rise_s: 0.03,

@@ -67,6 +67,11 @@ const PAIR_DOUBT_STAYS: f64 = 1.2;
 /// A suspect below this is a near complete loss and never doubted: a dead motor 8 at 7.5 m/s
 /// in wind reads up to 2.7 (the rotor drag moment the fault model lacks).
 const PARTIAL_ETA: f64 = 0.4;
+/// A doubt that has held its `DOUBT_HOLD_S` outlives its set's fall below `PARTIAL_ETA`, but not
+/// below this: in hover 3 + 4 at 70 % read as motor 8 alone fell from 0.53 to 0.35 while its
+/// misfit stayed three times the pair's, and was named the moment the doubt let go; a complete
+/// loss whose doubt happened to hold must still be named once it reads as one.
+const HELD_DOUBT_ETA: f64 = 0.05;
 /// How long a doubt must hold: a complete loss passes through partial values in its first
 /// ~0.1 s, while its neighbours can fit the transient better (at 0.1 s, 1.25: four 50 %
 /// failures of the campaign were delayed by 0.1–1.3 s; at 0.15 s, 1.4: two).
@@ -842,7 +847,8 @@ impl EffectivenessEstimator {
             } else {
                 PAIR_DOUBTS_SINGLE
             };
-            if let Some(candidates) = self.doubted(&q, &ranking, lost, ratio) {
+            let held_set = held && lost == self.doubt_set;
+            if let Some(candidates) = self.doubted(&q, &ranking, lost, ratio, held_set) {
                 self.doubt_s = if was_doubting && lost == self.doubt_set {
                     self.doubt_s + self.last_dt_s
                 } else {
@@ -900,16 +906,19 @@ impl EffectivenessEstimator {
     /// "Identifiability without rpm"). The candidates are the named motors and the two best
     /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
     /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
-    /// by the rotor drag the fault model does not have.
+    /// by the rotor drag the fault model does not have (`held`: the doubt has held on this set,
+    /// and only `HELD_DOUBT_ETA` ends it).
     fn doubted(
         &self,
         q: &SearchSums,
         ranking: &subset::Ranking,
         lost: u16,
         ratio: f64,
+        held: bool,
     ) -> Option<u16> {
+        let floor = if held { HELD_DOUBT_ETA } else { PARTIAL_ETA };
         if lost.count_ones() > 2
-            || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < PARTIAL_ETA)
+            || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < floor)
         {
             return None;
         }

@@ -359,9 +359,10 @@ impl Estimator {
         // The rpm calibration holds still while any motor is in doubt (estimate/rpm.rs).
         let zeta = self.effectiveness.config().zeta;
         let suspected = self.last.eta_raw[..m].iter().any(|&e| e < zeta);
-        let rpm = z
-            .rpm
-            .and_then(|r| self.rpm.ceiling(z.dt_s, &r, &z.u_lagged, suspected));
+        let rpm = z.rpm.and_then(|r| {
+            self.rpm
+                .ceiling(z.dt_s, &r, &z.u_lagged, &z.u_command, suspected)
+        });
         self.last_rpm = rpm.unwrap_or_else(RpmCeiling::none);
         match self
             .effectiveness

@@ -146,6 +146,8 @@ pub struct ResidualMeasurement {
     pub u_filtered: [f64; MAX_MOTORS],
     /// Lagged but unfiltered thrust fractions (what the rotors are doing now).
     pub u_lagged: [f64; MAX_MOTORS],
+    /// The last thrust command itself, unlagged.
+    pub u_command: [f64; MAX_MOTORS],
     /// Last PWM command, µs (0 when the motors came as thrust fractions).
     pub pwm_us: [f64; MAX_MOTORS],
     pub body_to_ned: UnitQuaternion<f64>,
@@ -410,6 +412,7 @@ impl ResidualMeter {
             force_body_n,
             u_filtered: self.u_b,
             u_lagged: self.u_lag,
+            u_command: u_cmd,
             pwm_us: pwm,
             body_to_ned: attitude,
             velocity_ned_mps: velocity,

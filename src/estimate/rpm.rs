@@ -125,7 +125,8 @@ impl RpmModel {
         self.rpm_at_full
     }
 
-    /// The ceilings for `rpm` (NaN: that ESC is silent) against the lagged thrust commands.
+    /// The ceilings for `rpm` (NaN: that ESC is silent) against the thrust commands, lagged
+    /// by the rotors' time constant and as sent.
     /// `suspected`: the estimate doubts some motor, so the online calibration holds still;
     /// a calibration that learnt during a failure would learn the failure.
     /// `None` with rpm turned off.
@@ -134,6 +135,7 @@ impl RpmModel {
         dt_s: f64,
         rpm: &[f64; MAX_MOTORS],
         u_lagged: &[f64; MAX_MOTORS],
+        u_command: &[f64; MAX_MOTORS],
         suspected: bool,
     ) -> Option<RpmCeiling> {
         if !self.cfg.enabled {
@@ -141,7 +143,11 @@ impl RpmModel {
         }
         let rise = 1.0 - (-dt_s.max(0.0) / self.cfg.command_rise_s).exp();
         for i in 0..self.m {
-            let u = u_lagged[i];
+            // A rotor may slow down with a falling command faster than the lag model says
+            // (closed loop, 3 + 8 at 25 % at 7.5 m/s: motor 7 cycled between 0 and 0.6, its rpm
+            // read 0.67 of the lagged command just after each drop, and at a margin of 0.03 it
+            // was named). So the expected speed is the lower of the two, never above the command.
+            let u = u_lagged[i].min(u_command[i]);
             if !u.is_finite() {
                 continue;
             }
@@ -250,7 +256,9 @@ mod tests {
         let mut model = RpmModel::new(RpmConfig::default(), esc, 8);
         let mut rpm = [c * 15_000.0; MAX_MOTORS];
         rpm[3] = c_failed * 15_000.0;
-        let out = model.ceiling(0.005, &rpm, &[u; MAX_MOTORS], false).unwrap();
+        let out = model
+            .ceiling(0.005, &rpm, &[u; MAX_MOTORS], &[u; MAX_MOTORS], false)
+            .unwrap();
         let expected = esc.thrust_at(0, c_failed) / u;
         assert!((out.kept[3] - expected).abs() < 1e-12);
         assert!(out.kept[3] < 0.25, "{}", out.kept[3]);
@@ -267,7 +275,7 @@ mod tests {
         let mut u = [0.4; MAX_MOTORS];
         u[2] = 0.0;
         u[3] = f64::NAN;
-        let out = model.ceiling(0.005, &rpm, &u, false).unwrap();
+        let out = model.ceiling(0.005, &rpm, &u, &u, false).unwrap();
         for i in 0..4 {
             assert!(
                 out.kept[i].is_nan() && out.eta_max[i].is_infinite(),
@@ -280,12 +288,40 @@ mod tests {
             ..RpmConfig::default()
         };
         assert!(RpmModel::new(off, sitl(), 8)
-            .ceiling(0.005, &rpm, &u, false)
+            .ceiling(0.005, &rpm, &u, &u, false)
             .is_none());
         // No scale in the file and none learnt yet: nothing, rather than a division by zero.
         let mut blind = RpmModel::new(RpmConfig::default(), EscRpmParams::default(), 8);
-        let out = blind.ceiling(0.005, &[0.0; MAX_MOTORS], &u, false).unwrap();
+        let out = blind
+            .ceiling(0.005, &[0.0; MAX_MOTORS], &u, &u, false)
+            .unwrap();
         assert!(out.kept.iter().all(|k| k.is_nan()));
+    }
+
+    #[test]
+    fn a_rotor_slowing_with_its_command_is_not_capped() {
+        // The command fell from 0.6 to 0.1; the lag model still has the rotor at 0.4, but it
+        // already spins as 0.1 asks. Judged on the lagged command alone it reads κ = 0.25.
+        let esc = EscRpmParams {
+            rpm_at_full: 6_000.0,
+            ..EscRpmParams::default()
+        };
+        let fresh = || RpmModel::new(RpmConfig::default(), esc, 8);
+        let rpm = [6_000.0 * 0.1f64.sqrt(); MAX_MOTORS];
+        let (lagged, command) = ([0.4; MAX_MOTORS], [0.1; MAX_MOTORS]);
+        let lag_only = fresh()
+            .ceiling(0.005, &rpm, &lagged, &lagged, false)
+            .unwrap();
+        assert!(
+            (lag_only.kept[0] - 0.25).abs() < 1e-9,
+            "{}",
+            lag_only.kept[0]
+        );
+        let out = fresh()
+            .ceiling(0.005, &rpm, &lagged, &command, false)
+            .unwrap();
+        assert!((out.kept[0] - 1.0).abs() < 1e-9, "{}", out.kept[0]);
+        assert!(out.eta_max[0] > 1.0);
     }
 
     #[test]
@@ -295,7 +331,7 @@ mod tests {
         let u = [0.4; MAX_MOTORS];
         let healthy = [6_000.0 * 0.4f64.sqrt(); MAX_MOTORS];
         for _ in 0..100 {
-            model.ceiling(0.005, &healthy, &u, false);
+            model.ceiling(0.005, &healthy, &u, &u, false);
         }
         assert!((model.rpm_at_full() - 6_000.0).abs() < 1e-6);
         // Three of eight rotors slow down: the median does not follow, and while the estimate
@@ -305,15 +341,15 @@ mod tests {
             *r *= 0.5;
         }
         for _ in 0..2000 {
-            model.ceiling(0.005, &failing, &u, false);
+            model.ceiling(0.005, &failing, &u, &u, false);
         }
         assert!((model.rpm_at_full() - 6_000.0).abs() < 1e-6);
         let all_slow = [3_000.0; MAX_MOTORS];
         for _ in 0..2000 {
-            model.ceiling(0.005, &all_slow, &u, true);
+            model.ceiling(0.005, &all_slow, &u, &u, true);
         }
         assert!((model.rpm_at_full() - 6_000.0).abs() < 1e-6);
-        let out = model.ceiling(0.005, &failing, &u, true).unwrap();
+        let out = model.ceiling(0.005, &failing, &u, &u, true).unwrap();
         assert!((out.kept[0] - 0.25).abs() < 1e-9 && (out.kept[5] - 1.0).abs() < 1e-9);
     }
 
@@ -350,10 +386,10 @@ mod tests {
         let esc = sitl();
         let mut u = [esc.thrust_at(0, 0.5); MAX_MOTORS];
         let rpm = [0.5 * 15_000.0; MAX_MOTORS];
-        model.ceiling(0.005, &rpm, &u, false);
+        model.ceiling(0.005, &rpm, &u, &u, false);
         // The command steps up; the rpm sample is the old one.
         u[0] = esc.thrust_at(0, 0.7);
-        let out = model.ceiling(0.005, &rpm, &u, false).unwrap();
+        let out = model.ceiling(0.005, &rpm, &u, &u, false).unwrap();
         assert!(out.eta_max[0] > 0.9, "{}", out.eta_max[0]);
     }
 }
