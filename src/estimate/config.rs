@@ -112,8 +112,7 @@ pub struct EffectivenessConfig {
     pub debias_candidate: f64,
     pub debias_after_s: f64,
     /// The fault model's columns carry each rotor's drag (estimate/rotor_drag.rs), from the
-    /// vehicle file's `rotor_drag_k`. Off by default: in a yaw manoeuvre in 6 m/s of wind it
-    /// read a healthy rotor near its minimum command at 0.32 (docs/estimator.md).
+    /// vehicle file's `rotor_drag_k`; false: B0's columns alone, as eq. 7 has them.
     pub rotor_drag: bool,
 }
 
@@ -135,7 +134,7 @@ impl Default for EffectivenessConfig {
             established_l1_factor: 0.3,
             debias_candidate: 0.9,
             debias_after_s: 0.2,
-            rotor_drag: false,
+            rotor_drag: true,
         }
     }
 }

@@ -16,7 +16,7 @@ use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
 use super::onset::{OnsetHold, OnsetInput};
 use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
-use super::rotor_drag::RotorDrag;
+use super::rotor_drag::{self, RotorDrag};
 use super::rpm::{RpmCeiling, RpmModel};
 use super::sample::Sample;
 use super::thrust_row::ThrustRow;
@@ -338,7 +338,9 @@ impl Estimator {
                 .inverse_transform_vector(&(z.velocity_ned_mps - self.wind_ned));
             self.rotor_drag
                 .columns(&v_air, &z.u_filtered, &thrust_n, &mut self.drag_columns);
-            self.effectiveness.set_rotor_drag(&self.drag_columns);
+            let mut fault = self.drag_columns;
+            rotor_drag::fade_low_commands(&mut fault, &z.u_filtered);
+            self.effectiveness.set_rotor_drag(&fault);
         }
         let row_weights = self.effectiveness.config().row_weights;
         self.effectiveness.set_selection_weight(

@@ -15,6 +15,16 @@ use crate::model::MAX_MOTORS;
 /// command: √T/u grows without bound towards 0, while the wrench itself vanishes.
 const MIN_COMMAND: f64 = 0.02;
 
+/// Below this command a rotor's drag column fades out, linearly to 0 at a zero command. There its
+/// thrust column (∝ u) says little about η, but its drag column (∝ √u) still offers the fit a
+/// yaw moment for the price of one motor's ℓ1: in tests/learn_dataset.rs, a hard yaw manoeuvre
+/// in 6 m/s of wind with four rotors at 0.01–0.02 command, a healthy motor 8 read η̂ = 0 for a
+/// second. The window is narrow: faded below 0.05 that flight still read a failure; faded below
+/// 0.2, `nfft evaluate --quick`'s PX4-style flights isolated 1 of 4 outboard failures (the
+/// dead rotor's drag is what names it at speed, and that allocation leaves it at a low command).
+/// The pair table and the campaign give the same figures at 0.1 and 0.2.
+const FULL_DRAG_COMMAND: f64 = 0.1;
+
 /// Below this |det| of the map from horizontal wind to body x, y airspeed (tilted past ~72°)
 /// the wind is not solved for.
 const MIN_LEVEL: f64 = 0.3;
@@ -142,6 +152,21 @@ impl RotorDrag {
     }
 }
 
+/// The drag columns as the fault model takes them: faded below `FULL_DRAG_COMMAND`. The healthy
+/// rotors' drag, net of which y is measured, keeps the full columns.
+pub fn fade_low_commands(columns: &mut [[f64; 4]; MAX_MOTORS], u: &[f64; MAX_MOTORS]) {
+    for (c, &u) in columns.iter_mut().zip(u) {
+        let w = if u.is_finite() {
+            (u / FULL_DRAG_COMMAND).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        for v in c.iter_mut() {
+            *v *= w;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,5 +238,21 @@ mod tests {
         assert!(out.iter().flatten().all(|&x| x == 0.0));
         octo_front_right().columns(&Vector3::new(f64::NAN, 0.0, 0.0), &u, &t, &mut out);
         assert!(out.iter().flatten().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn a_rotor_near_zero_command_has_no_drag_column() {
+        let mut cols = [[1.0, 2.0, -3.0, 4.0]; MAX_MOTORS];
+        let mut u = [0.5; MAX_MOTORS];
+        u[0] = 0.0;
+        u[1] = 0.5 * FULL_DRAG_COMMAND;
+        u[2] = FULL_DRAG_COMMAND;
+        u[3] = f64::NAN;
+        fade_low_commands(&mut cols, &u);
+        assert_eq!(cols[0], [0.0; 4]);
+        assert_eq!(cols[1], [0.5, 1.0, -1.5, 2.0]);
+        assert_eq!(cols[2], [1.0, 2.0, -3.0, 4.0]);
+        assert_eq!(cols[3], [0.0; 4]);
+        assert_eq!(cols[4], [1.0, 2.0, -3.0, 4.0]);
     }
 }
