@@ -20,8 +20,8 @@ const MIN_COMMAND: f64 = 0.02;
 /// yaw moment for the price of one motor's ℓ1: in tests/learn_dataset.rs, a hard yaw manoeuvre
 /// in 6 m/s of wind with four rotors at 0.01–0.02 command, a healthy motor 8 read η̂ = 0 for a
 /// second. The window is narrow: faded below 0.05 that flight still read a failure; faded below
-/// 0.2, `nfft evaluate --quick`'s PX4-style flights isolated 1 of 4 outboard failures (the
-/// dead rotor's drag is what names it at speed, and that allocation leaves it at a low command).
+/// 0.2, `nfft evaluate --quick`'s PX4-style flights isolated 1 of 4 outboard failures (likely:
+/// that allocation leaves the dead rotor at a low command, and at speed its drag names it).
 /// The pair table and the campaign give the same figures at 0.1 and 0.2.
 const FULL_DRAG_COMMAND: f64 = 0.1;
 
