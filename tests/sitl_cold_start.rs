@@ -63,6 +63,11 @@ fn bridge_started_with_sitl_waits_for_it_then_handles_a_failure() {
     let (bridge_wall_s, ack_vehicle_s) = parse_ready(&ready_line);
 
     let hold = {
+        // Connected this early, GUIDED can be set before ArduCopter reads its RC inputs for
+        // the first time; the mode switch then puts it back in STABILIZE (mode 0), it arms
+        // there and disarms 10 s later (CI, Dec 24: "take-off refused, armed false, mode 0").
+        // With the EKF on GPS the RC inputs have long been read.
+        gcs.wait_gps(120.0);
         gcs.guided();
         gcs.arm_when_ready(120.0);
         gcs.takeoff(ALTITUDE_M)
