@@ -23,10 +23,9 @@
 //! fraction, hover and 7.5 m/s, no flight at all is wrong or missed as the bridge reports it
 //! (issue 16; rpm.margin 0.03 puts a 70 % rotor's ceiling under ζ), and in hover at 70 % every
 //! pair, twins too, is named. Without rpm issue 16 asks for more than holds (docs/estimator.md,
-//! "Known limits"): at 7.5 m/s the closed loop names a single wrong motor for most mixed-spin
-//! pairs at 70 %. Also asserted without rpm in hover: none of the eight mixed-spin pairs 135°
-//! apart at 70 % is named wrong (the doubt, estimate/effectiveness.rs), nor are the same-spin
-//! pairs 90° apart 3+4, 3+5 and 5+6 at 70 % as the bridge reports them (a held doubt).
+//! "Known limits"): at 7.5 m/s the closed loop still names a healthy motor in 12 flights, 7 of
+//! them at 70 %. Also asserted without rpm: in hover no flight at any fraction is named wrong,
+//! by the raw criterion or as the bridge reports it (the doubt, estimate/effectiveness.rs).
 
 #![allow(clippy::needless_range_loop)]
 
@@ -297,45 +296,28 @@ fn every_pair_at_three_fractions_in_hover_and_forward_flight_with_and_without_rp
         hover_70.is_empty(),
         "rpm, hover, 70 %: not identified {hover_70:?}"
     );
-    // Without rpm, in hover, the mixed-spin pairs 135° apart at 70 % kept fit the one rotor
-    // between them almost as well (docs/estimator.md, "Identifiability without rpm"): the
-    // doubt reports them ambiguous instead of naming that rotor, and the excitation then
-    // names some. Before the doubt all eight named the rotor between in 0.47–0.50 s.
-    let wide = [
-        (1, 4),
-        (1, 6),
-        (2, 3),
-        (2, 5),
-        (3, 7),
-        (4, 7),
-        (5, 8),
-        (6, 8),
-    ];
-    let wide_wrong: Vec<_> = cells
+    // Without rpm, in hover, no flight is named wrong, at any fraction, by either criterion.
+    // - The mixed-spin pairs 135° apart at 70 % kept fit the one rotor between them almost as
+    //   well (docs/estimator.md, "Identifiability without rpm"): the doubt reports them
+    //   ambiguous instead of naming that rotor, and the excitation then names some. Before
+    //   the doubt all eight named the rotor between in 0.47–0.50 s.
+    // - The same-spin pairs 90° apart at 70 % (3+4, 3+5, 5+6) were read as the other-spin
+    //   rotor between them, the doubt let go as its η̂ fell below 0.4, and it was named at
+    //   0.36 s: a doubt that has held now outlives that fall.
+    // - 3+4 and 3+5 at 50 % were read as that rotor too, falling through 0.4 before the doubt
+    //   had held, and named at 0.16 s: a rotor another set fits 2.4 times better stays in
+    //   doubt below 0.4 (`NEAR_COMPLETE_DOUBT`).
+    let hover_wrong: Vec<_> = cells
         .iter()
-        .filter(|c| !c.rpm && !c.forward && c.fraction == 0.7 && wide.contains(&c.pair))
-        .filter_map(|c| match c.outcome {
-            Outcome::Wrong { motor, after_s } => Some((c.pair, motor, after_s)),
-            _ => None,
+        .filter(|c| !c.rpm && !c.forward)
+        .filter(|c| {
+            matches!(c.outcome, Outcome::Wrong { .. }) || matches!(c.bridge, Outcome::Wrong { .. })
         })
+        .map(|c| (c.pair, c.fraction, c.outcome, c.bridge))
         .collect();
     assert!(
-        wide_wrong.is_empty(),
-        "no rpm, hover, 135° pairs at 70 %: named wrong {wide_wrong:?}"
-    );
-    // Without rpm, in hover, the same-spin pairs 90° apart at 70 % were read as the other-spin
-    // rotor between them, the doubt let go as its η̂ fell below 0.4, and it was named at 0.36 s;
-    // a doubt that has held now outlives that fall.
-    let square = [(3, 4), (3, 5), (5, 6)];
-    let square_wrong: Vec<_> = cells
-        .iter()
-        .filter(|c| !c.rpm && !c.forward && c.fraction == 0.7 && square.contains(&c.pair))
-        .filter(|c| matches!(c.bridge, Outcome::Wrong { .. }))
-        .map(|c| (c.pair, c.bridge))
-        .collect();
-    assert!(
-        square_wrong.is_empty(),
-        "no rpm, hover, 90° same-spin pairs at 70 %: named wrong {square_wrong:?}"
+        hover_wrong.is_empty(),
+        "no rpm, hover: named wrong {hover_wrong:?}"
     );
     // Most pairs at these fractions are flyable: the filter above cannot hide the table.
     let flyable = cells

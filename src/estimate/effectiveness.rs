@@ -54,19 +54,29 @@ pub struct EtaEstimate {
 
 /// A pair must fit this much more than `decisive_ratio` better than the best single motor to
 /// be preferred to it: in forward flight with wind, the two neighbours of a dead motor 8 fit
-/// its data 2.25 times better than motor 8 itself (the rotors' drag moment, which the fault
-/// model does not have), and at 2 the search named them.
+/// its data 2.25 times better than motor 8 itself with B0's columns alone (the rotors' drag
+/// moment, which that model does not have), and at 2 the search named them.
 const PAIR_OVER_SINGLE: f64 = 1.5;
 
 /// A named partial loss is doubted when another set of one or two motors fits this much better:
 /// the 135° pairs at 70 % against the rotor between them read 1.5–2.4; true single partial
 /// losses, twins at unequal losses left out, 1.00–1.04 in hover and at 7.5 m/s in wind.
 const PAIR_DOUBTS_SINGLE: f64 = 1.4;
-/// Once held, a doubt stays while the other set fits this much better.
-const PAIR_DOUBT_STAYS: f64 = 1.2;
-/// A suspect below this is a near complete loss and never doubted: a dead motor 8 at 7.5 m/s
-/// in wind reads up to 2.7 (the rotor drag moment the fault model lacks).
+/// Once held, a doubt stays while the other set fits this much better. True single failures
+/// read 1.00–1.04: at 1.05 a 50 % failure of the campaign was never named. At 7.5 m/s the pairs
+/// the doubt holds at 70 % drift down to the single (the thrust row at speed, docs/estimator.md
+/// §7): at 1.2, 1+4, 2+3 and 4+7 were named as one rotor 1.9–3.7 s after the onset.
+const PAIR_DOUBT_STAYS: f64 = 1.15;
+/// A suspect below this is a near complete loss, doubted only as `NEAR_COMPLETE_DOUBT` or
+/// `HELD_DOUBT_ETA` allow: with B0's columns alone (`rotor_drag = false`) a dead motor 8 at
+/// 7.5 m/s in wind read up to 2.7, the rotor drag moment that model lacks.
 const PARTIAL_ETA: f64 = 0.4;
+/// Below `PARTIAL_ETA` a suspect is still doubted where another set fits this much better:
+/// in hover 3 + 4 at 50 % read as motor 8 alone, the pair fitted 2.3–3.0 times better as
+/// motor 8 fell from 0.4 to 0.3, and motor 8 was named at 0.16 s. A complete loss's
+/// neighbours fit it less than that: at 2.0 one of the campaign was named at 0.74 s instead of
+/// by 0.22 s; 2.2–2.6 leave the campaign as it was, 3.0 loses the gain.
+const NEAR_COMPLETE_DOUBT: f64 = 2.4;
 /// A doubt that has held its `DOUBT_HOLD_S` outlives its set's fall below `PARTIAL_ETA`, but not
 /// below this: in hover 3 + 4 at 70 % read as motor 8 alone fell from 0.53 to 0.35 while its
 /// misfit stayed three times the pair's, and was named the moment the doubt let go; a complete
@@ -905,9 +915,10 @@ impl EffectivenessEstimator {
     /// the search cannot say which (its best is not unique): the 135° pairs at 30 % loss against the rotor between them (docs/estimator.md,
     /// "Identifiability without rpm"). The candidates are the named motors and the two best
     /// pairs. Twins at unequal losses do not count (a single loss plus the other twin pair's:
-    /// `unique_best`), nor does a near complete loss, whose pair fits better in forward flight
-    /// by the rotor drag the fault model does not have (`held`: the doubt has held on this set,
-    /// and only `HELD_DOUBT_ETA` ends it).
+    /// `unique_best`), nor does a near complete loss, whose neighbours can fit it better in
+    /// forward flight (`PARTIAL_ETA`), unless the other set fits it
+    /// `NEAR_COMPLETE_DOUBT` times better or the doubt has held on this set (`held`): then only
+    /// `HELD_DOUBT_ETA` ends it.
     fn doubted(
         &self,
         q: &SearchSums,
@@ -916,10 +927,7 @@ impl EffectivenessEstimator {
         ratio: f64,
         held: bool,
     ) -> Option<u16> {
-        let floor = if held { HELD_DOUBT_ETA } else { PARTIAL_ETA };
-        if lost.count_ones() > 2
-            || (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < floor)
-        {
+        if lost.count_ones() > 2 {
             return None;
         }
         let named = subset::fit(self.m, &q.mm, &q.b, q.c, &self.hi, lost)?;
@@ -936,6 +944,14 @@ impl EffectivenessEstimator {
             .filter(|s| s.motors != lost)
             .map(fl)
             .fold(f64::INFINITY, f64::min);
+        let floor = if held || fl(&named) > NEAR_COMPLETE_DOUBT * better {
+            HELD_DOUBT_ETA
+        } else {
+            PARTIAL_ETA
+        };
+        if (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < floor) {
+            return None;
+        }
         (fl(&named) > ratio * better).then(|| pairs().fold(lost, |c, p| c | p.motors))
     }
 
