@@ -14,6 +14,7 @@ use closed_loop_support::{fly, octocopter, Flight, M};
 use nfft::allocate::reference_frames::with_effectiveness;
 use nfft::allocate::{Allocator, AllocatorSettings, MaxAuthority, ProgramSettings};
 use nfft::estimate::Estimate;
+use nfft::evaluate::detection::{grid_point, run_grid, GRID};
 use nfft::model::Vehicle;
 use nfft::sim::FailureEvent;
 
@@ -224,8 +225,19 @@ fn figure8_in_gusts(rpm: bool) {
     let mut lowest_cap = f64::INFINITY;
     let (mut n, mut false_ids, mut max_tilt, mut min_raw) = (0usize, 0usize, 0.0f64, 1.0f64);
     let mut first = None;
+    let (mut alarms, mut was_alarm, mut innovations) = (0usize, false, Vec::new());
     fly(&f, |r| {
         n += 1;
+        // The detection stage at its shipped setting, and its input for the whole grid.
+        if r.est.detection.alarm && !was_alarm {
+            alarms += 1;
+        }
+        was_alarm = r.est.detection.alarm;
+        let t_us = (r.t_s * 1e6).round() as u64;
+        let dt = innovations
+            .last()
+            .map_or(0.0, |&(t, _, _)| t_us.saturating_sub(t) as f64 * 1e-6);
+        innovations.push((t_us, dt, r.est.innovation));
         max_tilt = max_tilt.max(r.tilt_deg);
         min_raw = r.est.eta_raw[..M].iter().cloned().fold(min_raw, f64::min);
         lowest_cap = r.rpm_eta_max[..M]
@@ -238,7 +250,13 @@ fn figure8_in_gusts(rpm: bool) {
         }
     });
     println!("rpm {rpm}: {n} updates over 600 s of figure-8s in 2 m/s gusts: peak tilt {max_tilt:.1}°, lowest raw η̂ {min_raw:.3}, lowest rpm cap {lowest_cap:.3}, false identifications {false_ids}, first {first:?}");
+    let (_, grid) = run_grid(&innovations, 0..u64::MAX, None);
+    let per_point: Vec<_> = (0..GRID).map(|k| (grid_point(k), grid[k])).collect();
+    println!(
+        "rpm {rpm}: detection alarms at the shipped setting {alarms}; per (nu, h): {per_point:?}"
+    );
     assert!(max_tilt > 15.0, "not aggressive: {max_tilt}");
+    assert_eq!(alarms, 0, "the detection stage alarmed in healthy flight");
     if rpm {
         assert!(lowest_cap.is_finite(), "rpm never bounded anything");
     }

@@ -11,6 +11,7 @@
 //! - nominal flights: nothing identified.
 
 use nfft::estimate::config::EstimatorConfig;
+use nfft::evaluate::detection::{grid_point, run_grid, GRID};
 use nfft::model::Vehicle;
 use nfft::run::events::EventKind;
 use nfft::run::replay::{replay, ReplayOutcome};
@@ -62,6 +63,58 @@ fn check(name: &str, rpm: bool) {
     for a in &out.ambiguities {
         eprintln!("{name} [{label}]: {a:?}");
     }
+    let onset0 = truth.iter().map(|f| f.onset_ms).min();
+    let first_alarm = out
+        .alarms
+        .iter()
+        .find(|a| onset0.is_none_or(|t| a.to_ms >= t));
+    eprintln!(
+        "{name} [{label}]: {} alarms; the first from the onset {:?} ms after it",
+        out.alarms.len(),
+        first_alarm.map(|a| a.from_ms as i64 - onset0.unwrap_or(0) as i64)
+    );
+    // The detection stage's delay and false alarms over its grid on this log (docs/estimator.md
+    // §9): healthy flight is the armed flight before the onset.
+    let mut updates = Vec::new();
+    for r in out.history.iter().filter(|r| r.armed) {
+        let t_us = r.time_boot_ms * 1000;
+        let dt = updates.last().map_or(0.0, |&(t, _, _): &(u64, f64, _)| {
+            t_us.saturating_sub(t) as f64 * 1e-6
+        });
+        updates.push((t_us, dt, r.innovation));
+    }
+    // At the shipped setting: no alarm in healthy flight (the forward flights' pitch-over into
+    // their 8 m/s leg reads 17 σ on the pitch row for 20 ms, docs/estimator.md §9), and every
+    // failure seen within 50 ms.
+    let early: Vec<_> = out
+        .alarms
+        .iter()
+        .filter(|a| onset0.is_none_or(|t| a.from_ms < t))
+        .collect();
+    assert!(
+        early.is_empty(),
+        "{name} [{label}]: alarms in healthy flight {early:?}"
+    );
+    if let Some(t) = onset0 {
+        let seen = first_alarm.is_some_and(|a| a.from_ms <= t + 50);
+        assert!(
+            seen,
+            "{name} [{label}]: no alarm within 50 ms: {:?}",
+            out.alarms
+        );
+    }
+    let onset_us = onset0.map(|t| t * 1000);
+    let (delay, false_alarms) = run_grid(&updates, 0..onset_us.unwrap_or(u64::MAX), onset_us);
+    let grid: Vec<_> = (0..GRID)
+        .map(|k| {
+            (
+                grid_point(k),
+                delay[k].map(|d| (d * 1e3).round()),
+                false_alarms[k],
+            )
+        })
+        .collect();
+    eprintln!("{name} [{label}]: detection grid ((nu, h), delay ms, false alarms): {grid:?}");
     let failed: Vec<usize> = truth.iter().map(|f| f.motor).collect();
     let wrong: Vec<_> = out
         .events

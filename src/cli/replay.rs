@@ -29,7 +29,8 @@ pub struct ReplayArgs {
     pub out: Option<PathBuf>,
     /// Print one JSON object: {"events": [{motor, kind, time_boot_ms, effectiveness}],
     /// "failures": [{motor, onset_ms, identified_ms, cleared_ms, settled_eta,
-    /// cleared_while_failing}], "ambiguities": [{from_ms, to_ms, candidates}], ...}.
+    /// cleared_while_failing}], "ambiguities": [{from_ms, to_ms, candidates}], "alarms":
+    /// [{from_ms, to_ms}] (the detection stage), ...}.
     #[arg(long)]
     pub json: bool,
     /// Ignore the log's ESC rpm telemetry: the paper's minimally-sensed estimator, from the
@@ -82,6 +83,7 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
             "mixer_updates": out.mixer_updates,
             "failures": out.failures,
             "ambiguities": out.ambiguities,
+            "alarms": out.alarms,
             "uncontrollable": out.uncontrollable,
         });
         println!("{v}");
@@ -136,6 +138,13 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<()> {
                 a.from_ms as f64 / 1000.0,
                 a.to_ms as f64 / 1000.0,
                 a.candidates
+            );
+        }
+        for a in &out.alarms {
+            println!(
+                "{:>10.3} s to {:.3} s: the detection stage in alarm (an unexplained moment or thrust)",
+                a.from_ms as f64 / 1000.0,
+                a.to_ms as f64 / 1000.0,
             );
         }
         println!(

@@ -242,6 +242,26 @@ impl Default for ThrustRowConfig {
     }
 }
 
+/// The detection stage's sequential test (estimate/detect.rs), in units of each row's
+/// healthy-flight σ as the thrust row measures it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectionConfig {
+    /// The excursion healthy flight makes routinely: only the part of |z| above it counts, σ.
+    pub drift_sigma: f64,
+    /// The alarm threshold on the integrated excess, σ·s.
+    pub threshold_sigma_s: f64,
+}
+
+impl Default for DetectionConfig {
+    fn default() -> Self {
+        DetectionConfig {
+            drift_sigma: 8.0,
+            threshold_sigma_s: 0.5,
+        }
+    }
+}
+
 /// The excitation that resolves an ambiguous identification (estimate/excitation.rs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -283,6 +303,7 @@ pub struct EstimatorConfig {
     pub effectiveness: EffectivenessConfig,
     pub rpm: RpmConfig,
     pub thrust_row: ThrustRowConfig,
+    pub detection: DetectionConfig,
     pub neural_fly: NeuralFlyConfig,
     pub excitation: ExcitationConfig,
     pub on_uncontrollable: OnUncontrollableConfig,
@@ -463,6 +484,11 @@ impl EstimatorConfig {
         positive("thrust_row.onset_sigma", t.onset_sigma)?;
         non_negative("thrust_row.onset_max_s", t.onset_max_s)?;
         non_negative("thrust_row.settle_s", t.settle_s)?;
+        positive("detection.drift_sigma", self.detection.drift_sigma)?;
+        positive(
+            "detection.threshold_sigma_s",
+            self.detection.threshold_sigma_s,
+        )?;
         positive("neural_fly.lambda_per_s", n.lambda_per_s)?;
         positive("neural_fly.r", n.r)?;
         positive("neural_fly.q", n.q)?;
@@ -539,6 +565,13 @@ mod tests {
             .to_string();
         assert!(
             err.starts_with("estimator.toml:3: field `rpm.margin`"),
+            "{err}"
+        );
+
+        let text = "[detection]\ndrift_sigma = 8.0\nthreshold_sigma_s = -0.5\n";
+        let err = EstimatorConfig::parse(text, file).unwrap_err().to_string();
+        assert!(
+            err.starts_with("estimator.toml:3: field `detection.threshold_sigma_s`"),
             "{err}"
         );
 

@@ -13,6 +13,7 @@ pub mod basis;
 pub mod box_qp;
 pub mod config;
 pub mod continuous;
+pub mod detect;
 pub mod effectiveness;
 pub mod excitation;
 pub mod neural_fly;

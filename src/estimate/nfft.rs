@@ -12,6 +12,7 @@ use thiserror::Error;
 
 use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasis};
 use super::config::EstimatorConfig;
+use super::detect::{self, Cusum, Detection, Innovation};
 use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
 use super::onset::{OnsetHold, OnsetInput};
@@ -96,6 +97,12 @@ pub struct Estimate {
     /// φâ and the thrust row's calibration are holding: an onset, or an identification not
     /// yet settled (estimate/onset.rs).
     pub onset_hold: bool,
+    /// This update's prediction error on the rows the onset hold watches [thrust, roll, pitch]:
+    /// the residual against the model with the last update's η̂, in σ of the rows'
+    /// healthy-flight noise (NaN until it is measured). The detection stage's input.
+    pub innovation: Innovation,
+    /// The detection stage's verdict (estimate/detect.rs). It only watches for now.
+    pub detection: Detection,
     pub status: Status,
 }
 
@@ -115,6 +122,8 @@ impl Estimate {
             candidates: 0,
             doubted: false,
             onset_hold: false,
+            innovation: [f64::NAN; detect::ROWS],
+            detection: Detection::default(),
             status: Status::Held,
         }
     }
@@ -159,6 +168,7 @@ pub struct Estimator {
     last_rpm: RpmCeiling,
     thrust_row: ThrustRow,
     onset: OnsetHold,
+    detector: Cusum,
     /// What the thrust row decides with: its noise weight and `decisive_ratio`.
     decisive_ratio: f64,
     rotor_drag: RotorDrag,
@@ -215,6 +225,7 @@ impl Estimator {
             moment_filter_s,
             thrust_row: ThrustRow::new(cfg.thrust_row.clone(), lift_n * hover_u),
             onset: OnsetHold::new(cfg.thrust_row.clone()),
+            detector: Cusum::new(&cfg.detection),
             decisive_ratio: cfg.thrust_row.decisive_ratio,
             effectiveness: EffectivenessEstimator::new(cfg.effectiveness.clone(), &cols, hover_u),
             rpm: RpmModel::new(cfg.rpm.clone(), esc_rpm, m),
@@ -390,6 +401,7 @@ impl Estimator {
                 est.candidates = 0;
                 est.doubted = false;
                 self.onset.reset();
+                self.detector.reset();
                 est.status = Status::Reset(ResetCause::Effectiveness(e));
             }
         }
@@ -402,13 +414,18 @@ impl Estimator {
         };
         let mut fault = Vector4::<f64>::zeros();
         let mut fault_raw = Vector4::<f64>::zeros();
+        // The fault model as the last update left it: the detection stage's prediction error
+        // must not shrink as this update's η̂ starts to explain a failure.
+        let mut fault_prior = Vector4::<f64>::zeros();
         for i in 0..m {
             let c = column(i);
             let k = (est.eta[i] - 1.0) * z.u_filtered[i];
             let k_raw = (est.eta_raw[i] - 1.0) * z.u_filtered[i];
+            let k_prior = (self.last.eta_raw[i] - 1.0) * z.u_filtered[i];
             for r in 0..4 {
                 fault[r] += c[r] * k;
                 fault_raw[r] += c[r] * k_raw;
+                fault_prior[r] += c[r] * k_prior;
             }
         }
         // The thrust â is adapted against is the physical deficit, the raw η̂ of the motors in
@@ -441,11 +458,16 @@ impl Estimator {
         let doubt_below = self.effectiveness.config().debias_candidate;
         let doubt = est.eta_raw[..m].iter().any(|&e| e < doubt_below);
         let was_holding = self.onset.holding();
+        let thrust_left_n = y_eta[0] - fault_raw[0];
+        let noise = self.thrust_row.noise();
+        let prior = y_eta - fault_prior;
+        est.innovation = detect::innovation([prior[0], prior[1], prior[2]], noise);
+        est.detection = self.detector.update(z.dt_s, &est.innovation);
         est.onset_hold = self.onset.update(&OnsetInput {
             dt_s: z.dt_s,
             unexplained_nm: unexplained,
-            thrust_left_n: y_eta[0] - fault_raw[0],
-            noise: self.thrust_row.noise(),
+            thrust_left_n,
+            noise,
             suspects,
             doubt,
             ambiguous: est.ambiguous,

@@ -12,6 +12,8 @@ use super::mixer_script::{MixerScript, UplinkModel};
 use super::EvaluateError;
 use crate::demo::scenario::TruthRow;
 use crate::estimate::config::EstimatorConfig;
+use crate::estimate::detect::Innovation;
+use crate::estimate::Status;
 use crate::model::{FactorTable, Vehicle};
 use crate::run::estimate_log::{EstimateLogRow, RowRecorder};
 use crate::run::events::{EventKind, IdentificationEvent};
@@ -147,6 +149,9 @@ pub struct FlightRecord {
     /// Confirmed failures the allocation could not fly (run/uncontrollable.rs), as the bridge
     /// would act on them; the in-process flight records them and flies on.
     pub uncontrollable: Vec<crate::run::uncontrollable::Uncontrollable>,
+    /// Every flying estimator update's (µs, s since the one before, innovation): the
+    /// detection stage's input (evaluate/detection.rs).
+    pub innovations: Vec<(u64, f64, Innovation)>,
 }
 
 impl FlightRecord {
@@ -259,6 +264,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
         events: Vec::new(),
         mixers_applied: Vec::new(),
         uncontrollable: Vec::new(),
+        innovations: Vec::new(),
     };
     let mut samples = Vec::with_capacity(16);
     let mut new_events = Vec::new();
@@ -285,6 +291,13 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
                 if !p.flying() {
                     last = Some(recorder.row(&est, false, f64::NAN, None));
                     continue;
+                }
+                if est.status == Status::Updated {
+                    let dt = rec
+                        .innovations
+                        .last()
+                        .map_or(0.0, |u| est.time_us.saturating_sub(u.0) as f64 * 1e-6);
+                    rec.innovations.push((est.time_us, dt, est.innovation));
                 }
                 p.take_events(&mut new_events);
                 rec.events

@@ -5,6 +5,7 @@
 //! `run::Pipeline`: `flight::fly` is a pure function of its spec, so the tests assert it.
 
 pub mod controller;
+pub mod detection;
 pub mod evaluation;
 pub mod excursion;
 pub mod feed;

@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use super::controller::Controller;
+use super::detection::{self, DetectionOutcome};
 use super::flight::{fly, EvalSetup, FlightSpec, Route};
 use super::metrics::quantile;
 use super::EvaluateError;
@@ -180,6 +181,8 @@ pub struct RunOutcome {
     /// Onset to the pipeline calling the failure uncontrollable (run/uncontrollable.rs: the
     /// time to a parachute or a landing), s; in a nominal flight, the route's start to a call.
     pub uncontrollable_s: Option<f64>,
+    /// The detection stage's delay and false alarms over its grid of settings.
+    pub detection: DetectionOutcome,
 }
 
 pub fn fly_run(
@@ -211,6 +214,7 @@ pub fn fly_run(
             .uncontrollable
             .first()
             .map(|u| (u.time_us as f64 - reference_us as f64) * 1e-6),
+        detection: detection::outcome(&rec),
     })
 }
 

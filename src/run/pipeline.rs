@@ -676,6 +676,8 @@ mod tests {
             candidates: 0,
             doubted: false,
             onset_hold: false,
+            innovation: [f64::NAN; 3],
+            detection: Default::default(),
             status: Status::Updated,
         }
     }

@@ -93,6 +93,9 @@ pub struct EstimateRow {
     pub ambiguous: bool,
     /// While ambiguous, the motors it could not tell apart (bit i = motor i+1).
     pub candidates: u16,
+    /// The detection stage was in alarm (estimate/detect.rs), and its input.
+    pub alarm: bool,
+    pub innovation: crate::estimate::detect::Innovation,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -119,6 +122,8 @@ pub struct ReplayOutcome {
     pub failures: Vec<summary::FailureSummary>,
     /// The stretches in which the estimate was ambiguous, with their candidate motors.
     pub ambiguities: Vec<summary::AmbiguitySummary>,
+    /// The stretches in which the detection stage was in alarm.
+    pub alarms: Vec<summary::AlarmSummary>,
     /// Confirmed failures the allocation refused (run/uncontrollable.rs), with the action the
     /// estimator configuration names: what `nfft run` would have done.
     pub uncontrollable: Vec<UncontrollableCall>,
@@ -290,6 +295,8 @@ pub fn replay_with(
             armed,
             ambiguous: e.ambiguous,
             candidates: e.candidates,
+            alarm: e.detection.alarm,
+            innovation: e.innovation,
         });
         pipeline.take_events(&mut out.events);
         let alloc_started = std::time::Instant::now();
@@ -311,6 +318,7 @@ pub fn replay_with(
     out.skipped_bytes = raw.resync_bytes();
     out.failures = summary::failures(&out.events, &out.history);
     out.ambiguities = summary::ambiguities(&out.history, m);
+    out.alarms = summary::alarms(&out.history);
     Ok(out)
 }
 

@@ -136,6 +136,32 @@ pub fn ambiguities(history: &[EstimateRow], motor_count: usize) -> Vec<Ambiguity
     out
 }
 
+/// A stretch of flight in which the detection stage was in alarm.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct AlarmSummary {
+    pub from_ms: u64,
+    /// The last estimate in alarm.
+    pub to_ms: u64,
+}
+
+/// The alarms of `history` (armed rows only).
+pub fn alarms(history: &[EstimateRow]) -> Vec<AlarmSummary> {
+    let mut out: Vec<AlarmSummary> = Vec::new();
+    let mut open = false;
+    for r in history.iter().filter(|r| r.armed) {
+        match (r.alarm, open, out.last_mut()) {
+            (true, true, Some(a)) => a.to_ms = r.time_boot_ms,
+            (true, _, _) => out.push(AlarmSummary {
+                from_ms: r.time_boot_ms,
+                to_ms: r.time_boot_ms,
+            }),
+            (false, _, _) => {}
+        }
+        open = r.alarm;
+    }
+    out
+}
+
 fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
@@ -175,6 +201,8 @@ mod tests {
             armed: true,
             ambiguous: false,
             candidates: 0,
+            alarm: false,
+            innovation: [0.0; 3],
         }
     }
 
