@@ -4,10 +4,12 @@
 //!
 //! On each of the rows the onset hold watches (thrust, roll, pitch: estimate/onset.rs), the
 //! prediction error of the whole model as the last update left it, in units of that row's
-//! healthy-flight σ (thrust_row.rs), feeds a two-sided CUSUM: S± ← max(0, S± + (±z − ν)·Δt). It alarms while some S
-//! exceeds h. Integrating over time rather than samples keeps h (σ·s) the same at every
-//! telemetry rate; ν is the size of excursion healthy flight makes routinely, h how long and
-//! how far past it an excursion must go. The onset hold's own test is the limit h → 0 with
+//! healthy-flight σ (thrust_row.rs), feeds a two-sided CUSUM:
+//! S± ← max(0, S± + (±z − ν)·Δt). It alarms while some S exceeds h.
+//!
+//! Integrating over time rather than samples keeps h (σ·s) the same at every telemetry rate.
+//! ν is the size of excursion healthy flight makes routinely; h is how long and how far past
+//! it an excursion must go. The onset hold's own test is the limit h → 0 with
 //! ν = `onset_sigma`.
 //!
 //! It only watches: nothing in the estimate or the mixer acts on its alarm yet
@@ -18,7 +20,7 @@ use super::config::DetectionConfig;
 /// The rows it watches: [thrust, roll, pitch].
 pub const ROWS: usize = 3;
 
-/// One update's residual in σ of each row: NaN where the noise is not yet measured.
+/// One update's prediction error in σ of each row: NaN where the noise is not yet measured.
 pub type Innovation = [f64; ROWS];
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
