@@ -258,4 +258,17 @@ mod tests {
         assert_eq!((a[0].from_ms, a[0].to_ms), (300, 500));
         assert_eq!(a[0].candidates, vec![3, 7]);
     }
+
+    #[test]
+    fn alarms_are_stretches_of_armed_flight() {
+        let mut history: Vec<_> = (0..12).map(|k| row(k * 100, 1.0)).collect();
+        for k in [2, 3, 4, 7, 9, 11] {
+            history[k].alarm = true;
+        }
+        // A disarmed row neither counts nor splits the armed stretch around it.
+        history[10].armed = false;
+        let a = alarms(&history);
+        let spans: Vec<_> = a.iter().map(|a| (a.from_ms, a.to_ms)).collect();
+        assert_eq!(spans, vec![(200, 400), (700, 700), (900, 1100)]);
+    }
 }
