@@ -128,6 +128,7 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
             &r.rpm_eta_max[..M],
             r.est.ambiguous,
             r.est.doubted,
+            r.est.detection.alarm,
             &mut events,
         );
         if r.t_s < AT_S {

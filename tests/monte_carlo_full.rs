@@ -13,6 +13,12 @@ fn the_whole_campaign_names_every_failure_and_no_healthy_motor() {
     let outcomes = run_campaign(&setup, &CampaignPlan::full(), &|| {}).expect("campaign");
     let s = CampaignSummary::of(&outcomes);
     println!("{s:#?}");
+    // The slow tail, to read beside the figures.
+    for o in &outcomes {
+        if o.isolation_s.is_some_and(|t| t > 0.12) {
+            println!("slow: {:?} {:?}", o.run, o.isolation_s);
+        }
+    }
     let false_ids: Vec<_> = outcomes
         .iter()
         .filter(|o| o.false_identifications > 0)
@@ -29,10 +35,13 @@ fn the_whole_campaign_names_every_failure_and_no_healthy_motor() {
         "complete failures missed"
     );
     assert_eq!(s.half_detected, s.half_failures, "50 % failures missed");
-    // Isolation of the complete failures, as the bridge reports them (confirmed): the
-    // campaign's figure since issue 8, 0.161 s median and 0.216 s max.
+    // Isolation of the complete failures, as the bridge reports them (confirmed): 0.155 s
+    // median and 0.216 s max before issue 20; with the restart on the detection stage's alarm
+    // and the fast confirmation, 0.057 s median and 0.398 s max. The tail is motors 1, 2 and 8
+    // at 3–10 m/s, whose two neighbours fit the young sums as well as the dead rotor does: the
+    // young-sums test holds them in doubt (estimate/effectiveness.rs `YOUNG_S`).
     assert!(
-        s.complete_isolation_s.median <= 0.17 && s.complete_isolation_s.max <= 0.25,
+        s.complete_isolation_s.median <= 0.06 && s.complete_isolation_s.max <= 0.40,
         "{:?}",
         s.complete_isolation_s
     );

@@ -12,8 +12,10 @@
 //! it an excursion must go. The onset hold's own test is the limit h → 0 with
 //! ν = `onset_sigma`.
 //!
-//! It only watches: nothing in the estimate or the mixer acts on its alarm yet
-//! (docs/estimator.md §9 measures its delay and its false alarms, evaluate/detection.rs).
+//! Its alarm acts twice, and never on the mixer directly: the ℓ1 sums restart on the samples
+//! since its statistics left zero (estimate/effectiveness.rs `Window`), and a deep crossing of
+//! ζ soon after it is confirmed in `DEFAULT_FAST_CONFIRM_MS` (run/events.rs). docs/estimator.md
+//! §9 measures its delay, its false alarms (evaluate/detection.rs) and what the two buy.
 
 use super::config::DetectionConfig;
 
@@ -55,6 +57,11 @@ impl Cusum {
 
     pub fn reset(&mut self) {
         self.sums = [[0.0; 2]; ROWS];
+    }
+
+    /// Every sum is at zero: nothing unexplained is under way.
+    pub fn quiet(&self) -> bool {
+        self.sums.iter().flatten().all(|&s| s == 0.0)
     }
 
     /// One update. A row whose innovation is not finite (noise not yet measured, a bad

@@ -77,6 +77,14 @@ const PARTIAL_ETA: f64 = 0.4;
 /// neighbours fit it less than that: at 2.0 one of the campaign was named at 0.74 s instead of
 /// by 0.22 s; 2.2–2.6 leave the campaign as it was, 3.0 loses the gain.
 const NEAR_COMPLETE_DOUBT: f64 = 2.4;
+/// While the sums are young after a restart (`Window::Restart`), one motor is named only where
+/// every pair without it fits this much worse: with tens of milliseconds of data the ℓ1 prior
+/// alone picks the single, and in hover 3 + 4 at 50 % read as motor 8 at 0.24 within 30 ms.
+const YOUNG_SINGLE_OVER_PAIR: f64 = 1.0;
+/// How long after a restart that test holds: by then the pairs in hover have let the search
+/// name them (0.13–0.19 s); a single that its neighbours' drag moments mimic at 7.5 m/s is named
+/// as before the restart was there.
+const YOUNG_S: f64 = 0.2;
 /// A doubt that has held its `DOUBT_HOLD_S` outlives its set's fall below `PARTIAL_ETA`, but not
 /// below this: in hover 3 + 4 at 70 % read as motor 8 alone fell from 0.53 to 0.35 while its
 /// misfit stayed three times the pair's, and was named the moment the doubt let go; a complete
@@ -124,6 +132,28 @@ enum ThrustVerdict {
     /// The current estimate fits decisively better.
     Current,
     Undecided,
+}
+
+/// What the detection stage (estimate/detect.rs) asks of the sums at this update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Window {
+    /// Its statistics are all zero: nothing has begun that the sums should start again from.
+    Quiet,
+    /// Some statistic is above zero: keep the sums since it left zero beside the main ones.
+    Open,
+    /// It has just alarmed: the main sums become those since the window opened, this
+    /// sample included. The data from before the change describe another vehicle, and with
+    /// ω_f's 0.2 s memory they held η̂ of a dead rotor above ζ for ~0.1 s.
+    Restart,
+}
+
+/// The sums since the detection stage's statistics left zero.
+#[derive(Clone, Copy, Default)]
+struct WindowSums {
+    split: SplitSums,
+    sum_yy: f64,
+    /// Σ e^{−ω_f(t−t_k)}Δt_k over the window: its share of the 1/ω_f a full memory holds.
+    fill_s: f64,
 }
 
 /// The least-squares sums again, weighted and of the thrust row alone, but restarted at each
@@ -280,6 +310,14 @@ pub struct EffectivenessEstimator {
     identifying: bool,
     /// Each motor's twins (subset::twins).
     twins: [u16; MAX_MOTORS],
+    window: Option<WindowSums>,
+    window_step: Window,
+    /// After a restart, the main sums' fill until it reaches the full memory 1/ω_f: γ is
+    /// scaled by its share, so that the ℓ1 term shrinks η̂ as much relative to the data as
+    /// in steady flight (at full γ, 30 ms of data could not move η̂ at all).
+    restarted_fill_s: Option<f64>,
+    /// Time since the last restart, s; infinite before the first.
+    restart_age_s: f64,
 }
 
 impl EffectivenessEstimator {
@@ -340,6 +378,10 @@ impl EffectivenessEstimator {
             candidate_s: [0.0; MAX_MOTORS],
             last_dt_s: 0.0,
             candidates: 0,
+            window: None,
+            window_step: Window::Quiet,
+            restarted_fill_s: None,
+            restart_age_s: f64::INFINITY,
         }
     }
 
@@ -451,6 +493,14 @@ impl EffectivenessEstimator {
         self.candidate_s = [0.0; MAX_MOTORS];
         self.candidates = 0;
         self.continuous.reset();
+        self.window = None;
+        self.restarted_fill_s = None;
+        self.restart_age_s = f64::INFINITY;
+    }
+
+    /// What the detection stage asks of the sums from the next update on ([`Window`]).
+    pub fn set_window(&mut self, window: Window) {
+        self.window_step = window;
     }
 
     /// One update with residual `y` (already net of the aerodynamic model), regressor thrust
@@ -501,6 +551,31 @@ impl EffectivenessEstimator {
         };
         self.verdict.add(decay, dt_s, m, &sample, yy);
         self.split.add(decay, dt_s, m, &sample);
+        self.restart_age_s += dt_s;
+        if let Some(f) = &mut self.restarted_fill_s {
+            *f = decay * *f + dt_s;
+            if *f * self.cfg.forgetting_rate_per_s >= 0.99 {
+                self.restarted_fill_s = None;
+            }
+        }
+        match self.window_step {
+            Window::Quiet => self.window = None,
+            Window::Open | Window::Restart => {
+                let w = self.window.get_or_insert_with(WindowSums::default);
+                w.split.add(decay, dt_s, m, &sample);
+                w.sum_yy = decay * w.sum_yy + dt_s * yy;
+                w.fill_s = decay * w.fill_s + dt_s;
+            }
+        }
+        if self.window_step == Window::Restart {
+            if let Some(w) = self.window.take() {
+                self.split = w.split;
+                self.sum_yy = w.sum_yy;
+                self.restarted_fill_s = Some(w.fill_s);
+                self.restart_age_s = 0.0;
+            }
+            self.window_step = Window::Open;
+        }
         self.split
             .assemble(m, &self.drag_share, &mut self.sum_m, &mut self.sum_b);
         self.verdict.assemble(m, &self.drag_share);
@@ -557,7 +632,10 @@ impl EffectivenessEstimator {
             .map(|i| self.sum_m[i][i].max(0.0).sqrt())
             .sum::<f64>()
             / m as f64;
-        let gamma_mean = self.cfg.l1_weight * self.gamma_scale;
+        let fill = self.restarted_fill_s.map_or(1.0, |f| {
+            (f * self.cfg.forgetting_rate_per_s).clamp(0.0, 1.0)
+        });
+        let gamma_mean = self.cfg.l1_weight * self.gamma_scale * fill;
         let mut gamma = [gamma_mean; MAX_MOTORS];
         if mean_scale > 0.0 {
             for i in 0..m {
@@ -949,6 +1027,12 @@ impl EffectivenessEstimator {
         } else {
             PARTIAL_ETA
         };
+        if self.restart_age_s < YOUNG_S && lost.count_ones() == 1 {
+            let mimic = self.best_disjoint_pair(q, lost);
+            if mimic < YOUNG_SINGLE_OVER_PAIR * fl(&named) {
+                return Some(pairs().fold(lost, |c, p| c | p.motors));
+            }
+        }
         if (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < floor) {
             return None;
         }
@@ -978,6 +1062,25 @@ impl EffectivenessEstimator {
             (Some(s), _) if ranking.pair[0].is_none_or(|p| !pair_wins(&p)) => Some(s),
             _ => None,
         }
+    }
+
+    /// The misfit of the best pair that shares no motor with `lost`: the other explanation of a
+    /// single loss (its two neighbours at about 30 % make its moment).
+    fn best_disjoint_pair(&self, q: &SearchSums, lost: u16) -> f64 {
+        let m = self.m;
+        let mut best = f64::INFINITY;
+        for i in 0..m {
+            for j in i + 1..m {
+                let set = (1u16 << i) | (1 << j);
+                if set & lost != 0 {
+                    continue;
+                }
+                if let Some(f) = subset::fit(m, &q.mm, &q.b, q.c, &self.hi, set) {
+                    best = best.min(f.misfit.max(q.floor));
+                }
+            }
+        }
+        best
     }
 
     /// Twins (subset::twins) at losses more than `TWIN_UNEQUAL` apart.

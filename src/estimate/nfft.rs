@@ -13,7 +13,7 @@ use thiserror::Error;
 use super::basis::{Basis, BasisError, BasisInput, DragBasis, ForceFrame, MlpBasis};
 use super::config::EstimatorConfig;
 use super::detect::{self, Cusum, Detection, Innovation};
-use super::effectiveness::{EffectivenessError, EffectivenessEstimator};
+use super::effectiveness::{EffectivenessError, EffectivenessEstimator, Window};
 use super::neural_fly::{CompositeAdaptation, MAX_H};
 use super::onset::{OnsetHold, OnsetInput};
 use super::residual::{ResidualMeasurement, ResidualMeter, Skip, VehicleError, VehicleParams};
@@ -101,7 +101,9 @@ pub struct Estimate {
     /// the residual against the model with the last update's η̂, in σ of the rows'
     /// healthy-flight noise (NaN until it is measured). The detection stage's input.
     pub innovation: Innovation,
-    /// The detection stage's verdict (estimate/detect.rs). It only watches for now.
+    /// The detection stage's verdict (estimate/detect.rs). Its alarm restarts the ℓ1 sums
+    /// (estimate/effectiveness.rs `Window`) and lets the bridge confirm a deep crossing sooner
+    /// (run/events.rs `DEFAULT_FAST_CONFIRM_MS`).
     pub detection: Detection,
     pub status: Status,
 }
@@ -377,6 +379,30 @@ impl Estimator {
                 .ceiling(z.dt_s, &r, &z.u_lagged, &z.u_command, suspected)
         });
         self.last_rpm = rpm.unwrap_or_else(RpmCeiling::none);
+        // The detection stage, on the fault model as the last update left it: its prediction
+        // error must not shrink as this update's η̂ starts to explain a failure. Its alarm
+        // restarts the identification on the samples since its statistics left zero.
+        let mut prior = y_eta;
+        for i in 0..m {
+            let k = (self.last.eta_raw[i] - 1.0) * z.u_filtered[i];
+            let mut c = *self.residual.b0_column(i);
+            c[0] *= scale;
+            for r in 0..4 {
+                prior[r] -= c[r] * k;
+            }
+        }
+        est.innovation =
+            detect::innovation([prior[0], prior[1], prior[2]], self.thrust_row.noise());
+        est.detection = self.detector.update(z.dt_s, &est.innovation);
+        self.effectiveness.set_window(
+            if est.detection.alarm && !self.last.detection.alarm && !suspected {
+                Window::Restart
+            } else if self.detector.quiet() {
+                Window::Quiet
+            } else {
+                Window::Open
+            },
+        );
         match self
             .effectiveness
             .update(z.dt_s, &y_eta, &z.u_filtered, rpm.as_ref())
@@ -414,18 +440,13 @@ impl Estimator {
         };
         let mut fault = Vector4::<f64>::zeros();
         let mut fault_raw = Vector4::<f64>::zeros();
-        // The fault model as the last update left it: the detection stage's prediction error
-        // must not shrink as this update's η̂ starts to explain a failure.
-        let mut fault_prior = Vector4::<f64>::zeros();
         for i in 0..m {
             let c = column(i);
             let k = (est.eta[i] - 1.0) * z.u_filtered[i];
             let k_raw = (est.eta_raw[i] - 1.0) * z.u_filtered[i];
-            let k_prior = (self.last.eta_raw[i] - 1.0) * z.u_filtered[i];
             for r in 0..4 {
                 fault[r] += c[r] * k;
                 fault_raw[r] += c[r] * k_raw;
-                fault_prior[r] += c[r] * k_prior;
             }
         }
         // The thrust â is adapted against is the physical deficit, the raw η̂ of the motors in
@@ -460,9 +481,6 @@ impl Estimator {
         let was_holding = self.onset.holding();
         let thrust_left_n = y_eta[0] - fault_raw[0];
         let noise = self.thrust_row.noise();
-        let prior = y_eta - fault_prior;
-        est.innovation = detect::innovation([prior[0], prior[1], prior[2]], noise);
-        est.detection = self.detector.update(z.dt_s, &est.innovation);
         est.onset_hold = self.onset.update(&OnsetInput {
             dt_s: z.dt_s,
             unexplained_nm: unexplained,

@@ -2,8 +2,11 @@
 //! §9): the same innovations, recorded at every estimator update of a flight, run through
 //! the CUSUM at every point of a grid of drift ν and threshold h.
 //!
-//! Replaying the recorded innovations is exact because the detector only watches: nothing it
-//! says feeds back into the flight, so the innovations are the same at every setting.
+//! Up to each run's first alarm, replaying the recorded innovations is exact: nothing the
+//! detector says before it feeds back. Its first alarm restarts the ℓ1 sums (estimate/
+//! effectiveness.rs `Window`) and speeds the confirmation (run/events.rs), so after it the
+//! innovations are those of the shipped setting: a delay is exact, and a false alarm counted
+//! after a first one is counted on the shipped setting's flight.
 
 use super::flight::FlightRecord;
 use super::monte_carlo::{Distribution, FailureKind, RunOutcome};

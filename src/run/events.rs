@@ -56,6 +56,12 @@ pub struct EventDetector {
     doubted_since_ms: Option<u64>,
     /// How long estimates in doubt are waited out before they are observed regardless.
     doubt_wait_ms: u64,
+    /// How long a deep crossing must hold after the detection stage alarmed.
+    fast_confirm_ms: u64,
+    /// The last estimate at which the detection stage was alarmed.
+    alarm_ms: Option<u64>,
+    /// The last estimate that was in doubt: a crossing begun before it is not fast.
+    doubt_ms: Option<u64>,
 }
 
 /// How long a crossing of ζ must hold before it is an event.
@@ -94,6 +100,17 @@ pub const BALANCED_FRACTION: f64 = 0.25;
 /// keeps changing, which would otherwise keep a real failure from the mixer.
 pub const DEFAULT_DOUBT_WAIT_MS: u64 = 300;
 
+/// How long a deep crossing (below ξ·`SECOND_FAILURE_XI_FRACTION`) must hold while the
+/// detection stage (estimate/detect.rs) is alarmed. Healthy rotors' transient dips stay above
+/// that depth (0.39–0.40 at ξ = 0.45), and the alarm says the wrench has left what the model
+/// explains: the full `DEFAULT_CONFIRM_MS` would only delay a dead rotor's table.
+pub const DEFAULT_FAST_CONFIRM_MS: u64 = 25;
+
+/// How long an alarm of the detection stage counts for the fast confirmation. Its alarm clears
+/// as soon as η̂ explains the wrench, 10–20 ms after it rose on the embedded vehicle, before a
+/// dead rotor's η̂ is deep.
+pub const ALARM_MEMORY_MS: u64 = 150;
+
 impl EventDetector {
     pub fn new(zeta: f64, confirm_ms: u64) -> Self {
         EventDetector {
@@ -111,6 +128,9 @@ impl EventDetector {
             balanced_hold_ms: 0,
             doubted_since_ms: None,
             doubt_wait_ms: 0,
+            fast_confirm_ms: u64::MAX,
+            alarm_ms: None,
+            doubt_ms: None,
         }
     }
 
@@ -126,6 +146,16 @@ impl EventDetector {
             .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS)
             .with_balanced_hold(&columns, DEFAULT_BALANCED_HOLD_MS)
             .with_doubt_wait(DEFAULT_DOUBT_WAIT_MS)
+            .with_fast_confirm(DEFAULT_FAST_CONFIRM_MS)
+    }
+
+    /// A crossing below the second-failure threshold
+    /// ([`EventDetector::with_second_failure_threshold`]) is confirmed after `ms` within
+    /// `ALARM_MEMORY_MS` of an alarm of the detection stage ([`EventDetector::observe_estimate`]'s
+    /// `alarm`), outside the settling after an identification.
+    pub fn with_fast_confirm(mut self, ms: u64) -> Self {
+        self.fast_confirm_ms = ms;
+        self
     }
 
     /// Estimates in doubt are waited out for up to `wait_ms` (0: not at all) by
@@ -197,7 +227,12 @@ impl EventDetector {
     /// ends) is waited out, for at most `doubt_wait_ms`: its crossings are followed but not
     /// confirmed, and those that have held are confirmed when the doubt ends (without rpm,
     /// 3 + 4 at 70 % in hover named motor 8 alone 40 ms before the doubt turned ambiguous, and
-    /// the bridge reported it). Any other is observed.
+    /// the bridge reported it). Any other is observed. `alarm`: the detection stage's
+    /// (estimate/detect.rs); a deep crossing within `ALARM_MEMORY_MS` of one is confirmed
+    /// after `fast_confirm_ms` ([`EventDetector::with_fast_confirm`]).
+    // The estimate's fields as the bridge takes them, one argument each: the replay and the
+    // tests pass them from rows that are not `Estimate`s.
+    #[allow(clippy::too_many_arguments)]
     pub fn observe_estimate(
         &mut self,
         time_boot_ms: u64,
@@ -205,6 +240,7 @@ impl EventDetector {
         rpm_eta_max: &[f64],
         ambiguous: bool,
         doubted: bool,
+        alarm: bool,
         out: &mut Vec<IdentificationEvent>,
     ) {
         if ambiguous {
@@ -219,7 +255,16 @@ impl EventDetector {
         if !doubted {
             self.doubted_since_ms = None;
         }
-        self.track(time_boot_ms, eta_raw, rpm_eta_max, !waiting, out);
+        if alarm {
+            self.alarm_ms = Some(time_boot_ms);
+        }
+        if doubted {
+            self.doubt_ms = Some(time_boot_ms);
+        }
+        let alarmed = self
+            .alarm_ms
+            .is_some_and(|a| time_boot_ms <= a.saturating_add(ALARM_MEMORY_MS));
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, !waiting, alarmed, out);
     }
 
     pub fn is_degraded(&self, motor_index: usize) -> bool {
@@ -247,7 +292,7 @@ impl EventDetector {
         rpm_eta_max: &[f64],
         out: &mut Vec<IdentificationEvent>,
     ) {
-        self.track(time_boot_ms, eta_raw, rpm_eta_max, true, out);
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, true, false, out);
     }
 
     /// Follows the crossings; confirms those that have held only if `may_confirm`.
@@ -257,6 +302,7 @@ impl EventDetector {
         eta_raw: &[f64],
         rpm_eta_max: &[f64],
         may_confirm: bool,
+        alarm: bool,
         out: &mut Vec<IdentificationEvent>,
     ) {
         let settling = self
@@ -285,12 +331,21 @@ impl EventDetector {
                 self.deep_since_ms[i] = None;
                 None
             };
+            // A deep crossing just after an alarm is a rotor failing, not a transient dip; one
+            // that has been in doubt waits the usual time (hover, 3 + 4 at 50 %: motor 8 was
+            // named as the doubt lifted for one update).
+            let fresh = self.doubt_ms.is_none_or(|d| d < since);
+            let confirm_ms = if alarm && !settling && fresh && deep.is_some() {
+                self.confirm_ms.min(self.fast_confirm_ms)
+            } else {
+                self.confirm_ms
+            };
             let confirmed = if settling && !self.degraded[i] {
                 // The evidence a second failure needs: deep for `confirm_ms`, or below ζ for
                 // longer than a healthy rotor's transient dip.
                 deep.is_some_and(|d| held(d, self.confirm_ms)) || held(since, self.second_hold_ms)
             } else {
-                held(since, self.confirm_ms)
+                held(since, confirm_ms)
             };
             let proven = rpm_eta_max.get(i).is_some_and(|&c| c < self.zeta);
             let confirmed = may_confirm
@@ -300,7 +355,7 @@ impl EventDetector {
                     || held(since, self.balanced_hold_ms)
                     // Its partner of a balanced pattern recovered first (SITL quad, a gust in a
                     // turn: motors 1 and 2 at 0.47–0.75 for 50 ms, then motor 1 alone at 0.748).
-                    || unbalanced_since.is_some_and(|u| held(u, self.confirm_ms)));
+                    || unbalanced_since.is_some_and(|u| held(u, confirm_ms)));
             if confirmed {
                 self.degraded[i] = below;
                 self.crossing_since_ms[i] = None;
@@ -358,7 +413,7 @@ mod tests {
                 }
                 let doubted = (1000..doubt_until).contains(&t);
                 let ambiguous = ambiguous_from.is_some_and(|a| (a..doubt_until + 50).contains(&t));
-                d.observe_estimate(t, &e, &[], ambiguous, doubted, &mut out);
+                d.observe_estimate(t, &e, &[], ambiguous, doubted, false, &mut out);
             }
             out
         };

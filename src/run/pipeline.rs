@@ -433,6 +433,7 @@ impl Pipeline {
                 &self.estimator.last_rpm().eta_max[..self.motor_count],
                 ambiguous,
                 est.doubted && self.known_eta.is_none(),
+                est.detection.alarm,
                 &mut self.events,
             );
             self.excitation_ned = self.excitation.step(est.time_us, ambiguous);
