@@ -4,7 +4,9 @@
 //! campaign made (motor 8 dead at 3–10 m/s in the other winds, 3 + 4 named 1.4–3 s later).
 //! Seeded and in simulated time: the figures are deterministic. ~15 s on two cores.
 
-use nfft::evaluate::monte_carlo::{run_campaign, CampaignPlan, CampaignSummary};
+use nfft::evaluate::monte_carlo::{
+    run_campaign, CampaignPlan, CampaignSummary, Distribution, FailureKind,
+};
 use nfft::evaluate::EvalSetup;
 
 #[test]
@@ -37,12 +39,19 @@ fn the_whole_campaign_names_every_failure_and_no_healthy_motor() {
     assert_eq!(s.half_detected, s.half_failures, "50 % failures missed");
     // Isolation of the complete failures, as the bridge reports them (confirmed): 0.155 s
     // median and 0.216 s max before issue 20; with the restart on the detection stage's alarm
-    // and the fast confirmation, 0.057 s median and 0.398 s max. The tail is motors 1, 2 and 8
-    // at 3–10 m/s, whose two neighbours fit the young sums as well as the dead rotor does: the
-    // young-sums test holds them in doubt (estimate/effectiveness.rs `YOUNG_S`).
+    // and its fast confirmation, 0.057 s median and 0.084 s max (issue 20 asks 60 and 120 ms).
     assert!(
-        s.complete_isolation_s.median <= 0.06 && s.complete_isolation_s.max <= 0.40,
+        s.complete_isolation_s.median <= 0.06 && s.complete_isolation_s.max <= 0.12,
         "{:?}",
         s.complete_isolation_s
     );
+    // The 50 % failures (issue 20 asks 0.3 s median).
+    let half: Vec<f64> = outcomes
+        .iter()
+        .filter(|o| matches!(o.run.failure, Some((_, FailureKind::Half))))
+        .filter_map(|o| o.isolation_s)
+        .collect();
+    let half = Distribution::of(&half);
+    println!("50 % isolation: {half:?}");
+    assert!(half.median <= 0.3, "{half:?}");
 }

@@ -80,11 +80,18 @@ const NEAR_COMPLETE_DOUBT: f64 = 2.4;
 /// While the sums are young after a restart (`Window::Restart`), one motor is named only where
 /// every pair without it fits this much worse: with tens of milliseconds of data the ℓ1 prior
 /// alone picks the single, and in hover 3 + 4 at 50 % read as motor 8 at 0.24 within 30 ms.
+/// At 0.8 that came back; 1.0–3.0 give the same pair table, and above 1.0 the campaign's
+/// complete failures wait longer.
 const YOUNG_SINGLE_OVER_PAIR: f64 = 1.0;
-/// How long after a restart that test holds: by then the pairs in hover have let the search
-/// name them (0.13–0.19 s); a single that its neighbours' drag moments mimic at 7.5 m/s is named
-/// as before the restart was there.
+/// How long after a restart that test holds. Its doubt must be able to hold `DOUBT_HOLD_S`: at
+/// 0.15 s the same-spin pairs at 70 % in hover were named as the rotor between them at 0.19 s;
+/// 0.2, 0.25 and 0.3 s give the same pair table.
 const YOUNG_S: f64 = 0.2;
+/// Above this airspeed the test does not hold: the rotors' drag moments let a dead rotor's two
+/// neighbours fit its young sums as well as it does (closed loop, motor 8 dead at 7.5 m/s
+/// named at 0.03 s, then held in doubt into an ambiguity for a fifth of the flight after; the
+/// campaign's complete failures of motors 1, 2 and 8 at 3–10 m/s named at 0.28–0.40 s).
+const SLOW_AIRSPEED_MPS: f64 = 2.0;
 /// A doubt that has held its `DOUBT_HOLD_S` outlives its set's fall below `PARTIAL_ETA`, but not
 /// below this: in hover 3 + 4 at 70 % read as motor 8 alone fell from 0.53 to 0.35 while its
 /// misfit stayed three times the pair's, and was named the moment the doubt let go; a complete
@@ -318,6 +325,8 @@ pub struct EffectivenessEstimator {
     restarted_fill_s: Option<f64>,
     /// Time since the last restart, s; infinite before the first.
     restart_age_s: f64,
+    /// Below `SLOW_AIRSPEED_MPS`: where the young-sums test holds.
+    slow: bool,
 }
 
 impl EffectivenessEstimator {
@@ -382,6 +391,7 @@ impl EffectivenessEstimator {
             window_step: Window::Quiet,
             restarted_fill_s: None,
             restart_age_s: f64::INFINITY,
+            slow: true,
         }
     }
 
@@ -496,6 +506,12 @@ impl EffectivenessEstimator {
         self.window = None;
         self.restarted_fill_s = None;
         self.restart_age_s = f64::INFINITY;
+    }
+
+    /// The vehicle's airspeed, m/s: the young-sums test (`YOUNG_SINGLE_OVER_PAIR`) holds only
+    /// below `SLOW_AIRSPEED_MPS`.
+    pub fn set_airspeed(&mut self, airspeed_mps: f64) {
+        self.slow = !(airspeed_mps >= SLOW_AIRSPEED_MPS);
     }
 
     /// What the detection stage asks of the sums from the next update on ([`Window`]).
@@ -1010,6 +1026,10 @@ impl EffectivenessEstimator {
         }
         let named = subset::fit(self.m, &q.mm, &q.b, q.c, &self.hi, lost)?;
         let fl = |s: &subset::Support| s.misfit.max(q.floor);
+        let young_doubt = self.restart_age_s < YOUNG_S
+            && self.slow
+            && lost.count_ones() == 1
+            && self.best_disjoint_pair(q, lost) < YOUNG_SINGLE_OVER_PAIR * fl(&named);
         let pairs = || {
             ranking
                 .pair
@@ -1027,11 +1047,8 @@ impl EffectivenessEstimator {
         } else {
             PARTIAL_ETA
         };
-        if self.restart_age_s < YOUNG_S && lost.count_ones() == 1 {
-            let mimic = self.best_disjoint_pair(q, lost);
-            if mimic < YOUNG_SINGLE_OVER_PAIR * fl(&named) {
-                return Some(pairs().fold(lost, |c, p| c | p.motors));
-            }
+        if young_doubt {
+            return Some(pairs().fold(lost, |c, p| c | p.motors));
         }
         if (0..self.m).any(|i| lost & (1 << i) != 0 && 1.0 + self.debiased[i] < floor) {
             return None;

@@ -349,6 +349,7 @@ impl Estimator {
             let v_air = z
                 .body_to_ned
                 .inverse_transform_vector(&(z.velocity_ned_mps - self.wind_ned));
+            self.effectiveness.set_airspeed(v_air.norm());
             self.rotor_drag
                 .columns(&v_air, &z.u_filtered, &thrust_n, &mut self.drag_columns);
             let mut fault = self.drag_columns;
