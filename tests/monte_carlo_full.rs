@@ -39,7 +39,7 @@ fn the_whole_campaign_names_every_failure_and_no_healthy_motor() {
     assert_eq!(s.half_detected, s.half_failures, "50 % failures missed");
     // Isolation of the complete failures, as the bridge reports them (confirmed): 0.155 s
     // median and 0.216 s max before issue 20; with the restart on the detection stage's alarm
-    // and its fast confirmation, 0.057 s median and 0.084 s max (issue 20 asks 60 and 120 ms).
+    // and its fast confirmation, 0.053 s median and 0.084 s max (issue 20 asks 60 and 120 ms).
     assert!(
         s.complete_isolation_s.median <= 0.06 && s.complete_isolation_s.max <= 0.12,
         "{:?}",

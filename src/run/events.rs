@@ -103,12 +103,14 @@ pub const DEFAULT_DOUBT_WAIT_MS: u64 = 300;
 /// How long a deep crossing (below ξ·`SECOND_FAILURE_XI_FRACTION`) must hold while the
 /// detection stage (estimate/detect.rs) is alarmed. Healthy rotors' transient dips stay above
 /// that depth (0.39–0.40 at ξ = 0.45), and the alarm says the wrench has left what the model
-/// explains: the full `DEFAULT_CONFIRM_MS` would only delay a dead rotor's table.
-pub const DEFAULT_FAST_CONFIRM_MS: u64 = 25;
+/// explains: the full `DEFAULT_CONFIRM_MS` would only delay a dead rotor's table. At 15 and
+/// 18 ms, 3 + 4 at 50 % in hover without rpm was confirmed as motor 8 before the doubt caught it
+/// (tests/estimate_pair_table.rs).
+pub const DEFAULT_FAST_CONFIRM_MS: u64 = 20;
 
-/// How long an alarm of the detection stage counts for the fast confirmation. Its alarm clears
-/// as soon as η̂ explains the wrench, 10–20 ms after it rose on the embedded vehicle, before a
-/// dead rotor's η̂ is deep.
+/// How long an alarm of the detection stage counts for the fast confirmation. On the embedded
+/// vehicle the alarm can clear, as η̂ explains the wrench, before a dead rotor's η̂ is deep (the
+/// campaign: η̂ 0.22 falling to 0.16 with the alarm down).
 pub const ALARM_MEMORY_MS: u64 = 150;
 
 impl EventDetector {
