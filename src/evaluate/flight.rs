@@ -15,7 +15,7 @@ use crate::estimate::config::EstimatorConfig;
 use crate::estimate::detect::Innovation;
 use crate::estimate::Status;
 use crate::model::{FactorTable, Vehicle};
-use crate::run::estimate_log::{EstimateLogRow, RowRecorder};
+use crate::run::estimate_log::{AllocationEvent, EstimateLogRow, RowRecorder};
 use crate::run::events::{EventKind, IdentificationEvent};
 use crate::run::pipeline::{Pipeline, PipelineConfig};
 use crate::sim::{
@@ -272,6 +272,8 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
     let mut next_record_us = 0;
     let mut recorder = RowRecorder::starting_with(nominal);
     let mut last: Option<EstimateLogRow> = None;
+    // `last` has been pushed to the record.
+    let mut recorded = true;
     while sim.time_us() < end_us {
         if !on_route && sim.time_us() >= route_start_us {
             sim.set_trajectory(trajectory);
@@ -313,7 +315,19 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
                     }
                 }
                 let allocation = cmd.as_ref().map(|c| (c, f64::NAN));
-                last = Some(recorder.row(&est, true, f64::NAN, allocation));
+                let mut row = recorder.row(&est, true, f64::NAN, allocation);
+                // The record keeps one estimate per tick: an allocation made at an estimate it
+                // drops is shown on the next one it keeps, or it would be lost from the log.
+                if let Some(prev) =
+                    last.filter(|r| !recorded && r.allocation != AllocationEvent::None)
+                {
+                    if row.allocation == AllocationEvent::None {
+                        row.allocation = prev.allocation;
+                        row.allocation_us = prev.allocation_us;
+                    }
+                }
+                recorded = false;
+                last = Some(row);
                 if let Some(a) = p.feedforward_ned_mps2(&est) {
                     script.send_feedforward(now, a);
                 }
@@ -329,6 +343,7 @@ pub fn fly(setup: &EvalSetup, spec: &FlightSpec) -> Result<FlightRecord, Evaluat
             rec.truth
                 .push(TruthRow::of(&sim, on_route, failing, target));
             rec.bridge.extend(last);
+            recorded = true;
         }
     }
     rec.mixers_applied = script.applied;
