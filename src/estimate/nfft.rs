@@ -385,9 +385,8 @@ impl Estimator {
         // restarts the identification on the samples since its statistics left zero.
         let mut prior = y_eta;
         for i in 0..m {
+            let c = fault_column(&self.residual, i, scale);
             let k = (self.last.eta_raw[i] - 1.0) * z.u_filtered[i];
-            let mut c = *self.residual.b0_column(i);
-            c[0] *= scale;
             for r in 0..4 {
                 prior[r] -= c[r] * k;
             }
@@ -434,11 +433,7 @@ impl Estimator {
         }
 
         // â on y − B0(Ĥ − I)u: remove the fault model's thrust deficit from the force residual.
-        let column = |i: usize| {
-            let mut c = *self.residual.b0_column(i);
-            c[0] *= scale;
-            c
-        };
+        let column = |i: usize| fault_column(&self.residual, i, scale);
         let mut fault = Vector4::<f64>::zeros();
         let mut fault_raw = Vector4::<f64>::zeros();
         for i in 0..m {
@@ -532,4 +527,12 @@ impl Estimator {
         self.last = est;
         est
     }
+}
+
+/// Motor i's column of B0 with the thrust row calibrated by `scale`: the fault model's, for the
+/// detection stage's prior and for â.
+fn fault_column(residual: &ResidualMeter, i: usize, scale: f64) -> [f64; 4] {
+    let mut c = *residual.b0_column(i);
+    c[0] *= scale;
+    c
 }
