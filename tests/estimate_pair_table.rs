@@ -32,7 +32,7 @@
 mod closed_loop_support;
 
 use closed_loop_support::{estimator_config, fly, octocopter, Flight, M};
-use nfft::run::events::{EventDetector, EventKind, DEFAULT_CONFIRM_MS};
+use nfft::run::events::{Alarm, EventDetector, EventKind, DEFAULT_CONFIRM_MS};
 use nfft::sim::FailureKind;
 
 const AT_S: f64 = 6.0013;
@@ -128,7 +128,10 @@ fn fly_pair(a: usize, b: usize, fraction: f64, forward: bool, rpm: bool) -> Cell
             &r.rpm_eta_max[..M],
             r.est.ambiguous,
             r.est.doubted,
-            r.est.detection.alarm,
+            Alarm {
+                raised: r.est.detection.alarm,
+                young_test: r.est.young_test,
+            },
             &mut events,
         );
         if r.t_s < AT_S {

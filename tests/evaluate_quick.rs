@@ -54,6 +54,45 @@ fn nfft_outboard_mean_peak_yaw_is_within_twice_omniscient() {
     );
 }
 
+/// Issue #20: with the failure named in ~45 ms the outboard peaks are within 2× of knowing it
+/// at once; and yaw and position error are not worse than before the fast confirmation at
+/// speed (2.28° peak yaw, 0.200 m).
+#[test]
+fn nfft_outboard_peak_roll_and_pitch_are_within_twice_omniscient() {
+    let ev = quick();
+    let nfft = ev
+        .paper
+        .get(FailureSet::Outboard, Controller::Nfft)
+        .unwrap();
+    let omni = ev
+        .paper
+        .get(FailureSet::Outboard, Controller::Omniscient)
+        .unwrap();
+    let (n, o) = (&nfft.table, &omni.table);
+    println!(
+        "outboard peak roll / pitch / yaw, NFFT {:.2} / {:.2} / {:.2}°, Omniscient {:.2} / {:.2} / {:.2}°; position error {:.3} m",
+        n.roll.max, n.pitch.max, n.yaw.max, o.roll.max, o.pitch.max, o.yaw.max, nfft.mean_position_error_m
+    );
+    assert!(
+        n.roll.max <= 2.0 * o.roll.max,
+        "roll {} against {}",
+        n.roll.max,
+        o.roll.max
+    );
+    assert!(
+        n.pitch.max <= 2.0 * o.pitch.max,
+        "pitch {} against {}",
+        n.pitch.max,
+        o.pitch.max
+    );
+    assert!(n.yaw.max <= 2.28, "yaw {}", n.yaw.max);
+    assert!(
+        nfft.mean_position_error_m <= 0.200,
+        "{}",
+        nfft.mean_position_error_m
+    );
+}
+
 #[test]
 fn monte_carlo_has_no_false_identification() {
     let ev = quick();

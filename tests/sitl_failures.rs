@@ -79,7 +79,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
     let mut problems = Vec::new();
     let mut twins = Vec::new();
     let mut yaw_outside: Vec<String> = Vec::new();
-    let mut twin_faster: Vec<String> = Vec::new();
+    let mut twin_outside: Vec<String> = Vec::new();
     for (label, flown) in [("with the bridge", &with), ("without it", &without)] {
         if !flown.thrust_loss_texts.is_empty() {
             problems.push(format!(
@@ -199,20 +199,20 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
         twins.push((name.clone(), twin, r.identified_ms, e.tilt_deg, e.yaw_deg));
         let near = |a: f64, b: f64, floor: f64| (a - b).abs() <= (0.3 * b).max(floor);
         // Since the restart on the detection stage's alarm (issue 20) both name a dead rotor in
-        // ~50 ms, except SITL's motor 3 in hover, which the young-sums test holds to 0.140 s
-        // (estimate/effectiveness.rs `YOUNG_S`; the twin names it at 0.057 s). One flight of
-        // the six may be outside on isolation and tilt where SITL is the slower: it is printed,
-        // and docs/sitl.md carries it. Tilt is now 4–5°: its floor is 1.5°.
+        // ~50 ms. SITL does not repeat itself there: its motor 3 in hover was named at 0.140 s
+        // in two runs and at 0.050 s in the next (the twin: 0.057 s), and its motor 6 at 6 m/s
+        // tilted 3.4° in a run where the others tilted 3.8–5.4° (the twin: 5.0°). So one flight
+        // of the six may be outside on isolation and tilt, either way: it is printed, and
+        // docs/sitl.md carries it. Tilt is now 4–5°: its floor is 1.5°. Isolation is now
+        // ~50 ms, where 30 % is 15 ms: the floor is 20 ms, four of SITL's 5 ms telemetry
+        // periods, since its onset is itself known to ±5 ms (the table's "onset ±" column) and
+        // the twin's IMU comes at 400 Hz (SITL's motor 1 at 6 m/s: 0.047 s, the twin 0.062 s).
         match (twin.isolation_s, r.identified_ms) {
             (Some(t), Some(s)) => {
                 let s = s as f64 / 1000.0;
                 let line = format!("embedded isolation {t:.3} s against SITL's {s:.3} s");
-                if !near(t, s, 0.0) {
-                    if s > t {
-                        twin_faster.push(format!("{name}: {line}"));
-                    } else {
-                        check(false, line);
-                    }
+                if !near(t, s, 0.020) {
+                    twin_outside.push(format!("{name}: {line}"));
                 }
             }
             _ => check(
@@ -225,11 +225,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             twin.tilt_deg, e.tilt_deg
         );
         if !near(twin.tilt_deg, e.tilt_deg, 1.5) {
-            if e.tilt_deg > twin.tilt_deg {
-                twin_faster.push(format!("{name}: {line}"));
-            } else {
-                check(false, line);
-            }
+            twin_outside.push(format!("{name}: {line}"));
         }
         // Yaw as the heading error: the twin flies with none before the onset, so its heading
         // error is its excursion, and SITL's holds the steady error a user sees.
@@ -263,16 +259,15 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             twin.yaw_deg
         );
     }
-    // Only the flights in which SITL was slower than the twin, and at most one of them.
-    let faster_flights: std::collections::BTreeSet<&str> = twin_faster
+    let outside_flights: std::collections::BTreeSet<&str> = twin_outside
         .iter()
         .map(|l| l.split(':').next().unwrap_or(""))
         .collect();
-    if faster_flights.len() > 1 {
-        problems.extend(twin_faster.iter().cloned());
+    if outside_flights.len() > 1 {
+        problems.extend(twin_outside.iter().cloned());
     } else {
-        for line in &twin_faster {
-            eprintln!("outside 30 % in one flight, SITL the slower (allowed): {line}");
+        for line in &twin_outside {
+            eprintln!("outside 30 % in one flight (allowed): {line}");
         }
     }
     if yaw_outside.len() > 1 {

@@ -14,7 +14,8 @@
 //!
 //! Its alarm acts twice, and never on the mixer directly: the ℓ1 sums restart on the samples
 //! since its statistics left zero (estimate/effectiveness.rs `Window`), and a deep crossing of
-//! ζ soon after it is confirmed in `DEFAULT_FAST_CONFIRM_MS` (run/events.rs). docs/estimator.md
+//! ζ soon after it is confirmed in `DEFAULT_FAST_CONFIRM_MS`, or at speed
+//! `DEFAULT_FAST_CONFIRM_AT_SPEED_MS` (run/events.rs). docs/estimator.md
 //! §9 measures its delay, its false alarms (evaluate/detection.rs) and what the two buy.
 
 use super::config::DetectionConfig;
@@ -24,6 +25,13 @@ pub const ROWS: usize = 3;
 
 /// One update's prediction error in σ of each row: NaN where the noise is not yet measured.
 pub type Innovation = [f64; ROWS];
+
+/// Each sum is held at or below this many thresholds. A failure's or a recovery's innovation of
+/// hundreds of σ left a sum at ~90 σ·s, which at ν's 8 σ/s takes 20 s to decay: on SITL, motor 3
+/// failed 10 s after motor 1 came back, inside that one alarm, so no alarm rose at its onset
+/// and the ℓ1 sums did not restart (named at 0.140 s instead of ~0.050 s). At 2 thresholds an
+/// alarm ends h/ν (62 ms at the shipped setting) after its innovation is back within ν.
+pub const CAP_THRESHOLDS: f64 = 2.0;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Detection {
@@ -68,12 +76,13 @@ impl Cusum {
     /// sample) is left as it stood: it neither raises nor clears an alarm.
     pub fn update(&mut self, dt_s: f64, z: &Innovation) -> Detection {
         let dt = if dt_s.is_finite() { dt_s.max(0.0) } else { 0.0 };
+        let cap = CAP_THRESHOLDS * self.threshold_sigma_s;
         for (s, &v) in self.sums.iter_mut().zip(z) {
             if !v.is_finite() {
                 continue;
             }
-            s[0] = (s[0] + (v - self.drift_sigma) * dt).max(0.0);
-            s[1] = (s[1] + (-v - self.drift_sigma) * dt).max(0.0);
+            s[0] = (s[0] + (v - self.drift_sigma) * dt).clamp(0.0, cap);
+            s[1] = (s[1] + (-v - self.drift_sigma) * dt).clamp(0.0, cap);
         }
         let top = self.sums.iter().flatten().fold(0.0_f64, |a, &b| a.max(b));
         let statistic = top / self.threshold_sigma_s;
@@ -166,9 +175,40 @@ mod tests {
     }
 
     #[test]
+    fn a_huge_excursion_ends_its_alarm_soon_after_it_ends_so_the_next_one_can_rise() {
+        // A recovery's 600 σ for 0.3 s, then quiet, then a failure 10 s later (SITL).
+        let (nu, h) = (8.0, 0.5);
+        let mut z = Vec::new();
+        for k in 0..8000u64 {
+            let t = k as f64 * 0.0025;
+            let v = if t < 0.3 {
+                600.0
+            } else if t >= 10.0 {
+                40.0
+            } else {
+                0.0
+            };
+            z.push((k, 0.0025, [0.0, v, 0.0]));
+        }
+        let starts = alarm_starts(nu, h, z.clone());
+        assert_eq!(starts.len(), 2, "{starts:?}");
+        let rise_s = starts[1] as f64 * 0.0025 - 10.0;
+        // 0.5 σ·s at 32 σ of excess: 15.6 ms.
+        assert!((0.015..=0.021).contains(&rise_s), "{rise_s}");
+        // and the first alarm is over within h/ν of the excursion's end
+        let mut c = Cusum::with(nu, h);
+        let end = z
+            .iter()
+            .position(|(_, dt, v)| !c.update(*dt, v).alarm && v[1] == 0.0)
+            .map(|k| k as f64 * 0.0025)
+            .unwrap();
+        assert!(end - 0.3 <= h / nu + 0.003, "alarm over at {end} s");
+    }
+
+    #[test]
     fn alarm_starts_counts_each_episode_once() {
         let mut z = Vec::new();
-        // Each episode leaves S at 0.34 σ·s, which the drift takes 110 updates to bring under h.
+        // Each episode leaves S at its cap, 0.02 σ·s, which the drift brings under h in 4 updates.
         for k in 0..400u64 {
             let v = if (100..120).contains(&k) || (300..320).contains(&k) {
                 20.0

@@ -508,6 +508,11 @@ impl EffectivenessEstimator {
         self.restart_age_s = f64::INFINITY;
     }
 
+    /// Below `SLOW_AIRSPEED_MPS`, where the young-sums test holds.
+    pub fn young_test_holds(&self) -> bool {
+        self.slow
+    }
+
     /// The vehicle's airspeed, m/s: the young-sums test (`YOUNG_SINGLE_OVER_PAIR`) holds only
     /// below `SLOW_AIRSPEED_MPS`.
     pub fn set_airspeed(&mut self, airspeed_mps: f64) {

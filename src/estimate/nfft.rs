@@ -105,6 +105,10 @@ pub struct Estimate {
     /// (estimate/effectiveness.rs `Window`) and lets the bridge confirm a deep crossing sooner
     /// (run/events.rs `DEFAULT_FAST_CONFIRM_MS`).
     pub detection: Detection,
+    /// The young-sums test holds at this update (below `SLOW_AIRSPEED_MPS`,
+    /// estimate/effectiveness.rs): a fast confirmation then waits long enough for its doubt
+    /// (run/events.rs `DEFAULT_FAST_CONFIRM_MS`, otherwise `DEFAULT_FAST_CONFIRM_AT_SPEED_MS`).
+    pub young_test: bool,
     pub status: Status,
 }
 
@@ -126,6 +130,7 @@ impl Estimate {
             onset_hold: false,
             innovation: [f64::NAN; detect::ROWS],
             detection: Detection::default(),
+            young_test: true,
             status: Status::Held,
         }
     }
@@ -414,6 +419,7 @@ impl Estimator {
                 est.separation = eta.separation;
                 est.candidates = eta.candidates;
                 est.doubted = self.effectiveness.doubting() && !eta.ambiguous;
+                est.young_test = self.effectiveness.young_test_holds();
             }
             Err(e) => {
                 self.effectiveness.reset();

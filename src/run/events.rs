@@ -56,8 +56,10 @@ pub struct EventDetector {
     doubted_since_ms: Option<u64>,
     /// How long estimates in doubt are waited out before they are observed regardless.
     doubt_wait_ms: u64,
-    /// How long a deep crossing must hold after the detection stage alarmed.
+    /// How long a deep crossing must hold after the detection stage alarmed: where the
+    /// young-sums test holds, and where it does not.
     fast_confirm_ms: u64,
+    fast_confirm_at_speed_ms: u64,
     /// The last estimate at which the detection stage was alarmed.
     alarm_ms: Option<u64>,
     /// The last estimate that was in doubt: a crossing begun before it is not fast.
@@ -105,8 +107,25 @@ pub const DEFAULT_DOUBT_WAIT_MS: u64 = 300;
 /// that depth (0.39–0.40 at ξ = 0.45), and the alarm says the wrench has left what the model
 /// explains: the full `DEFAULT_CONFIRM_MS` would only delay a dead rotor's table. At 15 and
 /// 18 ms, 3 + 4 at 50 % in hover without rpm was confirmed as motor 8 before the doubt caught it
-/// (tests/estimate_pair_table.rs).
+/// (tests/estimate_pair_table.rs). That wait is for the young-sums test's doubt
+/// (estimate/effectiveness.rs `YOUNG_S`), which holds only below `SLOW_AIRSPEED_MPS`.
 pub const DEFAULT_FAST_CONFIRM_MS: u64 = 20;
+
+/// The same where the young-sums test does not hold (at speed): nothing is waited for there but
+/// the depth. In the outboard scenario (7.5 m/s) the peak roll and pitch went from 3.63 / 3.63°
+/// at 20 ms to 3.33 / 3.58° (Omniscient 1.81 / 1.84°); at 10 ms 3.31 / 3.56° with yaw 2.30°
+/// against 2.23°. The pair table without rpm is the same at 10, 15 and 20 ms.
+pub const DEFAULT_FAST_CONFIRM_AT_SPEED_MS: u64 = 15;
+
+/// The detection stage's word on one estimate, as the fast confirmation takes it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Alarm {
+    /// The detection stage (estimate/detect.rs) is alarmed.
+    pub raised: bool,
+    /// The young-sums test holds (`Estimate::young_test`): a fast confirmation waits
+    /// `fast_confirm_ms`, otherwise `fast_confirm_at_speed_ms`.
+    pub young_test: bool,
+}
 
 /// How long an alarm of the detection stage counts for the fast confirmation. On the embedded
 /// vehicle the alarm can clear, as η̂ explains the wrench, before a dead rotor's η̂ is deep (the
@@ -131,6 +150,7 @@ impl EventDetector {
             doubted_since_ms: None,
             doubt_wait_ms: 0,
             fast_confirm_ms: u64::MAX,
+            fast_confirm_at_speed_ms: u64::MAX,
             alarm_ms: None,
             doubt_ms: None,
         }
@@ -148,15 +168,17 @@ impl EventDetector {
             .with_second_failure_hold(DEFAULT_SECOND_HOLD_MS)
             .with_balanced_hold(&columns, DEFAULT_BALANCED_HOLD_MS)
             .with_doubt_wait(DEFAULT_DOUBT_WAIT_MS)
-            .with_fast_confirm(DEFAULT_FAST_CONFIRM_MS)
+            .with_fast_confirm(DEFAULT_FAST_CONFIRM_MS, DEFAULT_FAST_CONFIRM_AT_SPEED_MS)
     }
 
     /// A crossing below the second-failure threshold
     /// ([`EventDetector::with_second_failure_threshold`]) is confirmed after `ms` within
     /// `ALARM_MEMORY_MS` of an alarm of the detection stage ([`EventDetector::observe_estimate`]'s
-    /// `alarm`), outside the settling after an identification.
-    pub fn with_fast_confirm(mut self, ms: u64) -> Self {
+    /// `alarm`), outside the settling after an identification; after `at_speed_ms` where the
+    /// young-sums test does not hold ([`Alarm::young_test`]).
+    pub fn with_fast_confirm(mut self, ms: u64, at_speed_ms: u64) -> Self {
         self.fast_confirm_ms = ms;
+        self.fast_confirm_at_speed_ms = at_speed_ms;
         self
     }
 
@@ -231,7 +253,7 @@ impl EventDetector {
     /// 3 + 4 at 70 % in hover named motor 8 alone 40 ms before the doubt turned ambiguous, and
     /// the bridge reported it). Any other is observed. `alarm`: the detection stage's
     /// (estimate/detect.rs); a deep crossing within `ALARM_MEMORY_MS` of one is confirmed
-    /// after `fast_confirm_ms` ([`EventDetector::with_fast_confirm`]).
+    /// after the fast confirmation's time ([`EventDetector::with_fast_confirm`]).
     // The estimate's fields as the bridge takes them, one argument each: the replay and the
     // tests pass them from rows that are not `Estimate`s.
     #[allow(clippy::too_many_arguments)]
@@ -242,7 +264,7 @@ impl EventDetector {
         rpm_eta_max: &[f64],
         ambiguous: bool,
         doubted: bool,
-        alarm: bool,
+        alarm: Alarm,
         out: &mut Vec<IdentificationEvent>,
     ) {
         if ambiguous {
@@ -257,16 +279,21 @@ impl EventDetector {
         if !doubted {
             self.doubted_since_ms = None;
         }
-        if alarm {
+        if alarm.raised {
             self.alarm_ms = Some(time_boot_ms);
         }
         if doubted {
             self.doubt_ms = Some(time_boot_ms);
         }
-        let alarmed = self
+        let fast_ms = self
             .alarm_ms
-            .is_some_and(|a| time_boot_ms <= a.saturating_add(ALARM_MEMORY_MS));
-        self.track(time_boot_ms, eta_raw, rpm_eta_max, !waiting, alarmed, out);
+            .is_some_and(|a| time_boot_ms <= a.saturating_add(ALARM_MEMORY_MS))
+            .then_some(if alarm.young_test {
+                self.fast_confirm_ms
+            } else {
+                self.fast_confirm_at_speed_ms
+            });
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, !waiting, fast_ms, out);
     }
 
     pub fn is_degraded(&self, motor_index: usize) -> bool {
@@ -294,17 +321,18 @@ impl EventDetector {
         rpm_eta_max: &[f64],
         out: &mut Vec<IdentificationEvent>,
     ) {
-        self.track(time_boot_ms, eta_raw, rpm_eta_max, true, false, out);
+        self.track(time_boot_ms, eta_raw, rpm_eta_max, true, None, out);
     }
 
-    /// Follows the crossings; confirms those that have held only if `may_confirm`.
+    /// Follows the crossings; confirms those that have held only if `may_confirm`. `fast_ms`:
+    /// how long a deep crossing must hold, just after an alarm.
     fn track(
         &mut self,
         time_boot_ms: u64,
         eta_raw: &[f64],
         rpm_eta_max: &[f64],
         may_confirm: bool,
-        alarm: bool,
+        fast_ms: Option<u64>,
         out: &mut Vec<IdentificationEvent>,
     ) {
         let settling = self
@@ -337,10 +365,9 @@ impl EventDetector {
             // that has been in doubt waits the usual time (hover, 3 + 4 at 50 %: motor 8 was
             // named as the doubt lifted for one update).
             let fresh = self.doubt_ms.is_none_or(|d| d < since);
-            let confirm_ms = if alarm && !settling && fresh && deep.is_some() {
-                self.confirm_ms.min(self.fast_confirm_ms)
-            } else {
-                self.confirm_ms
+            let confirm_ms = match fast_ms {
+                Some(fast) if !settling && fresh && deep.is_some() => self.confirm_ms.min(fast),
+                _ => self.confirm_ms,
             };
             let confirmed = if settling && !self.degraded[i] {
                 // The evidence a second failure needs: deep for `confirm_ms`, or below ζ for
@@ -400,6 +427,37 @@ mod tests {
         EventDetector::as_bridge_runs_it(ZETA, XI, DEFAULT_CONFIRM_MS, &ring_b0())
     }
 
+    /// A dead rotor's crossing just after an alarm: confirmed in `DEFAULT_FAST_CONFIRM_MS` where
+    /// the young-sums test holds, in `DEFAULT_FAST_CONFIRM_AT_SPEED_MS` where it does not, and
+    /// in `DEFAULT_CONFIRM_MS` without an alarm.
+    #[test]
+    fn a_deep_crossing_after_an_alarm_is_confirmed_sooner_and_sooner_still_at_speed() {
+        let confirmed_after = |raised: bool, young_test: bool| {
+            let mut d = bridge_detector();
+            let mut out = Vec::new();
+            for t in (0..1500).step_by(5) {
+                let mut e = [1.0; 8];
+                if t >= 1000 {
+                    e[0] = 0.1;
+                }
+                let alarm = Alarm {
+                    raised: raised && (990..1100).contains(&t),
+                    young_test,
+                };
+                d.observe_estimate(t, &e, &[], false, false, alarm, &mut out);
+            }
+            assert_eq!(out.len(), 1, "{out:?}");
+            assert_eq!((out[0].motor, out[0].time_boot_ms), (1, 1000));
+            out[0].confirmed_ms - 1000
+        };
+        assert_eq!(confirmed_after(true, true), DEFAULT_FAST_CONFIRM_MS);
+        assert_eq!(
+            confirmed_after(true, false),
+            DEFAULT_FAST_CONFIRM_AT_SPEED_MS
+        );
+        assert_eq!(confirmed_after(false, false), DEFAULT_CONFIRM_MS);
+    }
+
     /// A crossing made while the estimate is in doubt is confirmed only once the doubt ends,
     /// stamped with its own start; one whose doubt outlasts `DEFAULT_DOUBT_WAIT_MS` is
     /// confirmed then; an ambiguity after a doubt drops it.
@@ -415,7 +473,7 @@ mod tests {
                 }
                 let doubted = (1000..doubt_until).contains(&t);
                 let ambiguous = ambiguous_from.is_some_and(|a| (a..doubt_until + 50).contains(&t));
-                d.observe_estimate(t, &e, &[], ambiguous, doubted, false, &mut out);
+                d.observe_estimate(t, &e, &[], ambiguous, doubted, Alarm::default(), &mut out);
             }
             out
         };

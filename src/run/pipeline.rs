@@ -28,7 +28,7 @@ use crate::model::vehicle::GRAVITY_MSS;
 use crate::model::{FactorTable, Vehicle, MAX_MOTORS};
 use crate::telemetry::{Sample, SampleData};
 
-use super::events::{EventDetector, IdentificationEvent};
+use super::events::{Alarm, EventDetector, IdentificationEvent};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -433,7 +433,10 @@ impl Pipeline {
                 &self.estimator.last_rpm().eta_max[..self.motor_count],
                 ambiguous,
                 est.doubted && self.known_eta.is_none(),
-                est.detection.alarm,
+                Alarm {
+                    raised: est.detection.alarm,
+                    young_test: est.young_test,
+                },
                 &mut self.events,
             );
             self.excitation_ned = self.excitation.step(est.time_us, ambiguous);
@@ -679,6 +682,7 @@ mod tests {
             onset_hold: false,
             innovation: [f64::NAN; 3],
             detection: Default::default(),
+            young_test: true,
             status: Status::Updated,
         }
     }
