@@ -8,7 +8,9 @@
 //!   `effectiveness`, the thrust fraction SITL's physics really left;
 //! - a failed motor is never reported healthy before its failure is cleared, and is within 2 s
 //!   after;
-//! - nominal flights: nothing identified.
+//! - nominal flights: nothing identified;
+//! - and issue 20's: a complete failure (the sidecar's `effectiveness` below 0.05) is identified
+//!   within 60 ms of its onset without rpm, as with it.
 
 use nfft::estimate::config::EstimatorConfig;
 use nfft::evaluate::detection::{grid_point, run_grid, GRID};
@@ -188,6 +190,13 @@ fn check(name: &str, rpm: bool) {
             "{name} [{label}]: motor {} identified {latency_s} s after onset",
             f.motor
         );
+        if f.effectiveness < 0.05 {
+            assert!(
+                latency_s <= 0.060,
+                "{name} [{label}]: complete failure of motor {} identified {latency_s} s after onset",
+                f.motor
+            );
+        }
         assert!(
             (settled - f.effectiveness).abs() <= 0.1,
             "{name} [{label}]: motor {} settled at {settled:.3}, truth {}",

@@ -1,9 +1,9 @@
 //! Complete motor failures on real ArduCopter SITL, in hover and at 6 m/s forward, flown
 //! twice at once: with `nfft run` and without it (same .parm, same scripts). Asserted per
-//! failure, in vehicle time: identified without rpm within 0.3 s, failure mixer acked within
-//! 0.4 s, altitude within 1 m, tilt ≤ 0.8×, yaw excursion ≤ 0.5× and cross-track ≤ 0.5× of
-//! the flight without the bridge; after the clear, the motor healthy and the nominal mixer
-//! back in 2 s.
+//! failure, in vehicle time: identified without rpm within 80 ms (issue 20; it was 0.3 s),
+//! failure mixer acked within 0.4 s, altitude within 1 m, tilt ≤ 0.5× (issue 20; it was
+//! 0.8×), yaw excursion ≤ 0.5× and cross-track ≤ 0.5× of the flight without the bridge; after
+//! the clear, the motor healthy and the nominal mixer back in 2 s.
 
 mod embedded_twin;
 mod sitl_support;
@@ -142,7 +142,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             );
         }
         check(
-            r.identified_ms.is_some_and(|t| t <= 300),
+            r.identified_ms.is_some_and(|t| t <= 80),
             format!("identified after {} s", ms(r.identified_ms)),
         );
         check(
@@ -158,7 +158,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             format!("altitude off by {:.2} m", e.altitude_m),
         );
         check(
-            e.tilt_deg <= 0.8 * b.tilt_deg,
+            e.tilt_deg <= 0.5 * b.tilt_deg,
             format!(
                 "tilt {:.1}° against {:.1}° without the bridge",
                 e.tilt_deg, b.tilt_deg

@@ -2,8 +2,9 @@
 //! nfft_mixer.lua with NFFT_FRAME 3), every motor killed in hover and at 5 m/s, with `nfft run`
 //! in one flight, against the stock vehicle (the same .parm and scripts, no bridge), which is
 //! flown once per failure because it comes down. Asserted per failure, in vehicle time: the
-//! motor identified without rpm within 0.3 s, altitude within 1.5 m and cross-track within
-//! 3 m, peak tilt ≤ 0.8× and cross-track ≤ 0.6× of the stock vehicle's. Yaw may drift (a
+//! motor identified without rpm within 80 ms (issue #20; it was 0.3 s), altitude within 1.5 m
+//! and cross-track within 3 m, peak tilt ≤ 0.5× (issue #20; it was 0.8×) and cross-track ≤ 0.6×
+//! of the stock vehicle's. Yaw may drift (a
 //! hexa-X keeps yaw in one direction only); its worst rate is printed.
 
 mod sitl_support;
@@ -150,8 +151,8 @@ fn every_hexa_single_failure_flown_on_sitl_against_the_stock_vehicle() {
         let mut checks = vec![
             // The STATUSTEXT's arrival: an upper bound on the identification.
             (
-                r.identified_ms.is_some_and(|t| t <= 300),
-                format!("identified after {} s, limit 0.3", ms(r.identified_ms)),
+                r.identified_ms.is_some_and(|t| t <= 80),
+                format!("identified after {} s, limit 0.080", ms(r.identified_ms)),
             ),
             (
                 r.wrongly_blamed.is_empty(),
@@ -165,7 +166,7 @@ fn every_hexa_single_failure_flown_on_sitl_against_the_stock_vehicle() {
                 e.cross_track_m <= 3.0,
                 format!("cross-track {:.2} m, limit 3", e.cross_track_m),
             ),
-            ratio("tilt deg", e.tilt_deg, b.tilt_deg, 0.8),
+            ratio("tilt deg", e.tilt_deg, b.tilt_deg, 0.5),
             ratio("cross-track m", e.cross_track_m, b.cross_track_m, 0.6),
         ];
         // `nfft replay` of the bridge's link log finds the same failure in the same time.
