@@ -78,8 +78,9 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
     };
     let mut problems = Vec::new();
     let mut twins = Vec::new();
-    let mut yaw_outside: Vec<String> = Vec::new();
-    let mut twin_outside: Vec<String> = Vec::new();
+    // (flight, what): where the twin is outside 30 % of SITL, allowed in one flight of the six.
+    let mut yaw_outside: Vec<(String, String)> = Vec::new();
+    let mut twin_outside: Vec<(String, String)> = Vec::new();
     for (label, flown) in [("with the bridge", &with), ("without it", &without)] {
         if !flown.thrust_loss_texts.is_empty() {
             problems.push(format!(
@@ -210,9 +211,11 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
         match (twin.isolation_s, r.identified_ms) {
             (Some(t), Some(s)) => {
                 let s = s as f64 / 1000.0;
-                let line = format!("embedded isolation {t:.3} s against SITL's {s:.3} s");
                 if !near(t, s, 0.020) {
-                    twin_outside.push(format!("{name}: {line}"));
+                    twin_outside.push((
+                        name.clone(),
+                        format!("embedded isolation {t:.3} s against SITL's {s:.3} s"),
+                    ));
                 }
             }
             _ => check(
@@ -220,12 +223,14 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
                 "isolation missing on the embedded vehicle or SITL".into(),
             ),
         }
-        let line = format!(
-            "embedded tilt {:.1}° against SITL's {:.1}°",
-            twin.tilt_deg, e.tilt_deg
-        );
         if !near(twin.tilt_deg, e.tilt_deg, 1.5) {
-            twin_outside.push(format!("{name}: {line}"));
+            twin_outside.push((
+                name.clone(),
+                format!(
+                    "embedded tilt {:.1}° against SITL's {:.1}°",
+                    twin.tilt_deg, e.tilt_deg
+                ),
+            ));
         }
         // Yaw as the heading error: the twin flies with none before the onset, so its heading
         // error is its excursion, and SITL's holds the steady error a user sees.
@@ -234,9 +239,12 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
         // six may be outside 30 % / 1.0°, and none more than 1.5° off. (The floor was 0.5°
         // when the yaw excursions were 1–4°; with the failure named in ~50 ms they are 0.6–1.8°.)
         if !near(twin.yaw_deg, e.yaw_deg, 1.0) {
-            yaw_outside.push(format!(
-                "{name}: embedded yaw {:.1}° against SITL's {:.1}°",
-                twin.yaw_deg, e.yaw_deg
+            yaw_outside.push((
+                name.clone(),
+                format!(
+                    "embedded yaw {:.1}° against SITL's {:.1}°",
+                    twin.yaw_deg, e.yaw_deg
+                ),
             ));
         }
         check(
@@ -259,26 +267,26 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
             twin.yaw_deg
         );
     }
-    let outside_flights: std::collections::BTreeSet<&str> = twin_outside
-        .iter()
-        .map(|l| l.split(':').next().unwrap_or(""))
-        .collect();
-    if outside_flights.len() > 1 {
-        problems.extend(twin_outside.iter().cloned());
-    } else {
-        for line in &twin_outside {
-            eprintln!("outside 30 % in one flight (allowed): {line}");
-        }
-    }
-    if yaw_outside.len() > 1 {
-        problems.extend(yaw_outside.iter().cloned());
-    } else if let Some(one) = yaw_outside.first() {
-        eprintln!("yaw outside 30 % / 0.5° in one flight (allowed): {one}");
-    }
+    allow_one_flight(&mut problems, "isolation or tilt", &twin_outside);
+    allow_one_flight(&mut problems, "yaw", &yaw_outside);
     assert!(
         problems.is_empty(),
         "{} problems:\n{}",
         problems.len(),
         problems.join("\n")
     );
+}
+
+/// The twin outside SITL in at most one flight is allowed (and printed); in more, every line is
+/// a problem.
+fn allow_one_flight(problems: &mut Vec<String>, what: &str, outside: &[(String, String)]) {
+    let flights: std::collections::BTreeSet<&str> =
+        outside.iter().map(|(f, _)| f.as_str()).collect();
+    for (flight, line) in outside {
+        if flights.len() > 1 {
+            problems.push(format!("{flight}: {line}"));
+        } else {
+            eprintln!("{what} outside 30 % in one flight (allowed): {flight}: {line}");
+        }
+    }
 }
