@@ -204,7 +204,10 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
         // in two runs and at 0.050 s in the next (the twin: 0.057 s), and its motor 6 at 6 m/s
         // tilted 3.4° in a run where the others tilted 3.8–5.4° (the twin: 5.0°). So one flight
         // of the six may be outside on isolation and tilt, either way: it is printed, and
-        // docs/sitl.md carries it. Tilt is now 4–5°: its floor is 1.5°. Isolation is now
+        // docs/sitl.md carries it. Tilt is now 3.4–5.4°, and SITL's own tilt in one flight spreads
+        // 1.4–1.5° over eight runs (motor 6 at 6 m/s: 3.4–4.9°; motor 1 at 6 m/s: 3.5–4.9°),
+        // with the twin at 5.0–5.2°: in one run three flights read 3.4–3.6°, so the floor is
+        // 2.0°, SITL's spread and a half degree. (It was 1.5°.) Isolation is now
         // ~50 ms, where 30 % is 15 ms: the floor is 20 ms, four of SITL's 5 ms telemetry
         // periods, since its onset is itself known to ±5 ms (the table's "onset ±" column) and
         // the twin's IMU comes at 400 Hz (SITL's motor 1 at 6 m/s: 0.047 s, the twin 0.062 s).
@@ -223,7 +226,7 @@ fn complete_failures_in_hover_and_forward_flight_with_and_without_the_bridge() {
                 "isolation missing on the embedded vehicle or SITL".into(),
             ),
         }
-        if !near(twin.tilt_deg, e.tilt_deg, 1.5) {
+        if !near(twin.tilt_deg, e.tilt_deg, 2.0) {
             twin_outside.push((
                 name.clone(),
                 format!(
