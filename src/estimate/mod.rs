@@ -16,6 +16,7 @@ pub mod continuous;
 pub mod detect;
 pub mod effectiveness;
 pub mod excitation;
+pub mod identifiability;
 pub mod neural_fly;
 pub mod nfft;
 pub mod onset;
