@@ -13,8 +13,8 @@ use super::box_qp::Hessian;
 use super::subset;
 use crate::model::MAX_MOTORS;
 
-/// How many times the alternative's drag share is re-solved from its own η (the share depends
-/// on the loss it is solved for; three passes move it by under 1e-4 on the shipped frame).
+/// How many times the alternative's drag share is re-solved from its own η: the share depends
+/// on the loss it is solved for, as in the estimator (split_sums.rs), so it is a fixed point.
 const DRAG_SHARE_PASSES: usize = 4;
 
 /// The frame and flight condition the question is asked in.
